@@ -1,0 +1,35 @@
+// Procedural cave interior: test and demo input that needs no download.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <vector>
+
+namespace tessera {
+
+struct CaveOptions {
+    std::uint64_t triangles = 1'000'000;  // approximate target (within a few percent)
+    int atlases = 4;                      // number of texture files / materials
+    int texture_size = 2048;              // pixels per side of each atlas
+    std::uint32_t seed = 1;
+};
+
+// A niche carved into the wall: its centre on the wall surface, the unit inward normal of the
+// wall there, and its measured size (metres). Tests use these as ground truth.
+struct Niche {
+    double center[3];
+    double normal[3];
+    double width, height, depth;
+};
+
+struct CaveInfo {
+    std::uint64_t triangles = 0;
+    std::uint64_t vertices = 0;
+    double extent[2][3];  // axis-aligned bounds (min, max)
+    std::vector<Niche> niches;
+};
+
+// Writes DIR/cave.obj, DIR/cave.mtl, DIR/atlas_<i>.jpg and DIR/cave.json (the CaveInfo).
+CaveInfo generate_cave(const CaveOptions& options, const std::filesystem::path& dir);
+
+}  // namespace tessera

@@ -1,0 +1,1 @@
+# placeholder: the server target is being written

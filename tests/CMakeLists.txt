@@ -1,0 +1,42 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Unit tests of the tiles library and the builder stages.
+file(GLOB UNIT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
+add_executable(tessera_unit_tests ${UNIT_SOURCES})
+target_link_libraries(tessera_unit_tests PRIVATE tessera_builder tessera_tiles tessera_warnings
+                      GTest::gtest_main PkgConfig::OIIO draco::draco TinyGLTF::TinyGLTF)
+target_compile_definitions(tessera_unit_tests PRIVATE
+  TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}" TESSERA_BINARY_DIR="${PROJECT_BINARY_DIR}")
+gtest_discover_tests(tessera_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
+
+# Server tests over real HTTP on loopback (see server/).
+file(GLOB SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/server/*.cpp)
+if(SERVER_TEST_SOURCES)
+  add_executable(tessera_server_tests ${SERVER_TEST_SOURCES})
+  target_link_libraries(tessera_server_tests PRIVATE tessera_server tessera_warnings GTest::gtest_main
+                        Boost::boost Threads::Threads)
+  target_compile_definitions(tessera_server_tests PRIVATE
+    TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}" TESSERA_BINARY_DIR="${PROJECT_BINARY_DIR}"
+    TESSERA_SERVE_EXE="$<TARGET_FILE:tessera-serve>")
+  add_dependencies(tessera_server_tests tessera-serve)
+  gtest_discover_tests(tessera_server_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS server)
+endif()
+
+# End-to-end and browser tests: node's test runner against the real programs.
+find_program(NODE_EXECUTABLE node)
+if(NODE_EXECUTABLE)
+  set(E2E_ENV
+    "TESSERA_BUILD=$<TARGET_FILE:tessera-build>"
+    "TESSERA_SERVE=$<TARGET_FILE:tessera-serve>"
+    "TESSERA_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
+    "TESSERA_WORK_DIR=${PROJECT_BINARY_DIR}/e2e-work")
+  file(GLOB E2E_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/e2e/*.test.mjs)
+  foreach(test_file ${E2E_TESTS})
+    get_filename_component(test_name ${test_file} NAME_WE)
+    add_test(NAME e2e.${test_name}
+             COMMAND ${NODE_EXECUTABLE} --test --test-reporter=spec ${test_file}
+             WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+    set_tests_properties(e2e.${test_name} PROPERTIES ENVIRONMENT "${E2E_ENV}" LABELS e2e TIMEOUT 900)
+  endforeach()
+endif()

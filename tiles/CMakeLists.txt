@@ -1,0 +1,9 @@
+# tessera_tiles: the library both programs share (mesh types, readers, glTF/3D Tiles writing,
+# bounding volumes, geometric error, georeferencing).
+file(GLOB TILES_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+add_library(tessera_tiles STATIC ${TILES_SOURCES})
+target_include_directories(tessera_tiles PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(tessera_tiles
+  PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
+  PRIVATE tessera_warnings meshoptimizer::meshoptimizer draco::draco TinyGLTF::TinyGLTF
+          CGAL::CGAL PROJ::proj PkgConfig::OIIO Threads::Threads)
