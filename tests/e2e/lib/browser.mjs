@@ -1,0 +1,110 @@
+// Headless Chromium for browser tests: Debian's /usr/bin/chromium driven by playwright-core (no browser
+// download), plus a dependency-free PNG decoder to look at what the page really drew.
+import { mkdtemp, rm } from 'node:fs/promises';
+import { tmpdir } from 'node:os';
+import { join } from 'node:path';
+import { inflateSync } from 'node:zlib';
+import { chromium } from 'playwright-core';
+
+export const CHROMIUM_PATH = process.env.TESSERA_CHROMIUM || '/usr/bin/chromium';
+
+// Without the background-networking flags Chromium keeps dialling out of a closed network; SwiftShader
+// gives WebGL 2 without a GPU.
+const CHROMIUM_ARGS = [
+  '--no-sandbox', '--disable-gpu', '--disable-background-networking', '--disable-component-update',
+  '--disable-sync', '--no-first-run', '--disable-quic', '--enable-unsafe-swiftshader',
+  '--use-gl=angle', '--use-angle=swiftshader',
+];
+
+// Returns { context, page, errors, close }; `errors` collects console errors and uncaught exceptions.
+export async function launchBrowser({ width = 800, height = 600 } = {}) {
+  const userDataDir = await mkdtemp(join(tmpdir(), 'tessera-chromium-'));
+  const context = await chromium.launchPersistentContext(userDataDir, {
+    executablePath: CHROMIUM_PATH,
+    headless: true,
+    args: CHROMIUM_ARGS,
+    viewport: { width, height },
+  });
+  const page = context.pages()[0] ?? (await context.newPage());
+  const errors = [];
+  const messages = [];
+  page.on('console', (message) => {
+    messages.push(`${message.type()}: ${message.text()}`);
+    if (message.type() === 'error') errors.push(`console: ${message.text()}`);
+  });
+  page.on('pageerror', (error) => errors.push(`exception: ${error.message}`));
+  const close = async () => {
+    await context.close();
+    await rm(userDataDir, { recursive: true, force: true });
+  };
+  return { context, page, errors, messages, close };
+}
+
+// Decodes an 8-bit, non-interlaced greyscale/RGB/RGBA PNG (what Chromium's screenshots are).
+export function decodePng(buffer) {
+  if (buffer.readUInt32BE(0) !== 0x89504e47) throw new Error('decodePng: not a PNG');
+  let width = 0, height = 0, colourType = 0;
+  const idat = [];
+  for (let offset = 8; offset < buffer.length;) {
+    const length = buffer.readUInt32BE(offset);
+    const type = buffer.toString('latin1', offset + 4, offset + 8);
+    const data = buffer.subarray(offset + 8, offset + 8 + length);
+    if (type === 'IHDR') {
+      width = data.readUInt32BE(0);
+      height = data.readUInt32BE(4);
+      colourType = data[9];
+      if (data[8] !== 8 || data[12] !== 0) throw new Error('decodePng: only 8-bit non-interlaced PNGs');
+    } else if (type === 'IDAT') idat.push(data);
+    else if (type === 'IEND') break;
+    offset += 12 + length;
+  }
+  const channels = { 0: 1, 2: 3, 4: 2, 6: 4 }[colourType];
+  if (!channels) throw new Error(`decodePng: unsupported colour type ${colourType}`);
+  const raw = inflateSync(Buffer.concat(idat));
+  const stride = width * channels;
+  const pixels = Buffer.alloc(stride * height);
+  for (let y = 0; y < height; y++) {
+    const filter = raw[y * (stride + 1)];
+    const line = raw.subarray(y * (stride + 1) + 1, (y + 1) * (stride + 1));
+    const out = pixels.subarray(y * stride, (y + 1) * stride);
+    const prev = y > 0 ? pixels.subarray((y - 1) * stride, y * stride) : Buffer.alloc(stride);
+    for (let i = 0; i < stride; i++) {
+      const a = i >= channels ? out[i - channels] : 0;
+      const b = prev[i];
+      const c = i >= channels ? prev[i - channels] : 0;
+      let predictor = 0;
+      if (filter === 1) predictor = a;
+      else if (filter === 2) predictor = b;
+      else if (filter === 3) predictor = (a + b) >> 1;
+      else if (filter === 4) {
+        const p = a + b - c, pa = Math.abs(p - a), pb = Math.abs(p - b), pc = Math.abs(p - c);
+        predictor = pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
+      }
+      out[i] = (line[i] + predictor) & 0xff;
+    }
+  }
+  return { width, height, channels, pixels };
+}
+
+// Colour statistics of an image: distinct colours (5 bits per channel), the share of pixels that
+// differ from `background` [r,g,b], and the standard deviation of luminance over those pixels.
+export function colourStatistics({ width, height, channels, pixels }, background = null) {
+  const colours = new Set();
+  let foreground = 0, sum = 0, sumSquares = 0;
+  for (let i = 0; i < width * height; i++) {
+    const p = i * channels;
+    const [r, g, b] = channels >= 3 ? [pixels[p], pixels[p + 1], pixels[p + 2]] : [pixels[p], pixels[p], pixels[p]];
+    colours.add(((r >> 3) << 10) | ((g >> 3) << 5) | (b >> 3));
+    if (background && Math.abs(r - background[0]) + Math.abs(g - background[1]) + Math.abs(b - background[2]) <= 6) continue;
+    const luminance = 0.2126 * r + 0.7152 * g + 0.0722 * b;
+    foreground++;
+    sum += luminance;
+    sumSquares += luminance * luminance;
+  }
+  const mean = foreground ? sum / foreground : 0;
+  return {
+    distinctColours: colours.size,
+    foregroundFraction: foreground / (width * height),
+    luminanceStdDev: foreground ? Math.sqrt(Math.max(0, sumSquares / foreground - mean * mean)) : 0,
+  };
+}

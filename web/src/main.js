@@ -1,0 +1,120 @@
+// Tessera web viewer: streams a 3D Tiles tileset and lets you orbit or walk through the site.
+import { AmbientLight, DirectionalLight, PerspectiveCamera, Scene, WebGLRenderer } from 'three';
+import { createTiles, enterLocalFrame, isTextured, resolveTilesetUrl } from './tileset.js';
+import { Navigation } from './navigation.js';
+import { Overlay } from './overlay.js';
+
+const container = document.getElementById('viewport');
+const messageBox = document.getElementById('message');
+
+function showMessage(text) {
+  messageBox.textContent = text;
+  messageBox.hidden = false;
+}
+
+// Settled exactly once: with the time of the first frame that drew a textured tile, or the failure.
+let settleReady;
+const ready = new Promise((resolve, reject) => { settleReady = { resolve, reject }; });
+ready.catch(() => {});   // failures are shown on the page; tests await it explicitly
+window.tessera = { ready };
+
+function fail(text) {
+  showMessage(text);
+  console.error(`tessera: ${text}`);
+  settleReady.reject(new Error(text));
+}
+
+async function start() {
+  let url;
+  try {
+    url = await resolveTilesetUrl();
+  } catch (error) {
+    fail(error.message);
+    return;
+  }
+
+  const renderer = new WebGLRenderer({ antialias: true });
+  renderer.setPixelRatio(window.devicePixelRatio);
+  renderer.setSize(container.clientWidth, container.clientHeight);
+  renderer.setClearColor(0x1d1f22);
+  container.appendChild(renderer.domElement);
+
+  const scene = new Scene();
+  // Photo textures come unlit (KHR_materials_unlit); lights only matter for lit content.
+  scene.add(new AmbientLight(0xffffff, 1.5), new DirectionalLight(0xffffff, 1.5));
+  const camera = new PerspectiveCamera(60, container.clientWidth / container.clientHeight, 0.1, 1e5);
+
+  const { tiles, bytes } = createTiles(url);
+  tiles.setCamera(camera);
+  tiles.setResolutionFromRenderer(camera, renderer);
+  scene.add(tiles.group);
+
+  const navigation = new Navigation(camera, renderer.domElement, tiles.group);
+  const overlay = new Overlay(document.getElementById('overlay'), { tiles, navigation });
+
+  tiles.addEventListener('load-root-tileset', () => navigation.setHome(enterLocalFrame(tiles)));
+  tiles.addEventListener('load-error', ({ tile, error, url: failedUrl }) => {
+    if (!tile) fail(`Could not load the tileset ${failedUrl}: ${error.message}`);
+    else console.warn(`tessera: tile ${failedUrl} failed: ${error.message}`);
+  });
+
+  const textured = new Set();   // tiles whose content carries a base colour texture
+  tiles.addEventListener('load-model', ({ scene: model, tile }) => { if (isTextured(model)) textured.add(tile); });
+  tiles.addEventListener('dispose-model', ({ tile }) => textured.delete(tile));
+
+  const startTime = performance.now();
+  let triangles = 0;
+  let fps = 0;
+  let framesInSecond = 0;
+  let secondStart = startTime;
+  let readySettled = false;
+
+  const stats = () => ({
+    tileset: url,
+    tilesLoaded: tiles.stats.loaded,
+    tilesVisible: tiles.visibleTiles.size,
+    texturedVisible: [...tiles.visibleTiles].filter((tile) => textured.has(tile)).length,
+    triangles,
+    bytesDownloaded: bytes.bytes,
+    requests: bytes.requests,
+    cachedBytes: tiles.lruCache.cachedBytes,
+    fps,
+    errorTarget: tiles.errorTarget,
+    mode: navigation.mode,
+    camera: camera.position.toArray(),
+  });
+  Object.assign(window.tessera, { tiles, camera, navigation, stats });
+
+  addEventListener('resize', () => {
+    camera.aspect = container.clientWidth / container.clientHeight;
+    camera.updateProjectionMatrix();
+    renderer.setSize(container.clientWidth, container.clientHeight);
+    tiles.setResolutionFromRenderer(camera, renderer);
+  });
+
+  let lastFrame = performance.now();
+  renderer.setAnimationLoop(() => {
+    const now = performance.now();
+    navigation.update(Math.min((now - lastFrame) / 1000, 0.1));
+    lastFrame = now;
+    camera.updateMatrixWorld();
+    tiles.update();
+    renderer.render(scene, camera);
+    triangles = renderer.info.render.triangles;
+
+    framesInSecond++;
+    if (now - secondStart >= 1000) {
+      fps = (framesInSecond * 1000) / (now - secondStart);
+      framesInSecond = 0;
+      secondStart = now;
+      overlay.show(stats());
+    }
+    if (!readySettled && triangles > 0 && [...tiles.visibleTiles].some((tile) => textured.has(tile))) {
+      readySettled = true;
+      overlay.show(stats());
+      settleReady.resolve({ firstTexturedFrameMs: now - startTime });
+    }
+  });
+}
+
+start();

@@ -1,0 +1,94 @@
+// Opening a tileset: which URL, the TilesRenderer with its glTF decoders, and the local frame.
+import { DoubleSide, Matrix4, Sphere } from 'three';
+import { TilesRenderer } from '3d-tiles-renderer';
+import { GLTFExtensionsPlugin } from '3d-tiles-renderer/three/plugins';
+import { DRACO_GLTF_CONFIG, DRACOLoader } from 'three/examples/jsm/loaders/DRACOLoader.js';
+
+// ?tileset=URL wins; otherwise the first tileset tessera-serve lists.
+export async function resolveTilesetUrl(search = location.search) {
+  const fromQuery = new URLSearchParams(search).get('tileset');
+  if (fromQuery) return fromQuery;
+  let response;
+  try {
+    response = await fetch('/api/tilesets');
+  } catch (error) {
+    throw new Error(`Could not reach the server to list tilesets (${error.message}).`);
+  }
+  if (!response.ok) throw new Error(`Listing tilesets failed: GET /api/tilesets answered ${response.status}.`);
+  const list = await response.json();
+  if (!Array.isArray(list) || list.length === 0) {
+    throw new Error('The server has no tilesets. Build one with tessera-build into the folder tessera-serve --tilesets points at.');
+  }
+  if (typeof list[0].url !== 'string') throw new Error('GET /api/tilesets: the first entry has no "url".');
+  return list[0].url;
+}
+
+// Counts the bytes of every tileset and tile response: all of Tessera's content arrives through here
+// (glb is self-contained), so the sum is what the viewer downloaded.
+class ByteCounterPlugin {
+  constructor() {
+    this.name = 'TESSERA_BYTE_COUNTER';
+    this.bytes = 0;
+    this.requests = 0;
+  }
+
+  async fetchData(url, options) {
+    const response = await fetch(url, options);
+    if (!response.ok) return response;
+    const body = await response.arrayBuffer();
+    this.bytes += body.byteLength;
+    this.requests++;
+    return new Response(body, { status: response.status, statusText: response.statusText, headers: response.headers });
+  }
+}
+
+export function createTiles(url) {
+  const tiles = new TilesRenderer(url);
+  const draco = new DRACOLoader();
+  draco.setDecoderPath(DRACO_GLTF_CONFIG);   // the glTF-only decoder, bundled as a local asset
+  tiles.registerPlugin(new GLTFExtensionsPlugin({ dracoLoader: draco }));
+  const bytes = new ByteCounterPlugin();
+  tiles.registerPlugin(bytes);
+
+  // Photogrammetry surfaces are often open or seen from both sides (a cave from outside, then inside).
+  tiles.addEventListener('load-model', ({ scene }) => {
+    scene.traverse((object) => {
+      if (object.material) object.material.side = DoubleSide;
+    });
+  });
+  return { tiles, bytes };
+}
+
+// Places the tileset in its local metric frame (z up): a georeferenced Tessera tileset carries a root
+// ENU→ECEF transform, which the group undoes so that coordinates stay small and match annotations.
+// Returns the root bounding sphere in that frame.
+export function enterLocalFrame(tiles) {
+  const rootTransform = tiles.rootTileset.root.transform;
+  const toLocal = new Matrix4();
+  if (rootTransform) {
+    toLocal.fromArray(rootTransform).invert();
+  } else {
+    // Coordinates already in ECEF without a transform: take the ENU frame at the centre.
+    const sphere = new Sphere();
+    tiles.getBoundingSphere(sphere);
+    if (sphere.center.length() > 1e6) {
+      const carto = {};
+      tiles.ellipsoid.getPositionToCartographic(sphere.center, carto);
+      tiles.ellipsoid.getEastNorthUpFrame(carto.lat, carto.lon, carto.height, toLocal).invert();
+    }
+  }
+  toLocal.decompose(tiles.group.position, tiles.group.quaternion, tiles.group.scale);
+  tiles.group.updateMatrixWorld(true);
+
+  const sphere = new Sphere();
+  tiles.getBoundingSphere(sphere);
+  return sphere.applyMatrix4(tiles.group.matrixWorld);
+}
+
+export function isTextured(scene) {
+  let textured = false;
+  scene.traverse((object) => {
+    if (object.material && object.material.map) textured = true;
+  });
+  return textured;
+}
