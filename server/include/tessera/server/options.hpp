@@ -1,0 +1,33 @@
+#pragma once
+// Command line and JSON config of tessera-serve. Flags override config values.
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace tessera::server {
+
+struct ServerOptions {
+    std::filesystem::path tilesets;     // --tilesets DIR (required)
+    std::filesystem::path db;           // --db FILE (required)
+    std::uint16_t port = 0;             // --port N (required; 0 = any free port)
+    std::string host = "127.0.0.1";     // --host
+    std::filesystem::path web = "web/dist";  // --web DIR (relative to the working directory)
+    unsigned threads = 0;               // --threads N (0 = hardware concurrency)
+    std::string cors_origin;            // --cors-origin ORIGIN (empty = no CORS headers)
+    unsigned max_age = 3600;            // --max-age SECONDS for tiles and static assets
+    bool quiet = false;                 // --quiet: no per-request log lines
+};
+
+// Result of parsing: either options to run with, or text to print and an exit code
+// (--help prints usage and exits 0; an error prints a message and exits 2).
+struct ParseResult {
+    std::optional<ServerOptions> options;
+    std::string message;
+    int exit_code = 0;
+};
+
+ParseResult parse_options(const std::vector<std::string>& args);
+
+}  // namespace tessera::server

@@ -1,0 +1,108 @@
+#include "tessera/server/options.hpp"
+
+#include <boost/program_options.hpp>
+#include <nlohmann/json.hpp>
+
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace po = boost::program_options;
+
+namespace tessera::server {
+namespace {
+
+po::options_description make_description() {
+    po::options_description desc(
+        "Usage: tessera-serve [options] --tilesets DIR --db FILE --port N\n\nOptions");
+    desc.add_options()
+        ("help", "print this help and exit")
+        ("config", po::value<std::string>(), "JSON config file (keys = long option names); flags override it")
+        ("tilesets", po::value<std::string>(), "folder whose sub-folders hold tileset.json (required)")
+        ("db", po::value<std::string>(), "SQLite database file, created if missing (required)")
+        ("port", po::value<unsigned>(), "TCP port, 0 = any free port (required)")
+        ("host", po::value<std::string>(), "address to listen on (default 127.0.0.1)")
+        ("web", po::value<std::string>(), "built web viewer folder (default web/dist, relative to the working directory)")
+        ("threads", po::value<unsigned>(), "I/O threads (default: hardware concurrency)")
+        ("cors-origin", po::value<std::string>(), "send CORS headers for this origin, or * (default: none)")
+        ("max-age", po::value<unsigned>(), "Cache-Control max-age in seconds for tiles and static assets (default 3600)")
+        ("quiet", "do not log one line per request on stderr");
+    return desc;
+}
+
+std::uint16_t checked_port(long long value, const std::string& where) {
+    if (value < 0 || value > 65535) throw std::runtime_error(where + ": port must be 0..65535");
+    return static_cast<std::uint16_t>(value);
+}
+
+// Config values are applied first; each must have the type its flag takes.
+void apply_config(const std::filesystem::path& file, ServerOptions& o, bool& have_tilesets,
+                  bool& have_db, bool& have_port) {
+    std::ifstream in(file);
+    if (!in) throw std::runtime_error("cannot read config file " + file.string());
+    nlohmann::json j;
+    try {
+        in >> j;
+    } catch (const nlohmann::json::parse_error& e) {
+        throw std::runtime_error("config file " + file.string() + " is not valid JSON: " + e.what());
+    }
+    if (!j.is_object()) throw std::runtime_error("config file " + file.string() + ": expected a JSON object");
+    for (const auto& [key, value] : j.items()) {
+        const std::string where = "config file " + file.string() + ", key \"" + key + "\"";
+        auto need = [&](bool ok, const char* what) {
+            if (!ok) throw std::runtime_error(where + ": expected " + what);
+        };
+        if (key == "tilesets") { need(value.is_string(), "a string"); o.tilesets = value.get<std::string>(); have_tilesets = true; }
+        else if (key == "db") { need(value.is_string(), "a string"); o.db = value.get<std::string>(); have_db = true; }
+        else if (key == "port") { need(value.is_number_integer(), "an integer"); o.port = checked_port(value.get<long long>(), where); have_port = true; }
+        else if (key == "host") { need(value.is_string(), "a string"); o.host = value.get<std::string>(); }
+        else if (key == "web") { need(value.is_string(), "a string"); o.web = value.get<std::string>(); }
+        else if (key == "threads") { need(value.is_number_unsigned(), "a non-negative integer"); o.threads = value.get<unsigned>(); }
+        else if (key == "cors-origin") { need(value.is_string(), "a string"); o.cors_origin = value.get<std::string>(); }
+        else if (key == "max-age") { need(value.is_number_unsigned(), "a non-negative integer"); o.max_age = value.get<unsigned>(); }
+        else if (key == "quiet") { need(value.is_boolean(), "true or false"); o.quiet = value.get<bool>(); }
+        else throw std::runtime_error(where + ": unknown key");
+    }
+}
+
+}  // namespace
+
+ParseResult parse_options(const std::vector<std::string>& args) {
+    const auto desc = make_description();
+    ParseResult result;
+    try {
+        po::variables_map vm;
+        po::store(po::command_line_parser(args).options(desc).run(), vm);
+        po::notify(vm);
+        if (vm.count("help")) {
+            std::ostringstream out;
+            out << desc;
+            result.message = out.str();
+            return result;
+        }
+        ServerOptions o;
+        bool have_tilesets = false, have_db = false, have_port = false;
+        if (vm.count("config")) apply_config(vm["config"].as<std::string>(), o, have_tilesets, have_db, have_port);
+        if (vm.count("tilesets")) { o.tilesets = vm["tilesets"].as<std::string>(); have_tilesets = true; }
+        if (vm.count("db")) { o.db = vm["db"].as<std::string>(); have_db = true; }
+        if (vm.count("port")) { o.port = checked_port(vm["port"].as<unsigned>(), "--port"); have_port = true; }
+        if (vm.count("host")) o.host = vm["host"].as<std::string>();
+        if (vm.count("web")) o.web = vm["web"].as<std::string>();
+        if (vm.count("threads")) o.threads = vm["threads"].as<unsigned>();
+        if (vm.count("cors-origin")) o.cors_origin = vm["cors-origin"].as<std::string>();
+        if (vm.count("max-age")) o.max_age = vm["max-age"].as<unsigned>();
+        if (vm.count("quiet")) o.quiet = true;
+        if (!have_tilesets) throw std::runtime_error("missing --tilesets DIR");
+        if (!have_db) throw std::runtime_error("missing --db FILE");
+        if (!have_port) throw std::runtime_error("missing --port N");
+        result.options = std::move(o);
+    } catch (const std::exception& e) {
+        std::ostringstream out;
+        out << "tessera-serve: " << e.what() << "\n\n" << desc;
+        result.message = out.str();
+        result.exit_code = 2;
+    }
+    return result;
+}
+
+}  // namespace tessera::server

@@ -1,0 +1,363 @@
+#include "tessera/server/request_handler.hpp"
+
+#include "tessera/server/static_files.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <fstream>
+#include <stdexcept>
+
+#ifndef TESSERA_VERSION
+#define TESSERA_VERSION "unknown"
+#endif
+
+namespace tessera::server {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+// Below this, gzip framing costs more than it saves; above, files are sent uncompressed
+// rather than read whole into memory.
+constexpr std::size_t kMinGzipBytes = 256;
+constexpr std::uint64_t kMaxGzipBytes = 16 * 1024 * 1024;
+
+constexpr const char* kStaticAllow = "GET, HEAD, OPTIONS";
+// Only GET routes exist in /api so far; the annotation store will add writes.
+constexpr const char* kApiAllow = "GET, HEAD, OPTIONS";
+
+// Beast 1.74 hands out boost::string_view; the rest of the server speaks std::string_view.
+std::string_view field(const http::fields& f, http::field name) {
+    const auto v = f[name];
+    return {v.data(), v.size()};
+}
+
+bool starts_with_segment(std::string_view path, std::string_view prefix) {
+    return path == prefix || (path.starts_with(prefix) && path.size() > prefix.size() && path[prefix.size()] == '/');
+}
+
+std::string percent_encode_segment(std::string_view s) {
+    static constexpr char kHex[] = "0123456789ABCDEF";
+    std::string out;
+    for (unsigned char c : s) {
+        if (std::isalnum(c) || c == '-' || c == '_' || c == '.' || c == '~') {
+            out += static_cast<char>(c);
+        } else {
+            out += '%';
+            out += kHex[c >> 4];
+            out += kHex[c & 15];
+        }
+    }
+    return out;
+}
+
+void add_vary(http::fields& f, std::string_view token) {
+    const auto current = field(f, http::field::vary);
+    if (current.empty()) f.set(http::field::vary, std::string(token));
+    else if (current.find(token) == std::string_view::npos) f.set(http::field::vary, std::string(current) + ", " + std::string(token));
+}
+
+std::optional<std::string> read_file(const fs::path& file, std::uint64_t size) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return std::nullopt;
+    std::string data(size, '\0');
+    if (!in.read(data.data(), static_cast<std::streamsize>(size))) return std::nullopt;
+    return data;
+}
+
+// HEAD gets the headers GET would have, Content-Length included, and no body.
+EmptyResponse headers_only(const http::response_header<>& header, std::uint64_t content_length) {
+    EmptyResponse res{header};
+    res.content_length(content_length);
+    return res;
+}
+
+std::vector<std::string> list_tilesets(const fs::path& root) {
+    std::vector<std::string> names;
+    std::error_code ec;
+    for (fs::directory_iterator it(root, ec), end; !ec && it != end; it.increment(ec)) {
+        const auto name = it->path().filename().string();
+        if (name.empty() || name.front() == '.') continue;
+        if (resolve_under(root, {name, "tileset.json"}).status == PathStatus::ok) names.push_back(name);
+    }
+    std::sort(names.begin(), names.end());
+    return names;
+}
+
+}  // namespace
+
+std::shared_ptr<const std::string> GzipCache::get(const std::string& key, const std::string& etag) {
+    std::lock_guard lock(mutex_);
+    auto it = entries_.find(key);
+    if (it == entries_.end() || it->second.etag != etag) return nullptr;
+    return it->second.data;
+}
+
+void GzipCache::put(const std::string& key, const std::string& etag, std::shared_ptr<const std::string> data) {
+    if (data->size() > kBudget / 16) return;
+    std::lock_guard lock(mutex_);
+    if (auto it = entries_.find(key); it != entries_.end()) {
+        bytes_ -= it->second.data->size();
+        entries_.erase(it);
+    }
+    if (bytes_ + data->size() > kBudget) {
+        entries_.clear();
+        bytes_ = 0;
+    }
+    bytes_ += data->size();
+    entries_[key] = Entry{etag, std::move(data)};
+}
+
+RequestHandler::RequestHandler(const ServerOptions& options, Database& db)
+    : cors_origin_(options.cors_origin),
+      asset_cache_control_("public, max-age=" + std::to_string(options.max_age)),
+      db_(db) {
+    std::error_code ec;
+    tilesets_root_ = fs::canonical(options.tilesets, ec);
+    if (ec || !fs::is_directory(tilesets_root_))
+        throw std::runtime_error("--tilesets " + options.tilesets.string() + ": not a directory");
+    auto web = fs::canonical(options.web, ec);
+    if (!ec && fs::is_directory(web)) web_root_ = std::move(web);
+}
+
+std::size_t RequestHandler::tileset_count() const { return list_tilesets(tilesets_root_).size(); }
+
+Response RequestHandler::handle(const Request& req) {
+    const std::string_view target{req.target().data(), req.target().size()};
+    Response res = [&]() -> Response {
+        if (target.size() > kTargetLimit) return error(req, http::status::uri_too_long, "request target too long", false);
+        if (target.empty() || target.front() != '/') return error(req, http::status::bad_request, "request target must be an absolute path", false);
+        const auto path = target.substr(0, target.find('?'));
+        if (starts_with_segment(path, "/api")) return handle_api(req, path);
+        return handle_static(req, path);
+    }();
+    // HEAD of anything built as a string body: same headers, no body.
+    if (req.method() == http::verb::head) {
+        if (auto* s = std::get_if<StringResponse>(&res)) {
+            const auto size = s->body().size();
+            res = headers_only(s->base(), size);
+        }
+    }
+    decorate(req, res);
+    return res;
+}
+
+void RequestHandler::decorate(const Request& req, Response& res) const {
+    std::visit(
+        [&](auto& msg) {
+            msg.version(req.version());
+            msg.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
+            if (!msg.has_content_length() && msg.result() != http::status::not_modified &&
+                msg.result() != http::status::no_content)
+                msg.content_length(0);
+            msg.keep_alive(req.keep_alive());
+            if (!cors_origin_.empty()) {
+                msg.set(http::field::access_control_allow_origin, cors_origin_);
+                msg.set(http::field::access_control_expose_headers, "ETag, Content-Range, Content-Length, Content-Encoding");
+                if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
+            }
+        },
+        res);
+}
+
+StringResponse RequestHandler::error(const Request& req, http::status status, const std::string& message, bool api) const {
+    StringResponse res{status, req.version()};
+    if (api) {
+        res.set(http::field::content_type, "application/json");
+        res.set(http::field::cache_control, "no-store");
+        res.body() = json{{"error", message}, {"status", static_cast<int>(status)}}.dump();
+    } else {
+        res.set(http::field::content_type, "text/plain; charset=utf-8");
+        res.body() = message + "\n";
+    }
+    res.prepare_payload();
+    return res;
+}
+
+StringResponse RequestHandler::bad_request_response(http::status status, const std::string& message) const {
+    StringResponse res{status, 11};
+    res.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
+    res.set(http::field::content_type, "text/plain; charset=utf-8");
+    res.body() = message + "\n";
+    res.keep_alive(false);
+    res.prepare_payload();
+    return res;
+}
+
+StringResponse RequestHandler::json_response(const Request& req, http::status status, std::string body) const {
+    StringResponse res{status, req.version()};
+    res.set(http::field::content_type, "application/json");
+    res.set(http::field::cache_control, "no-store");
+    res.set(http::field::vary, "Accept-Encoding");
+    if (body.size() >= kMinGzipBytes && accepts_gzip(field(req, http::field::accept_encoding))) {
+        body = gzip_compress(body);
+        res.set(http::field::content_encoding, "gzip");
+    }
+    res.body() = std::move(body);
+    res.prepare_payload();
+    return res;
+}
+
+EmptyResponse RequestHandler::options_response(const Request& req, const char* allow) const {
+    EmptyResponse res{http::status::no_content, req.version()};
+    res.set(http::field::allow, allow);
+    const bool preflight = req.count(http::field::origin) && req.count(http::field::access_control_request_method);
+    if (preflight && !cors_origin_.empty()) {
+        res.set(http::field::access_control_allow_methods, allow);
+        res.set(http::field::access_control_allow_headers,
+                "Authorization, Content-Type, If-Match, If-None-Match, Range");
+        res.set(http::field::access_control_max_age, "600");
+    }
+    return res;
+}
+
+Response RequestHandler::handle_api(const Request& req, std::string_view path) {
+    const bool known = path == "/api/health" || path == "/api/tilesets";
+    if (!known) return error(req, http::status::not_found, "no such API route: " + std::string(path), true);
+    if (req.method() == http::verb::options) return options_response(req, kApiAllow);
+    if (req.method() != http::verb::get && req.method() != http::verb::head) {
+        auto res = error(req, http::status::method_not_allowed, "method not allowed", true);
+        res.set(http::field::allow, kApiAllow);
+        return res;
+    }
+    if (path == "/api/health") {
+        const auto db_status = db_.check();
+        const bool ok = db_status == "ok";
+        json body{{"status", ok ? "ok" : "error"},
+                  {"version", TESSERA_VERSION},
+                  {"db", db_status},
+                  {"tilesets", tileset_count()}};
+        return json_response(req, ok ? http::status::ok : http::status::service_unavailable, body.dump());
+    }
+    json list = json::array();
+    for (const auto& name : list_tilesets(tilesets_root_))
+        list.push_back({{"name", name}, {"url", "/tilesets/" + percent_encode_segment(name) + "/tileset.json"}});
+    return json_response(req, http::status::ok, list.dump());
+}
+
+Response RequestHandler::handle_static(const Request& req, std::string_view path) {
+    if (req.method() == http::verb::options) return options_response(req, kStaticAllow);
+    if (req.method() != http::verb::get && req.method() != http::verb::head) {
+        auto res = error(req, http::status::method_not_allowed, "method not allowed", false);
+        res.set(http::field::allow, kStaticAllow);
+        return res;
+    }
+    auto segments = decode_path_segments(path);
+    if (!segments) return error(req, http::status::bad_request, "malformed or escaping path", false);
+
+    const bool tileset = starts_with_segment(path, "/tilesets");
+    const fs::path* root = nullptr;
+    if (tileset) {
+        segments->erase(segments->begin());
+        root = &tilesets_root_;
+    } else if (web_root_) {
+        root = &*web_root_;
+    } else {
+        return error(req, http::status::not_found, "no web viewer folder configured (--web)", false);
+    }
+    auto resolved = resolve_under(*root, *segments);
+    if (resolved.status == PathStatus::ok && !tileset && fs::is_directory(resolved.path)) {
+        segments->push_back("index.html");
+        resolved = resolve_under(*root, *segments);
+    }
+    switch (resolved.status) {
+        case PathStatus::ok: break;
+        case PathStatus::forbidden: return error(req, http::status::forbidden, "forbidden", false);
+        case PathStatus::bad_request: return error(req, http::status::bad_request, "bad path", false);
+        case PathStatus::not_found: return error(req, http::status::not_found, "not found", false);
+    }
+    // tileset.json (and external tileset JSON) and index.html change in place between builds;
+    // everything else is revalidated after max-age.
+    const auto ext = resolved.path.extension();
+    const bool revalidate = (tileset && ext == ".json") || (!tileset && ext == ".html");
+    return serve_file(req, resolved.path, revalidate ? "no-cache" : asset_cache_control_);
+}
+
+Response RequestHandler::serve_file(const Request& req, const fs::path& file, const std::string& cache_control) {
+    struct stat st {};
+    if (::stat(file.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) return error(req, http::status::not_found, "not found", false);
+    const auto size = static_cast<std::uint64_t>(st.st_size);
+    const std::int64_t mtime_ns = static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec;
+    const std::string type(mime_type(file.filename().string()));
+    const bool compressible = is_compressible(type);
+    const auto range_header = field(req, http::field::range);
+    const bool gzip = compressible && range_header.empty() && size >= kMinGzipBytes && size <= kMaxGzipBytes &&
+                      accepts_gzip(field(req, http::field::accept_encoding));
+    const std::string identity_etag = make_etag(size, mtime_ns);
+    const std::string etag = gzip ? gzip_etag(identity_etag) : identity_etag;
+
+    http::response_header<> header;
+    header.version(req.version());
+    header.set(http::field::content_type, type);
+    header.set(http::field::etag, etag);
+    header.set(http::field::last_modified, http_date(st.st_mtim.tv_sec));
+    header.set(http::field::cache_control, cache_control);
+    header.set(http::field::accept_ranges, "bytes");
+    if (compressible) header.set(http::field::vary, "Accept-Encoding");
+
+    const auto inm = field(req, http::field::if_none_match);
+    bool not_modified = false;
+    if (!inm.empty()) {
+        not_modified = if_none_match_matches(inm, etag);
+    } else if (auto ims = parse_http_date(field(req, http::field::if_modified_since))) {
+        not_modified = st.st_mtim.tv_sec <= *ims;
+    }
+    if (not_modified) {
+        header.result(http::status::not_modified);
+        return EmptyResponse{header};
+    }
+
+    const bool head = req.method() == http::verb::head;
+    RangeResult range;
+    // If-Range with a stale validator means "send it all" (RFC 9110 13.1.5).
+    const auto if_range = field(req, http::field::if_range);
+    if (!range_header.empty() && (if_range.empty() || if_range == identity_etag)) range = parse_range(range_header, size);
+
+    if (range.status == RangeStatus::unsatisfiable) {
+        auto res = error(req, http::status::range_not_satisfiable, "range not satisfiable", false);
+        res.set(http::field::content_range, "bytes */" + std::to_string(size));
+        return res;
+    }
+    boost::beast::error_code ec;
+    if (range.status == RangeStatus::ok) {
+        const auto length = range.range.last - range.range.first + 1;
+        header.result(http::status::partial_content);
+        header.set(http::field::content_range, "bytes " + std::to_string(range.range.first) + "-" +
+                                                   std::to_string(range.range.last) + "/" + std::to_string(size));
+        if (head) return headers_only(header, length);
+        SpanResponse res{header};
+        res.body().file.open(file.c_str(), boost::beast::file_mode::scan, ec);
+        if (ec) return error(req, http::status::forbidden, "cannot read file", false);
+        res.body().offset = range.range.first;
+        res.body().length = length;
+        res.content_length(length);
+        return res;
+    }
+    header.result(http::status::ok);
+    if (gzip) {
+        auto data = gzip_cache_.get(file.string(), etag);
+        if (!data) {
+            auto raw = read_file(file, size);
+            if (!raw) return error(req, http::status::forbidden, "cannot read file", false);
+            data = std::make_shared<const std::string>(gzip_compress(*raw));
+            gzip_cache_.put(file.string(), etag, data);
+        }
+        header.set(http::field::content_encoding, "gzip");
+        if (head) return headers_only(header, data->size());
+        StringResponse res{header};
+        res.body() = *data;
+        res.content_length(data->size());
+        return res;
+    }
+    if (head) return headers_only(header, size);
+    FileResponse res{header};
+    res.body().open(file.c_str(), boost::beast::file_mode::scan, ec);
+    if (ec) return error(req, http::status::forbidden, "cannot read file", false);
+    res.content_length(res.body().size());
+    return res;
+}
+
+}  // namespace tessera::server
