@@ -54,7 +54,7 @@ async function start() {
 
   tiles.addEventListener('load-root-tileset', () => navigation.setHome(enterLocalFrame(tiles)));
   tiles.addEventListener('load-error', ({ tile, error, url: failedUrl }) => {
-    if (!tile) fail(`Could not load the tileset ${failedUrl}: ${error.message}`);
+    if (!tile) fail(`Could not load the tileset ${failedUrl}: ${error.message.replace(/^TilesRenderer: /, '')}`);
     else console.warn(`tessera: tile ${failedUrl} failed: ${error.message}`);
   });
 

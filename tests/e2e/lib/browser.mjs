@@ -16,7 +16,7 @@ const CHROMIUM_ARGS = [
   '--use-gl=angle', '--use-angle=swiftshader',
 ];
 
-// Returns { context, page, errors, close }; `errors` collects console errors and uncaught exceptions.
+// Returns { context, openPage(), close }; a fresh user-data-dir per launch.
 export async function launchBrowser({ width = 800, height = 600 } = {}) {
   const userDataDir = await mkdtemp(join(tmpdir(), 'tessera-chromium-'));
   const context = await chromium.launchPersistentContext(userDataDir, {
@@ -25,7 +25,17 @@ export async function launchBrowser({ width = 800, height = 600 } = {}) {
     args: CHROMIUM_ARGS,
     viewport: { width, height },
   });
-  const page = context.pages()[0] ?? (await context.newPage());
+  const close = async () => {
+    await context.close();
+    await rm(userDataDir, { recursive: true, force: true });
+  };
+  return { context, openPage: () => openPage(context), close };
+}
+
+// A new page whose console errors and uncaught exceptions are collected in `errors`
+// (every console line, of any type, in `messages`).
+export async function openPage(context) {
+  const page = await context.newPage();
   const errors = [];
   const messages = [];
   page.on('console', (message) => {
@@ -33,11 +43,7 @@ export async function launchBrowser({ width = 800, height = 600 } = {}) {
     if (message.type() === 'error') errors.push(`console: ${message.text()}`);
   });
   page.on('pageerror', (error) => errors.push(`exception: ${error.message}`));
-  const close = async () => {
-    await context.close();
-    await rm(userDataDir, { recursive: true, force: true });
-  };
-  return { context, page, errors, messages, close };
+  return { page, errors, messages };
 }
 
 // Decodes an 8-bit, non-interlaced greyscale/RGB/RGBA PNG (what Chromium's screenshots are).
@@ -86,16 +92,17 @@ export function decodePng(buffer) {
   return { width, height, channels, pixels };
 }
 
-// Colour statistics of an image: distinct colours (5 bits per channel), the share of pixels that
-// differ from `background` [r,g,b], and the standard deviation of luminance over those pixels.
+// Colour statistics of an image over the pixels that differ from `background` [r,g,b] (all pixels
+// without one): their share of the image, their distinct colours (5 bits per channel) and the
+// standard deviation of their luminance. A flat-shaded or cleared frame has few colours.
 export function colourStatistics({ width, height, channels, pixels }, background = null) {
   const colours = new Set();
   let foreground = 0, sum = 0, sumSquares = 0;
   for (let i = 0; i < width * height; i++) {
     const p = i * channels;
     const [r, g, b] = channels >= 3 ? [pixels[p], pixels[p + 1], pixels[p + 2]] : [pixels[p], pixels[p], pixels[p]];
-    colours.add(((r >> 3) << 10) | ((g >> 3) << 5) | (b >> 3));
     if (background && Math.abs(r - background[0]) + Math.abs(g - background[1]) + Math.abs(b - background[2]) <= 6) continue;
+    colours.add(((r >> 3) << 10) | ((g >> 3) << 5) | (b >> 3));
     const luminance = 0.2126 * r + 0.7152 * g + 0.0722 * b;
     foreground++;
     sum += luminance;

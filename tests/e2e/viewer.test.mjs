@@ -1,0 +1,206 @@
+// The web viewer in headless Chromium, served by a real tessera-serve on a cave that tessera-build
+// generated and tiled: it must draw textured tiles, navigate, and say so clearly when it cannot load.
+import assert from 'node:assert/strict';
+import { execFileSync, spawn } from 'node:child_process';
+import { existsSync, mkdirSync, readdirSync, rmSync, statSync, writeFileSync } from 'node:fs';
+import { join } from 'node:path';
+import { after, before, describe, test } from 'node:test';
+import { colourStatistics, decodePng, launchBrowser } from './lib/browser.mjs';
+
+const TRIANGLES = 50000;
+const BACKGROUND = [0x1d, 0x1f, 0x22];   // the viewer's clear colour (web/src/main.js)
+const READY_TIMEOUT_MS = 240000;         // software WebGL on two cores is slow
+
+function requiredEnv(name) {
+  const value = process.env[name];
+  assert.ok(value, `${name} is not set: run this test through ctest (tests/CMakeLists.txt sets it)`);
+  return value;
+}
+
+function directoryBytes(dir) {
+  let total = 0;
+  for (const entry of readdirSync(dir, { withFileTypes: true })) {
+    const path = join(dir, entry.name);
+    total += entry.isDirectory() ? directoryBytes(path) : statSync(path).size;
+  }
+  return total;
+}
+
+function newestMtime(paths) {
+  let newest = 0;
+  for (const path of paths) {
+    if (!existsSync(path)) continue;
+    const info = statSync(path);
+    newest = Math.max(newest, info.isDirectory()
+      ? newestMtime(readdirSync(path).map((name) => join(path, name))) : info.mtimeMs);
+  }
+  return newest;
+}
+
+// web/dist is a build product: (re)build it when it is missing or older than its sources.
+function ensureViewerBuilt(webDir) {
+  const built = join(webDir, 'dist', 'index.html');
+  const sources = ['src', 'index.html', 'vite.config.js', 'package-lock.json'].map((p) => join(webDir, p));
+  if (existsSync(built) && statSync(built).mtimeMs >= newestMtime(sources)) return;
+  if (!existsSync(join(webDir, 'node_modules'))) execFileSync('npm', ['ci', '--no-audit', '--no-fund'], { cwd: webDir, stdio: 'inherit' });
+  execFileSync('npm', ['run', 'build'], { cwd: webDir, stdio: 'inherit' });
+}
+
+function run(program, args) {
+  try {
+    execFileSync(program, args, { stdio: ['ignore', 'pipe', 'pipe'], timeout: 300000 });
+  } catch (error) {
+    throw new Error(`${program} ${args.join(' ')} failed:\n${error.stdout}\n${error.stderr}`);
+  }
+}
+
+// Starts tessera-serve on an ephemeral port; resolves with its base URL once it says it listens.
+function startServer(serve, args) {
+  const child = spawn(serve, args, { stdio: ['ignore', 'pipe', 'pipe'] });
+  let output = '';
+  const base = new Promise((resolve, reject) => {
+    const timer = setTimeout(() => reject(new Error(`tessera-serve did not start in 30 s:\n${output}`)), 30000);
+    const onData = (chunk) => {
+      output += chunk;
+      const match = output.match(/tessera-serve listening on (http:\/\/\S+?)\/?(\s|$)/);
+      if (match) {
+        clearTimeout(timer);
+        resolve(match[1].replace('0.0.0.0', '127.0.0.1'));
+      }
+    };
+    child.stdout.on('data', onData);
+    child.stderr.on('data', (chunk) => { output += chunk; });
+    child.on('exit', (code) => { clearTimeout(timer); reject(new Error(`tessera-serve exited (${code}):\n${output}`)); });
+  });
+  return { child, base };
+}
+
+async function waitForReady(page) {
+  return page.evaluate((timeout) => Promise.race([
+    window.tessera.ready,
+    new Promise((_, reject) => setTimeout(() => reject(new Error(`no textured frame in ${timeout} ms`)), timeout)),
+  ]), READY_TIMEOUT_MS);
+}
+
+// Waits until the renderer has nothing queued, downloading or parsing (the view has refined).
+async function waitForIdle(page, timeout = 120000) {
+  await page.waitForFunction(() => {
+    const s = window.tessera.tiles.stats;
+    return s.queued === 0 && s.downloading === 0 && s.parsing === 0;
+  }, null, { timeout, polling: 250 });
+  await page.waitForTimeout(500);   // a few more frames so the last tiles are drawn
+}
+
+describe('web viewer', () => {
+  let work, tilesetDir, server, base, browser;
+
+  before(async () => {
+    const build = requiredEnv('TESSERA_BUILD');
+    const serve = requiredEnv('TESSERA_SERVE');
+    const source = requiredEnv('TESSERA_SOURCE_DIR');
+    work = join(requiredEnv('TESSERA_WORK_DIR'), 'viewer');
+    assert.ok(existsSync(build), `tessera-build not found at ${build}`);
+    assert.ok(existsSync(serve), `tessera-serve not found at ${serve}`);
+
+    const webDir = join(source, 'web');
+    ensureViewerBuilt(webDir);
+
+    rmSync(work, { recursive: true, force: true });
+    mkdirSync(work, { recursive: true });
+    const cave = join(work, 'cave-source');
+    tilesetDir = join(work, 'tilesets', 'cave');
+    run(build, ['sample', '--triangles', String(TRIANGLES), '-o', cave]);
+    run(build, [join(cave, 'cave.obj'), '-o', tilesetDir]);
+    assert.ok(existsSync(join(tilesetDir, 'tileset.json')), 'tessera-build wrote no tileset.json');
+
+    server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
+      '--port', '0', '--web', join(webDir, 'dist')]);
+    base = await server.base;
+    browser = await launchBrowser({ width: 800, height: 600 });
+  });
+
+  after(async () => {
+    if (browser) await browser.close();
+    if (server) server.child.kill('SIGTERM');
+  });
+
+  test('draws textured tiles of the cave, with statistics, and no console errors', async (t) => {
+    const { page, errors } = await browser.openPage();
+    const started = Date.now();
+    await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
+    const { firstTexturedFrameMs } = await waitForReady(page);
+    const wallMs = Date.now() - started;
+    t.diagnostic(`first textured frame: ${firstTexturedFrameMs.toFixed(0)} ms after the viewer started, ${wallMs} ms after navigation`);
+
+    await waitForIdle(page);
+    const stats = await page.evaluate(() => window.tessera.stats());
+    t.diagnostic(`stats after loading: ${JSON.stringify(stats)}`);
+    assert.ok(stats.tilesLoaded >= 1, 'no tile loaded');
+    assert.ok(stats.tilesVisible >= 1, 'no tile visible');
+    assert.ok(stats.texturedVisible >= 1, 'no visible tile carries a texture');
+    assert.ok(stats.triangles >= 100, `only ${stats.triangles} triangles drawn`);
+    const tilesetJsonBytes = statSync(join(tilesetDir, 'tileset.json')).size;
+    assert.ok(stats.bytesDownloaded > tilesetJsonBytes, `downloaded ${stats.bytesDownloaded} B: no tile content counted`);
+    assert.ok(stats.bytesDownloaded <= directoryBytes(tilesetDir), 'downloaded more bytes than the tileset holds');
+
+    // What a person would see, without the overlay panel in the way.
+    await page.evaluate(() => { document.getElementById('overlay').hidden = true; });
+    await page.waitForTimeout(200);
+    const png = await page.screenshot();
+    writeFileSync(join(work, 'viewer-home.png'), png);
+    const image = colourStatistics(decodePng(png), BACKGROUND);
+    t.diagnostic(`screenshot (${join(work, 'viewer-home.png')}): ${JSON.stringify(image)}`);
+    assert.ok(image.foregroundFraction > 0.15, `the cave covers only ${(image.foregroundFraction * 100).toFixed(1)} % of the view`);
+    assert.ok(image.distinctColours > 150, `only ${image.distinctColours} distinct colours: not a textured surface`);
+    assert.ok(image.luminanceStdDev > 6, `luminance deviation ${image.luminanceStdDev.toFixed(1)}: a flat surface`);
+
+    assert.deepEqual(errors, [], 'console errors');
+    await page.close();
+  });
+
+  test('walks with the keyboard and returns home', async () => {
+    const { page, errors } = await browser.openPage();
+    await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
+    await waitForReady(page);
+    const home = await page.evaluate(() => window.tessera.stats().camera);
+
+    await page.keyboard.press('KeyF');
+    assert.equal(await page.evaluate(() => window.tessera.stats().mode), 'walk');
+    await page.keyboard.down('KeyW');
+    await page.waitForTimeout(1500);
+    await page.keyboard.up('KeyW');
+    const walked = await page.evaluate(() => window.tessera.stats().camera);
+    const moved = Math.hypot(walked[0] - home[0], walked[1] - home[1], walked[2] - home[2]);
+    assert.ok(moved > 0.01, `W moved the camera only ${moved} m`);
+
+    await page.keyboard.press('KeyH');
+    const back = await page.evaluate(() => window.tessera.stats());
+    assert.equal(back.mode, 'orbit');
+    const offset = Math.hypot(back.camera[0] - home[0], back.camera[1] - home[1], back.camera[2] - home[2]);
+    assert.ok(offset < 1e-3 * Math.max(1, Math.hypot(...home)), `home view is ${offset} m off`);
+    assert.deepEqual(errors, [], 'console errors');
+    await page.close();
+  });
+
+  test('opens the first tileset the server lists when no tileset is given', async () => {
+    const listed = await (await fetch(`${base}/api/tilesets`)).json();
+    assert.ok(Array.isArray(listed) && listed.length >= 1, 'GET /api/tilesets lists no tileset');
+    const { page, errors } = await browser.openPage();
+    await page.goto(`${base}/`);
+    await waitForReady(page);
+    assert.equal(await page.evaluate(() => window.tessera.stats().tileset), listed[0].url);
+    assert.deepEqual(errors, [], 'console errors');
+    await page.close();
+  });
+
+  test('says so on the page when the tileset cannot be loaded', async () => {
+    const { page } = await browser.openPage();
+    await page.goto(`${base}/?tileset=/tilesets/no-such-site/tileset.json`);
+    const failure = await page.evaluate(() => window.tessera.ready.then(() => 'resolved', (error) => error.message));
+    assert.match(failure, /Could not load the tileset \/tilesets\/no-such-site\/tileset\.json/);
+    const message = page.locator('#message');
+    assert.ok(await message.isVisible(), 'no message shown');
+    assert.match(await message.textContent(), /no-such-site/);
+    await page.close();
+  });
+});
