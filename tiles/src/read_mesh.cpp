@@ -1,0 +1,110 @@
+// read_mesh: dispatch on the file extension, append_mesh, and the small helpers the readers share.
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cctype>
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <memory>
+#include <string>
+#include <string_view>
+
+#include "tessera/readers.hpp"
+
+namespace tessera::detail {
+
+// A read-only view of a whole file, memory-mapped so that multi-GB inputs are paged in by the
+// kernel instead of copied into the heap; the view unmaps when the last owner lets go.
+std::shared_ptr<const std::string_view> map_file(const std::filesystem::path& file) {
+    const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) throw InputError(file.string() + ": cannot open (" + std::strerror(errno) + ")");
+    struct stat st {};
+    if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+        ::close(fd);
+        throw InputError(file.string() + ": not a regular file");
+    }
+    const auto size = static_cast<std::size_t>(st.st_size);
+    if (size == 0) {
+        ::close(fd);
+        return std::make_shared<const std::string_view>();
+    }
+    void* p = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE, fd, 0);
+    ::close(fd);
+    if (p == MAP_FAILED) throw InputError(file.string() + ": cannot map (" + std::strerror(errno) + ")");
+    ::madvise(p, size, MADV_SEQUENTIAL);
+    return std::shared_ptr<const std::string_view>(
+        new std::string_view(static_cast<const char*>(p), size), [p, size](const std::string_view* v) {
+            ::munmap(p, size);
+            delete v;
+        });
+}
+
+// Origin of a mesh given its first vertex: whole metres, so that small models keep origin 0 and
+// georeferenced ones keep float positions within ~1 km of it (precision better than 0.1 mm).
+std::array<double, 3> choose_origin(double x, double y, double z) {
+    return {std::round(x), std::round(y), std::round(z)};
+}
+
+}  // namespace tessera::detail
+
+namespace tessera {
+
+Mesh read_mesh(const std::filesystem::path& file) {
+    std::string ext = file.extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(),
+                   [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+    if (ext == ".obj") return read_obj(file);
+    if (ext == ".ply") return read_ply(file);
+    if (ext == ".gltf" || ext == ".glb") return read_gltf(file);
+    throw InputError(file.string() + ": unknown mesh format '" + ext +
+                     "' (expected .obj, .ply, .gltf or .glb)");
+}
+
+void append_mesh(Mesh& into, const Mesh& part) {
+    if (into.vertex_count() == 0 && into.triangle_count() == 0) {
+        const auto materials = std::move(into.materials);
+        into = part;
+        // Materials `into` had without geometry stay first, so its indices remain valid.
+        if (!materials.empty()) {
+            into.materials.insert(into.materials.begin(), materials.begin(), materials.end());
+            for (auto& m : into.triangle_material) m += static_cast<std::uint32_t>(materials.size());
+        }
+        return;
+    }
+    const std::size_t base_vertex = into.vertex_count();
+    const std::size_t part_vertices = part.vertex_count();
+    const auto base_material = static_cast<std::uint32_t>(into.materials.size());
+
+    const double offset[3] = {part.origin[0] - into.origin[0], part.origin[1] - into.origin[1],
+                              part.origin[2] - into.origin[2]};
+    into.positions.reserve(into.positions.size() + part.positions.size());
+    for (std::size_t i = 0; i < part.positions.size(); ++i)
+        into.positions.push_back(static_cast<float>(double(part.positions[i]) + offset[i % 3]));
+
+    if (into.has_uvs() || part.has_uvs()) {
+        into.uvs.resize(2 * base_vertex, 0.0f);
+        if (part.has_uvs())
+            into.uvs.insert(into.uvs.end(), part.uvs.begin(), part.uvs.end());
+        else
+            into.uvs.resize(2 * (base_vertex + part_vertices), 0.0f);
+    }
+    if (into.has_colors() || part.has_colors()) {
+        into.colors.resize(4 * base_vertex, 255);
+        if (part.has_colors())
+            into.colors.insert(into.colors.end(), part.colors.begin(), part.colors.end());
+        else
+            into.colors.resize(4 * (base_vertex + part_vertices), 255);
+    }
+
+    into.indices.reserve(into.indices.size() + part.indices.size());
+    for (std::uint32_t i : part.indices) into.indices.push_back(i + static_cast<std::uint32_t>(base_vertex));
+    into.triangle_material.reserve(into.triangle_material.size() + part.triangle_material.size());
+    for (std::uint32_t m : part.triangle_material) into.triangle_material.push_back(m + base_material);
+    into.materials.insert(into.materials.end(), part.materials.begin(), part.materials.end());
+}
+
+}  // namespace tessera

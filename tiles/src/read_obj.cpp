@@ -1,0 +1,511 @@
+// read_obj: Wavefront OBJ + MTL, one pass over a memory-mapped file, no per-line allocation.
+#include <algorithm>
+#include <array>
+#include <charconv>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <unordered_map>
+#include <vector>
+
+#include "tessera/readers.hpp"
+
+namespace tessera::detail {
+// Defined in read_mesh.cpp.
+std::shared_ptr<const std::string_view> map_file(const std::filesystem::path& file);
+std::array<double, 3> choose_origin(double x, double y, double z);
+}  // namespace tessera::detail
+
+namespace tessera {
+namespace {
+
+constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
+
+inline bool is_blank(char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\f' || c == '\v'; }
+inline const char* skip_blank(const char* p, const char* e) {
+    while (p < e && is_blank(*p)) ++p;
+    return p;
+}
+inline const char* token_end(const char* p, const char* e) {
+    while (p < e && !is_blank(*p)) ++p;
+    return p;
+}
+inline std::string_view trim(std::string_view s) {
+    while (!s.empty() && is_blank(s.front())) s.remove_prefix(1);
+    while (!s.empty() && is_blank(s.back())) s.remove_suffix(1);
+    return s;
+}
+inline bool iequals(std::string_view a, std::string_view b) {
+    if (a.size() != b.size()) return false;
+    for (std::size_t i = 0; i < a.size(); ++i)
+        if ((a[i] | 0x20) != (b[i] | 0x20)) return false;
+    return true;
+}
+
+// Calls fn(begin, end, line_number) for each line, CR stripped; joins lines ending in '\'.
+template <class Fn>
+void for_each_line(std::string_view text, std::string& joined, Fn&& fn) {
+    const char* p = text.data();
+    const char* const end = p + text.size();
+    std::size_t line = 0;
+    while (p < end) {
+        ++line;
+        const std::size_t first_line = line;
+        const char* nl = static_cast<const char*>(std::memchr(p, '\n', std::size_t(end - p)));
+        const char* le = nl ? nl : end;
+        const char* next = nl ? nl + 1 : end;
+        const char* t = le;
+        if (t > p && t[-1] == '\r') --t;
+        if (t > p && t[-1] == '\\') {
+            joined.assign(p, t - 1);
+            while (next < end) {
+                ++line;
+                nl = static_cast<const char*>(std::memchr(next, '\n', std::size_t(end - next)));
+                le = nl ? nl : end;
+                t = le;
+                if (t > next && t[-1] == '\r') --t;
+                const bool more = t > next && t[-1] == '\\';
+                joined.push_back(' ');
+                joined.append(next, more ? t - 1 : t);
+                next = nl ? nl + 1 : end;
+                if (!more) break;
+            }
+            fn(joined.data(), joined.data() + joined.size(), first_line);
+        } else {
+            fn(p, t, first_line);
+        }
+        p = next;
+    }
+}
+
+// Options of map_Kd and how many arguments each takes (-o/-s/-t take up to three numbers).
+int map_option_arguments(std::string_view opt) {
+    if (opt == "-o" || opt == "-s" || opt == "-t") return -3;
+    if (opt == "-mm") return 2;
+    if (opt == "-blendu" || opt == "-blendv" || opt == "-cc" || opt == "-clamp" || opt == "-bm" ||
+        opt == "-boost" || opt == "-texres" || opt == "-imfchan" || opt == "-type")
+        return 1;
+    return 0;
+}
+
+bool looks_numeric(std::string_view tok) {
+    double d;
+    if (!tok.empty() && tok.front() == '+') tok.remove_prefix(1);
+    auto [q, ec] = std::from_chars(tok.data(), tok.data() + tok.size(), d);
+    return ec == std::errc() && q == tok.data() + tok.size();
+}
+
+// A texture path as exporters write it: relative to the MTL, maybe with Windows separators or a
+// Windows absolute path (then the file is looked for next to the MTL).
+std::filesystem::path resolve_texture(std::string_view written, const std::filesystem::path& dir) {
+    std::string s(written);
+    std::replace(s.begin(), s.end(), '\\', '/');
+    std::filesystem::path p(s);
+    const bool windows_absolute = s.size() > 2 && s[1] == ':' && s[2] == '/';
+    if (!windows_absolute) {
+        const auto full = std::filesystem::absolute(p.is_absolute() ? p : dir / p).lexically_normal();
+        if (std::filesystem::exists(full) || p.is_absolute()) return full;
+    }
+    auto beside = std::filesystem::absolute(dir / p.filename()).lexically_normal();
+    if (std::filesystem::exists(beside)) return beside;
+    return std::filesystem::absolute(dir / p).lexically_normal();
+}
+
+class ObjReader {
+public:
+    explicit ObjReader(std::filesystem::path file) : file_(std::move(file)) {}
+
+    Mesh read() {
+        const auto text = detail::map_file(file_);
+        for_each_line(*text, joined_, [this](const char* b, const char* e, std::size_t line) {
+            line_ = line;
+            parse_line(b, e);
+        });
+        return finish();
+    }
+
+private:
+    struct Corner {
+        std::uint32_t position;
+        std::uint32_t uv;
+    };
+
+    [[noreturn]] void fail(const std::string& what) const {
+        throw InputError(file_.string() + ":" + std::to_string(line_) + ": " + what);
+    }
+
+    // Next number on the line, or false at the end of the line (or at a trailing comment).
+    bool next_number(const char*& p, const char* e, double& out) const {
+        p = skip_blank(p, e);
+        if (p == e || *p == '#') return false;
+        const char* start = p;
+        if (*p == '+') ++p;
+        auto [q, ec] = std::from_chars(p, e, out);
+        if (ec != std::errc() || (q < e && !is_blank(*q) && *q != '#'))
+            fail("malformed number '" + std::string(start, token_end(start, e)) + "'");
+        if (!std::isfinite(out)) fail("non-finite number '" + std::string(start, q) + "'");
+        p = q;
+        return true;
+    }
+
+    void parse_line(const char* p, const char* e) {
+        p = skip_blank(p, e);
+        if (p == e || *p == '#') return;
+        const char* k = token_end(p, e);
+        const std::string_view key(p, std::size_t(k - p));
+        if (key == "v") return parse_vertex(k, e);
+        if (key == "vt") return parse_uv(k, e);
+        if (key == "f") return parse_face(k, e);
+        if (key == "usemtl") return use_material(trim(std::string_view(k, std::size_t(e - k))));
+        if (key == "mtllib") return load_libraries(trim(std::string_view(k, std::size_t(e - k))));
+        // vn, o, g, s, l, p and free-form geometry carry nothing Tessera keeps.
+    }
+
+    void parse_vertex(const char* p, const char* e) {
+        double v[7];
+        int n = 0;
+        while (n < 7 && next_number(p, e, v[n])) ++n;
+        if (n < 3) fail("vertex needs 3 coordinates, found " + std::to_string(n));
+        if (pool_positions_.empty()) origin_ = detail::choose_origin(v[0], v[1], v[2]);
+        for (int i = 0; i < 3; ++i) pool_positions_.push_back(static_cast<float>(v[i] - origin_[i]));
+        first_vertex_of_position_.push_back(kNone);
+        if (n >= 6) {
+            if (pool_colors_.empty()) pool_colors_.assign(4 * (first_vertex_of_position_.size() - 1), 255);
+            const double scale = (v[3] > 1.0 || v[4] > 1.0 || v[5] > 1.0) ? 1.0 / 255.0 : 1.0;
+            for (int i = 3; i < 6; ++i)
+                pool_colors_.push_back(static_cast<std::uint8_t>(
+                    std::lround(std::clamp(v[i] * scale, 0.0, 1.0) * 255.0)));
+            pool_colors_.push_back(255);
+        } else if (!pool_colors_.empty()) {
+            pool_colors_.insert(pool_colors_.end(), {255, 255, 255, 255});
+        }
+    }
+
+    void parse_uv(const char* p, const char* e) {
+        double u = 0.0, v = 0.0, w;
+        if (!next_number(p, e, u)) fail("texture coordinate needs at least 1 value");
+        if (next_number(p, e, v)) next_number(p, e, w);
+        pool_uvs_.push_back(static_cast<float>(u));
+        pool_uvs_.push_back(static_cast<float>(1.0 - v));  // OBJ v grows upwards, glTF downwards
+    }
+
+    std::uint32_t resolve(long long index, std::size_t count, const char* what) const {
+        if (index > 0 && std::size_t(index) <= count) return static_cast<std::uint32_t>(index - 1);
+        if (index < 0 && index >= -static_cast<long long>(count))
+            return static_cast<std::uint32_t>(static_cast<long long>(count) + index);
+        fail(std::string("face ") + what + " index " + std::to_string(index) + " out of range (" +
+             std::to_string(count) + (what[0] == 'v' ? " vertices)" : " texture coordinates)"));
+    }
+
+    // One integer of a corner token; false if the field is empty ("1//3").
+    bool corner_field(const char*& p, const char* e, long long& out, const char* token) const {
+        if (p == e || *p == '/') return false;
+        auto [q, ec] = std::from_chars(p, e, out);
+        if (ec != std::errc() || (q < e && *q != '/' && !is_blank(*q)))
+            fail("malformed face corner '" + std::string(token, token_end(token, e)) + "'");
+        p = q;
+        return true;
+    }
+
+    void parse_face(const char* p, const char* e) {
+        corners_.clear();
+        const std::size_t nv = first_vertex_of_position_.size();
+        const std::size_t nt = pool_uvs_.size() / 2;
+        for (p = skip_blank(p, e); p < e && *p != '#'; p = skip_blank(p, e)) {
+            const char* token = p;
+            long long vi = 0, ti = 0, ni = 0;
+            if (!corner_field(p, e, vi, token)) fail("malformed face corner '" + std::string(token, token_end(token, e)) + "'");
+            Corner c{resolve(vi, nv, "vertex"), kNone};
+            if (p < e && *p == '/') {
+                ++p;
+                if (corner_field(p, e, ti, token)) c.uv = resolve(ti, nt, "texture coordinate");
+                if (p < e && *p == '/') {
+                    ++p;
+                    corner_field(p, e, ni, token);  // normals are not kept
+                }
+            }
+            if (p < e && !is_blank(*p)) fail("malformed face corner '" + std::string(token, token_end(token, e)) + "'");
+            corners_.push_back(c);
+        }
+        if (corners_.size() < 3) fail("face needs at least 3 corners, found " + std::to_string(corners_.size()));
+        if (material_ == kNone) material_ = default_material();
+        if (corners_.size() == 3) return emit(0, 1, 2);
+        if (corners_.size() == 4) return emit_quad();
+        emit_polygon();
+    }
+
+    std::array<float, 3> corner_position(std::size_t i) const {
+        const float* q = &pool_positions_[3 * std::size_t(corners_[i].position)];
+        return {q[0], q[1], q[2]};
+    }
+
+    std::array<double, 3> newell_normal() const {
+        std::array<double, 3> n{0, 0, 0};
+        for (std::size_t i = 0, m = corners_.size(); i < m; ++i) {
+            const auto a = corner_position(i), b = corner_position((i + 1) % m);
+            n[0] += (double(a[1]) - b[1]) * (double(a[2]) + b[2]);
+            n[1] += (double(a[2]) - b[2]) * (double(a[0]) + b[0]);
+            n[2] += (double(a[0]) - b[0]) * (double(a[1]) + b[1]);
+        }
+        return n;
+    }
+
+    // A concave quad must be split along the diagonal through its reflex corner.
+    void emit_quad() {
+        const auto n = newell_normal();
+        auto reflex = [&](std::size_t i) {
+            const auto a = corner_position((i + 3) % 4), b = corner_position(i), c = corner_position((i + 1) % 4);
+            const double e1[3] = {double(b[0]) - a[0], double(b[1]) - a[1], double(b[2]) - a[2]};
+            const double e2[3] = {double(c[0]) - b[0], double(c[1]) - b[1], double(c[2]) - b[2]};
+            const double x[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                                 e1[0] * e2[1] - e1[1] * e2[0]};
+            return x[0] * n[0] + x[1] * n[1] + x[2] * n[2] < 0.0;
+        };
+        if (reflex(1) || reflex(3)) {
+            emit(1, 2, 3);
+            emit(1, 3, 0);
+        } else {
+            emit(0, 1, 2);
+            emit(0, 2, 3);
+        }
+    }
+
+    // Ear clipping in the plane of the polygon's Newell normal; falls back to a fan when the
+    // polygon is degenerate or self-intersecting.
+    void emit_polygon() {
+        const auto n = newell_normal();
+        int axis = 0;
+        if (std::abs(n[1]) > std::abs(n[axis])) axis = 1;
+        if (std::abs(n[2]) > std::abs(n[axis])) axis = 2;
+        const int ax = (axis + 1) % 3, ay = (axis + 2) % 3;
+        const double sign = n[axis] >= 0 ? 1.0 : -1.0;
+        ring_.clear();
+        for (std::size_t i = 0; i < corners_.size(); ++i) ring_.push_back(static_cast<std::uint32_t>(i));
+        auto pt = [&](std::uint32_t i) {
+            const auto p = corner_position(i);
+            return std::array<double, 2>{p[ax], p[ay]};
+        };
+        auto cross = [](const std::array<double, 2>& a, const std::array<double, 2>& b, const std::array<double, 2>& c) {
+            return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+        };
+        while (ring_.size() > 3) {
+            const std::size_t m = ring_.size();
+            bool clipped = false;
+            for (std::size_t i = 0; i < m && !clipped; ++i) {
+                const std::uint32_t i0 = ring_[(i + m - 1) % m], i1 = ring_[i], i2 = ring_[(i + 1) % m];
+                const auto a = pt(i0), b = pt(i1), c = pt(i2);
+                if (sign * cross(a, b, c) <= 0.0) continue;  // reflex or flat corner
+                bool inside = false;
+                for (std::size_t j = 0; j < m && !inside; ++j) {
+                    const std::uint32_t k = ring_[j];
+                    if (k == i0 || k == i1 || k == i2) continue;
+                    const auto q = pt(k);
+                    inside = sign * cross(a, b, q) >= 0 && sign * cross(b, c, q) >= 0 && sign * cross(c, a, q) >= 0;
+                }
+                if (inside) continue;
+                emit(i0, i1, i2);
+                ring_.erase(ring_.begin() + std::ptrdiff_t(i));
+                clipped = true;
+            }
+            if (!clipped) break;
+        }
+        for (std::size_t i = 1; i + 1 < ring_.size(); ++i) emit(ring_[0], ring_[i], ring_[i + 1]);
+    }
+
+    void emit(std::size_t a, std::size_t b, std::size_t c) {
+        mesh_.indices.push_back(vertex_for(corners_[a]));
+        mesh_.indices.push_back(vertex_for(corners_[b]));
+        mesh_.indices.push_back(vertex_for(corners_[c]));
+        mesh_.triangle_material.push_back(material_);
+    }
+
+    // Vertices are shared on (position, uv, material) only, so uv seams and material boundaries
+    // stay seams. Each position keeps a short chain of the vertices made from it.
+    std::uint32_t vertex_for(const Corner& c) {
+        std::uint32_t& head = first_vertex_of_position_[c.position];
+        for (std::uint32_t v = head; v != kNone; v = next_same_position_[v])
+            if (vertex_uv_[v] == c.uv && vertex_material_[v] == material_) return v;
+        const std::size_t id = vertex_position_.size();
+        if (id >= kNone) fail("more than 4 billion vertices");
+        const float* q = &pool_positions_[3 * std::size_t(c.position)];
+        mesh_.positions.insert(mesh_.positions.end(), q, q + 3);
+        if (c.uv != kNone) {
+            mesh_.uvs.push_back(pool_uvs_[2 * std::size_t(c.uv)]);
+            mesh_.uvs.push_back(pool_uvs_[2 * std::size_t(c.uv) + 1]);
+            any_uv_ = true;
+        } else {
+            mesh_.uvs.insert(mesh_.uvs.end(), {0.0f, 0.0f});
+        }
+        vertex_position_.push_back(c.position);
+        vertex_uv_.push_back(c.uv);
+        vertex_material_.push_back(material_);
+        next_same_position_.push_back(head);
+        head = static_cast<std::uint32_t>(id);
+        return head;
+    }
+
+    std::uint32_t default_material() {
+        if (default_material_ == kNone) {
+            default_material_ = static_cast<std::uint32_t>(mesh_.materials.size());
+            mesh_.materials.push_back(Material{"default"});
+        }
+        return default_material_;
+    }
+
+    void use_material(std::string_view name) {
+        name_.assign(name);
+        if (auto it = used_.find(name_); it != used_.end()) {
+            material_ = it->second;
+            return;
+        }
+        auto lib = library_.find(name_);
+        if (lib == library_.end()) {
+            material_ = default_material();  // undefined material: keep the faces, default look
+            return;
+        }
+        material_ = static_cast<std::uint32_t>(mesh_.materials.size());
+        mesh_.materials.push_back(lib->second);
+        used_.emplace(name_, material_);
+    }
+
+    // "mtllib a.mtl b.mtl" lists several files, but names may contain spaces: the whole rest of
+    // the line is tried first.
+    void load_libraries(std::string_view rest) {
+        if (rest.empty()) fail("mtllib without a file name");
+        const auto dir = file_.parent_path();
+        if (std::filesystem::exists(dir / std::string(rest))) return load_mtl(dir / std::string(rest));
+        const char* p = rest.data();
+        const char* e = p + rest.size();
+        for (p = skip_blank(p, e); p < e; p = skip_blank(p, e)) {
+            const char* t = token_end(p, e);
+            std::string name(p, t);
+            std::replace(name.begin(), name.end(), '\\', '/');
+            const auto path = dir / name;
+            if (!std::filesystem::exists(path)) fail("material library '" + name + "' not found (" + path.string() + ")");
+            load_mtl(path);
+            p = t;
+        }
+    }
+
+    void load_mtl(const std::filesystem::path& mtl) {
+        const auto text = detail::map_file(mtl);
+        const auto dir = mtl.parent_path();
+        Material* current = nullptr;
+        bool current_textured = false;
+        std::array<float, 3> kd{1, 1, 1};
+        auto settle = [&] {  // Kd tints only untextured materials: exporters write 0.8 beside textures
+            if (current && !current_textured) std::copy(kd.begin(), kd.end(), current->color.begin());
+        };
+        std::string joined;
+        for_each_line(*text, joined, [&](const char* p, const char* e, std::size_t line) {
+            auto mtl_fail = [&](const std::string& what) {
+                throw InputError(mtl.string() + ":" + std::to_string(line) + ": " + what);
+            };
+            p = skip_blank(p, e);
+            if (p == e || *p == '#') return;
+            const char* k = token_end(p, e);
+            const std::string_view key(p, std::size_t(k - p));
+            const std::string_view rest = trim(std::string_view(k, std::size_t(e - k)));
+            auto numbers = [&](float* out, int max) {
+                int n = 0;
+                for (const char* q = rest.data(), *qe = rest.data() + rest.size(); n < max;) {
+                    q = skip_blank(q, qe);
+                    if (q == qe || *q == '#') break;
+                    double d;
+                    auto [r, ec] = std::from_chars(q + (*q == '+'), qe, d);
+                    if (ec != std::errc() || (r < qe && !is_blank(*r)) || !std::isfinite(d))
+                        mtl_fail("malformed number '" + std::string(q, token_end(q, qe)) + "'");
+                    out[n++] = static_cast<float>(d);
+                    q = r;
+                }
+                return n;
+            };
+            if (iequals(key, "newmtl")) {
+                settle();
+                current = &library_[std::string(rest)];
+                *current = Material{std::string(rest)};
+                current_textured = false;
+                kd = {1, 1, 1};
+            } else if (!current) {
+                return;
+            } else if (iequals(key, "Kd")) {
+                float c[3];
+                const int n = numbers(c, 3);
+                if (n == 0) mtl_fail("Kd needs a colour");
+                kd = {c[0], n > 1 ? c[1] : c[0], n > 2 ? c[2] : c[0]};
+            } else if (iequals(key, "d")) {
+                float d[1];
+                if (numbers(d, 1) == 1) current->color[3] = std::clamp(d[0], 0.0f, 1.0f);
+            } else if (iequals(key, "Tr")) {
+                float t[1];
+                if (numbers(t, 1) == 1) current->color[3] = std::clamp(1.0f - t[0], 0.0f, 1.0f);
+            } else if (iequals(key, "map_Kd")) {
+                // Skip options (-s 1 1 1, -o 0 0, -bm 1 ...); the rest of the line is the file name.
+                const char* q = rest.data();
+                const char* qe = q + rest.size();
+                for (q = skip_blank(q, qe); q < qe && *q == '-';) {
+                    const char* t = token_end(q, qe);
+                    int args = map_option_arguments(std::string_view(q, std::size_t(t - q)));
+                    if (args == 0) break;  // not an option: a file name starting with '-'
+                    q = skip_blank(t, qe);
+                    for (int a = 0; a < std::abs(args) && q < qe; ++a) {
+                        t = token_end(q, qe);
+                        if (args < 0 && !looks_numeric(std::string_view(q, std::size_t(t - q)))) break;
+                        q = skip_blank(t, qe);
+                    }
+                }
+                const std::string_view name = trim(std::string_view(q, std::size_t(qe - q)));
+                if (name.empty()) mtl_fail("map_Kd without a file name");
+                current->texture_file = resolve_texture(name, dir);
+                if (!std::filesystem::exists(current->texture_file))
+                    mtl_fail("texture '" + std::string(name) + "' not found (" + current->texture_file.string() + ")");
+                current_textured = true;
+                std::fill(current->color.begin(), current->color.begin() + 3, 1.0f);
+            }
+        });
+        settle();
+    }
+
+    Mesh finish() {
+        if (mesh_.triangle_count() == 0) throw InputError(file_.string() + ": no faces");
+        if (!any_uv_) mesh_.uvs.clear();
+        if (!pool_colors_.empty()) {
+            mesh_.colors.resize(4 * vertex_position_.size());
+            for (std::size_t v = 0; v < vertex_position_.size(); ++v)
+                std::memcpy(&mesh_.colors[4 * v], &pool_colors_[4 * std::size_t(vertex_position_[v])], 4);
+        }
+        mesh_.origin = origin_;
+        return std::move(mesh_);
+    }
+
+    std::filesystem::path file_;
+    std::size_t line_ = 0;
+    std::string joined_;
+    std::string name_;
+
+    std::array<double, 3> origin_{0, 0, 0};
+    std::vector<float> pool_positions_;   // every `v`, relative to origin_
+    std::vector<std::uint8_t> pool_colors_;  // RGBA per `v` once any `v` has a colour
+    std::vector<float> pool_uvs_;         // every `vt`, v already flipped
+    std::vector<std::uint32_t> first_vertex_of_position_;
+
+    std::vector<std::uint32_t> vertex_position_, vertex_uv_, vertex_material_, next_same_position_;
+    std::vector<Corner> corners_;
+    std::vector<std::uint32_t> ring_;
+
+    std::unordered_map<std::string, Material> library_;
+    std::unordered_map<std::string, std::uint32_t> used_;
+    std::uint32_t material_ = kNone;
+    std::uint32_t default_material_ = kNone;
+    bool any_uv_ = false;
+    Mesh mesh_;
+};
+
+}  // namespace
+
+Mesh read_obj(const std::filesystem::path& file) { return ObjReader(file).read(); }
+
+}  // namespace tessera
