@@ -27,9 +27,11 @@ find_package(PROJ REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(Boost 1.74 REQUIRED COMPONENTS program_options)
+find_package(TBB REQUIRED)
 find_package(PkgConfig REQUIRED)
 # Debian's OpenImageIO CMake config is broken (points at opencv4 and iconvert); pkg-config is not.
 pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
+pkg_check_modules(STB REQUIRED IMPORTED_TARGET stb)  # stb_rect_pack for atlas packing
 
 add_subdirectory(tiles)
 add_subdirectory(builder)

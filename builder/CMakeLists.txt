@@ -6,7 +6,8 @@ add_library(tessera_builder STATIC ${BUILDER_SOURCES})
 target_include_directories(tessera_builder PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(tessera_builder
   PUBLIC tessera_tiles
-  PRIVATE tessera_warnings meshoptimizer::meshoptimizer embree CGAL::CGAL PkgConfig::OIIO Threads::Threads)
+  PRIVATE tessera_warnings meshoptimizer::meshoptimizer embree CGAL::CGAL PkgConfig::OIIO PkgConfig::STB TBB::tbb
+          Threads::Threads)
 
 add_executable(tessera-build src/main.cpp)
 target_link_libraries(tessera-build PRIVATE tessera_builder tessera_warnings Boost::program_options)

@@ -1,0 +1,33 @@
+// The build: input files → partition → LOD (simplify, measure, texture, write) → tileset.json.
+#pragma once
+
+#include <array>
+#include <filesystem>
+#include <optional>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "tessera/glb_writer.hpp"
+
+namespace tessera {
+
+struct BuildOptions {
+    std::vector<std::filesystem::path> inputs;
+    std::filesystem::path output;                    // the tileset folder, e.g. tilesets/<name>
+    std::size_t tile_triangles = 32768;              // leaf budget
+    std::optional<std::array<double, 3>> origin_lla; // input frame is ENU at this lat, lon, height
+    GlbOptions glb;
+    int jpeg_quality = 90;
+    int max_texture_size = 4096;
+    std::size_t error_samples = 200000;              // per tile and direction
+    int jobs = 0;                                    // 0 = all cores
+    bool quiet = false;
+};
+
+// Runs the whole build and returns the report also written to OUTPUT/build-report.json.
+// The tileset is built under a temporary name and renamed into place only when complete.
+// Throws InputError for bad input, std::runtime_error for other failures.
+nlohmann::json build_tileset(const BuildOptions& options);
+
+}  // namespace tessera

@@ -1,0 +1,65 @@
+// Texture: each tile gets its own atlas holding only the texels its triangles use.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <span>
+#include <vector>
+
+#include "tessera/builder/simplify.hpp"
+#include "tessera/glb_writer.hpp"
+#include "tessera/mesh.hpp"
+
+namespace tessera {
+
+struct RgbImage {
+    int width = 0, height = 0;
+    std::vector<std::uint8_t> pixels;  // RGB8, row 0 at the top
+};
+
+// Decoded source textures and their downsampled versions, loaded on first use; thread-safe.
+class TextureCache {
+public:
+    explicit TextureCache(const Mesh& mesh);
+    // Texture of `material` downsampled by 2^shift. Throws InputError when it cannot be decoded.
+    const RgbImage& get(std::uint32_t material, int shift);
+    std::size_t bytes_decoded() const;
+
+private:
+    struct Entry {
+        std::mutex mutex;
+        std::vector<std::unique_ptr<RgbImage>> levels;
+    };
+    const Mesh& mesh_;
+    std::vector<std::unique_ptr<Entry>> entries_;
+};
+
+struct AtlasOptions {
+    int shift = 0;          // downsampling of the source texels: 2^shift
+    int max_size = 4096;    // largest atlas side; a tile needing more is downsampled further
+    int gutter = 2;         // texels of real neighbouring texture around every chart
+    int jpeg_quality = 90;
+};
+
+struct AtlasStats {
+    int width = 0, height = 0;
+    int shift = 0;              // the shift finally used
+    double used_fraction = 0;   // chart texels / atlas texels
+    std::size_t charts = 0;
+};
+
+// Builds a tile's glTF content: the local vertices, uvs remapped into a new atlas made of the
+// charts (uv-connected triangle groups) cropped from the source textures, and the atlas as JPEG.
+// Tiles without textured materials keep vertex colours (if any) and get no image.
+// `source_vertex_material` is vertex_materials(mesh), computed once per mesh.
+TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material,
+                              const LocalMesh& local, TextureCache& textures, const AtlasOptions& options,
+                              AtlasStats* stats = nullptr);
+
+// Material of every vertex (vertices are unique per material, see mesh.hpp).
+std::vector<std::uint32_t> vertex_materials(const Mesh& mesh);
+
+std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality);
+
+}  // namespace tessera

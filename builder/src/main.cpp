@@ -1,0 +1,180 @@
+// tessera-build: the command line. It only parses options and calls the pipeline.
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include <boost/program_options.hpp>
+#include <nlohmann/json.hpp>
+
+#include "tessera/builder/cave_generator.hpp"
+#include "tessera/builder/pipeline.hpp"
+#include "tessera/mesh.hpp"
+#include "tessera/tileset.hpp"
+
+namespace po = boost::program_options;
+namespace fs = std::filesystem;
+
+namespace {
+
+const char* usage =
+    "Usage:\n"
+    "  tessera-build [options] INPUT... -o OUTDIR   build a 3D Tiles 1.1 tileset from OBJ/PLY/glTF/glb\n"
+    "  tessera-build sample [options] -o DIR          write a procedural textured cave (OBJ+MTL+JPEG)\n"
+    "  tessera-build check TILESET.json               check a tileset's structure against 3D Tiles 1.1\n\n";
+
+// Options from a JSON config file ({"tile-triangles": 20000, ...}) as if given as flags; values
+// given on the command line win because they are stored first.
+std::vector<std::string> config_arguments(const fs::path& file) {
+    std::ifstream in(file);
+    if (!in) throw tessera::InputError(file.string() + ": cannot open config file");
+    nlohmann::json j;
+    try {
+        j = nlohmann::json::parse(in);
+    } catch (const std::exception& e) {
+        throw tessera::InputError(file.string() + ": not valid JSON: " + e.what());
+    }
+    if (!j.is_object()) throw tessera::InputError(file.string() + ": config must be a JSON object");
+    std::vector<std::string> args;
+    for (auto& [key, value] : j.items()) {
+        if (value.is_boolean()) {
+            if (value.get<bool>()) args.push_back("--" + key);
+        } else if (value.is_array()) {
+            for (auto& v : value) args.push_back("--" + key + "=" + (v.is_string() ? v.get<std::string>() : v.dump()));
+        } else {
+            args.push_back("--" + key + "=" + (value.is_string() ? value.get<std::string>() : value.dump()));
+        }
+    }
+    return args;
+}
+
+std::array<double, 3> parse_lla(const std::string& text) {
+    std::array<double, 3> v{0, 0, 0};
+    std::stringstream ss(text);
+    std::string part;
+    int n = 0;
+    while (std::getline(ss, part, ',')) {
+        if (n == 3) throw tessera::InputError("--origin-lla: expected lat,lon[,height], got '" + text + "'");
+        try {
+            std::size_t used = 0;
+            v[std::size_t(n)] = std::stod(part, &used);
+            if (used != part.size()) throw std::invalid_argument(part);
+        } catch (const std::exception&) {
+            throw tessera::InputError("--origin-lla: '" + part + "' is not a number");
+        }
+        ++n;
+    }
+    if (n < 2 || std::abs(v[0]) > 90 || std::abs(v[1]) > 180)
+        throw tessera::InputError("--origin-lla: expected lat,lon[,height] in degrees and metres, got '" + text + "'");
+    return v;
+}
+
+int run_sample(int argc, char** argv) {
+    po::options_description desc("sample options");
+    tessera::CaveOptions cave;
+    std::string output;
+    desc.add_options()("help,h", "show this help")
+        ("triangles", po::value<std::uint64_t>(&cave.triangles)->default_value(cave.triangles), "approximate triangle count")
+        ("atlases", po::value<int>(&cave.atlases)->default_value(cave.atlases), "number of texture atlases (materials)")
+        ("texture-size", po::value<int>(&cave.texture_size)->default_value(cave.texture_size), "atlas side in pixels")
+        ("seed", po::value<std::uint32_t>(&cave.seed)->default_value(cave.seed), "random seed")
+        ("output,o", po::value<std::string>(&output), "output folder");
+    po::variables_map vm;
+    po::store(po::parse_command_line(argc, argv, desc), vm);
+    po::notify(vm);
+    if (vm.count("help")) {
+        std::cout << usage << desc << "\n";
+        return 0;
+    }
+    if (output.empty()) throw tessera::InputError("sample: -o DIR is required");
+    if (cave.triangles < 1000 || cave.atlases < 1 || cave.texture_size < 16)
+        throw tessera::InputError("sample: need --triangles ≥ 1000, --atlases ≥ 1, --texture-size ≥ 16");
+    tessera::CaveInfo info = tessera::generate_cave(cave, output);
+    std::cout << "wrote " << (fs::path(output) / "cave.obj").string() << ": " << info.triangles << " triangles, "
+              << info.vertices << " vertices, " << info.niches.size() << " niches\n";
+    return 0;
+}
+
+int run_check(int argc, char** argv) {
+    if (argc != 2 || std::string(argv[1]) == "--help") {
+        std::cout << usage;
+        return argc == 2 ? 0 : 2;
+    }
+    auto problems = tessera::check_tileset(argv[1]);
+    for (const auto& p : problems) std::cout << p << "\n";
+    std::cout << argv[1] << ": " << problems.size() << " problem(s)\n";
+    return problems.empty() ? 0 : 1;
+}
+
+int run_build(int argc, char** argv) {
+    tessera::BuildOptions options;
+    std::string output, origin_lla, config;
+    std::vector<std::string> inputs;
+    po::options_description desc("options");
+    desc.add_options()("help,h", "show this help")
+        ("output,o", po::value<std::string>(&output), "output tileset folder (served as /tilesets/<name>/ when inside the server's --tilesets DIR)")
+        ("tile-triangles", po::value<std::size_t>(&options.tile_triangles)->default_value(options.tile_triangles), "maximum triangles of a leaf tile")
+        ("origin-lla", po::value<std::string>(&origin_lla), "the input frame is east-north-up at lat,lon[,height] (WGS84 degrees, metres): the root gets the ENU→ECEF transform")
+        ("no-draco", "write plain glTF buffers instead of Draco compression")
+        ("position-step", po::value<double>(&options.glb.position_step)->default_value(options.glb.position_step), "Draco position quantisation step, metres")
+        ("jpeg-quality", po::value<int>(&options.jpeg_quality)->default_value(options.jpeg_quality), "JPEG quality of tile textures (1-100)")
+        ("max-texture-size", po::value<int>(&options.max_texture_size)->default_value(options.max_texture_size), "largest tile atlas side, pixels")
+        ("error-samples", po::value<std::size_t>(&options.error_samples)->default_value(options.error_samples), "surface samples per tile and direction for the measured geometric error")
+        ("jobs,j", po::value<int>(&options.jobs)->default_value(0), "worker threads (0 = all cores)")
+        ("config", po::value<std::string>(&config), "JSON file with any of these options (flags win)")
+        ("quiet,q", "no progress on stderr")
+        ("input", po::value<std::vector<std::string>>(&inputs), "input files (OBJ, PLY, glTF, glb)");
+    po::positional_options_description positional;
+    positional.add("input", -1);
+    po::variables_map vm;
+    po::store(po::command_line_parser(argc, argv).options(desc).positional(positional).run(), vm);
+    if (vm.count("config")) {
+        auto args = config_arguments(vm["config"].as<std::string>());
+        po::store(po::command_line_parser(args).options(desc).positional(positional).run(), vm);
+    }
+    po::notify(vm);
+    if (vm.count("help")) {
+        std::cout << usage << desc << "\n";
+        return 0;
+    }
+    if (inputs.empty()) throw tessera::InputError("no INPUT given (see --help)");
+    if (output.empty()) throw tessera::InputError("no output folder given: -o OUTDIR (see --help)");
+    if (options.jpeg_quality < 1 || options.jpeg_quality > 100) throw tessera::InputError("--jpeg-quality must be 1-100");
+    if (options.max_texture_size < 64 || options.max_texture_size > 16384)
+        throw tessera::InputError("--max-texture-size must be 64-16384");
+    if (!(options.glb.position_step > 0)) throw tessera::InputError("--position-step must be positive");
+    for (const auto& i : inputs) options.inputs.emplace_back(i);
+    options.output = output;
+    options.glb.draco = !vm.count("no-draco");
+    options.quiet = vm.count("quiet") > 0;
+    if (!origin_lla.empty()) options.origin_lla = parse_lla(origin_lla);
+    nlohmann::json report = tessera::build_tileset(options);
+    std::printf("built %s: %zu tiles, %zu levels, %zu input triangles, %.1f s, peak %.0f MB\n",
+                (fs::path(output) / "tileset.json").string().c_str(), report["tile_count"].get<std::size_t>(),
+                report["levels"].size(), report["input"]["triangles"].get<std::size_t>(), report["wall_s"].get<double>(),
+                report["peak_rss_mb"].get<double>());
+    return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    try {
+        if (argc >= 2 && std::string(argv[1]) == "sample") return run_sample(argc - 1, argv + 1);
+        if (argc >= 2 && std::string(argv[1]) == "check") return run_check(argc - 1, argv + 1);
+        if (argc < 2) {
+            std::cerr << usage << "Run tessera-build --help for the options.\n";
+            return 2;
+        }
+        return run_build(argc, argv);
+    } catch (const tessera::InputError& e) {
+        std::cerr << "tessera-build: error: " << e.what() << "\n";
+        return 2;
+    } catch (const po::error& e) {
+        std::cerr << "tessera-build: error: " << e.what() << " (see --help)\n";
+        return 2;
+    } catch (const std::exception& e) {
+        std::cerr << "tessera-build: failed: " << e.what() << "\n";
+        return 1;
+    }
+}

@@ -1,0 +1,257 @@
+#include "tessera/builder/texture_atlas.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include <OpenImageIO/filesystem.h>
+#include <OpenImageIO/imagebuf.h>
+#include <OpenImageIO/imagebufalgo.h>
+#include <OpenImageIO/imageio.h>
+#include <stb/stb_rect_pack.h>
+
+namespace tessera {
+
+namespace {
+
+std::string texture_name(const Material& m) {
+    return m.texture_file.empty() ? "embedded texture of material '" + m.name + "'" : m.texture_file.string();
+}
+
+RgbImage decode(const Material& material) {
+    std::unique_ptr<OIIO::ImageInput> in;
+    std::unique_ptr<OIIO::Filesystem::IOMemReader> reader;
+    if (!material.texture_bytes.empty()) {
+        const auto& b = material.texture_bytes;
+        bool png = b.size() >= 4 && b[0] == 0x89 && b[1] == 'P' && b[2] == 'N' && b[3] == 'G';
+        reader = std::make_unique<OIIO::Filesystem::IOMemReader>(b.data(), b.size());
+        in = OIIO::ImageInput::open(png ? "embedded.png" : "embedded.jpg", nullptr, reader.get());
+    } else {
+        in = OIIO::ImageInput::open(material.texture_file.string());
+    }
+    if (!in) throw InputError(texture_name(material) + ": cannot read texture: " + OIIO::geterror());
+    const OIIO::ImageSpec& spec = in->spec();
+    if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0 || spec.width > 65536 || spec.height > 65536)
+        throw InputError(texture_name(material) + ": texture has unusable size " + std::to_string(spec.width) + "x" +
+                         std::to_string(spec.height));
+    std::vector<std::uint8_t> raw(std::size_t(spec.width) * spec.height * spec.nchannels);
+    if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::UINT8, raw.data()))
+        throw InputError(texture_name(material) + ": texture is corrupt or truncated: " + in->geterror());
+    RgbImage img{spec.width, spec.height, std::vector<std::uint8_t>(std::size_t(spec.width) * spec.height * 3)};
+    const int nc = spec.nchannels;
+    for (std::size_t i = 0, n = std::size_t(spec.width) * spec.height; i < n; ++i)
+        for (int c = 0; c < 3; ++c) img.pixels[3 * i + c] = raw[i * nc + (nc >= 3 ? c : 0)];
+    return img;
+}
+
+RgbImage halve(const RgbImage& src) {
+    const int w = std::max(1, src.width / 2), h = std::max(1, src.height / 2);
+    OIIO::ImageBuf in(OIIO::ImageSpec(src.width, src.height, 3, OIIO::TypeDesc::UINT8),
+                      const_cast<std::uint8_t*>(src.pixels.data()));
+    OIIO::ImageBuf out = OIIO::ImageBufAlgo::resize(in, "", 0.0f, OIIO::ROI(0, w, 0, h, 0, 1, 0, 3));
+    RgbImage img{w, h, std::vector<std::uint8_t>(std::size_t(w) * h * 3)};
+    out.get_pixels(OIIO::ROI(0, w, 0, h, 0, 1, 0, 3), OIIO::TypeDesc::UINT8, img.pixels.data());
+    return img;
+}
+
+struct DisjointSets {
+    std::vector<std::uint32_t> parent;
+    explicit DisjointSets(std::size_t n) : parent(n) { std::iota(parent.begin(), parent.end(), 0u); }
+    std::uint32_t find(std::uint32_t x) {
+        while (parent[x] != x) x = parent[x] = parent[parent[x]];
+        return x;
+    }
+    void unite(std::uint32_t a, std::uint32_t b) { parent[find(a)] = find(b); }
+};
+
+struct Chart {
+    std::uint32_t material = 0;
+    bool textured = false;
+    float umin = INFINITY, vmin = INFINITY, umax = -INFINITY, vmax = -INFINITY;
+    int x0 = 0, y0 = 0, w = 0, h = 0;  // source rectangle (texels at the chosen shift)
+    int ax = 0, ay = 0;                 // position in the atlas
+};
+
+constexpr int solid_patch = 4;
+
+// Packs the charts' rectangles into the smallest atlas found; false when it exceeds max_size.
+bool pack(std::vector<Chart>& charts, int max_size, int& width, int& height) {
+    double area = 0;
+    int widest = 0;
+    for (const auto& c : charts) {
+        area += double(c.w) * c.h;
+        widest = std::max({widest, c.w, c.h});
+    }
+    int side = std::max(widest, int(std::ceil(std::sqrt(area * 1.1))));
+    for (; side <= max_size; side = std::min(max_size + 1, std::max(side + 4, int(side * 1.15)))) {
+        std::vector<stbrp_rect> rects(charts.size());
+        for (std::size_t i = 0; i < charts.size(); ++i) rects[i] = stbrp_rect{int(i), charts[i].w, charts[i].h, 0, 0, 0};
+        std::vector<stbrp_node> nodes(static_cast<std::size_t>(side), stbrp_node{});
+        stbrp_context ctx;
+        stbrp_init_target(&ctx, side, side, nodes.data(), side);
+        if (!stbrp_pack_rects(&ctx, rects.data(), int(rects.size()))) continue;
+        width = height = 0;
+        for (const auto& r : rects) {
+            charts[std::size_t(r.id)].ax = r.x;
+            charts[std::size_t(r.id)].ay = r.y;
+            width = std::max(width, r.x + r.w);
+            height = std::max(height, r.y + r.h);
+        }
+        return true;
+    }
+    return false;
+}
+
+}  // namespace
+
+TextureCache::TextureCache(const Mesh& mesh) : mesh_(mesh) {
+    for (std::size_t i = 0; i < mesh.materials.size(); ++i) entries_.push_back(std::make_unique<Entry>());
+}
+
+const RgbImage& TextureCache::get(std::uint32_t material, int shift) {
+    Entry& e = *entries_.at(material);
+    std::lock_guard lock(e.mutex);
+    if (e.levels.empty()) e.levels.push_back(std::make_unique<RgbImage>(decode(mesh_.materials[material])));
+    while (int(e.levels.size()) <= shift) e.levels.push_back(std::make_unique<RgbImage>(halve(*e.levels.back())));
+    return *e.levels[std::size_t(shift)];
+}
+
+std::size_t TextureCache::bytes_decoded() const {
+    std::size_t bytes = 0;
+    for (const auto& e : entries_) {
+        std::lock_guard lock(e->mutex);
+        for (const auto& l : e->levels) bytes += l->pixels.size();
+    }
+    return bytes;
+}
+
+std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality) {
+    std::vector<unsigned char> bytes;
+    OIIO::Filesystem::IOVecOutput out_proxy(bytes);
+    auto out = OIIO::ImageOutput::create("tile.jpg");
+    if (!out) throw std::runtime_error("OpenImageIO has no JPEG writer: " + OIIO::geterror());
+    OIIO::ImageSpec spec(image.width, image.height, 3, OIIO::TypeDesc::UINT8);
+    spec.attribute("Compression", "jpeg:" + std::to_string(quality));
+    out->set_ioproxy(&out_proxy);
+    if (!out->open("tile.jpg", spec) || !out->write_image(OIIO::TypeDesc::UINT8, image.pixels.data()) || !out->close())
+        throw std::runtime_error("JPEG encoding failed: " + out->geterror());
+    return bytes;
+}
+
+std::vector<std::uint32_t> vertex_materials(const Mesh& mesh) {
+    std::vector<std::uint32_t> material(mesh.vertex_count(), 0);
+    for (std::size_t t = 0; t < mesh.triangle_count() && t < mesh.triangle_material.size(); ++t)
+        for (int c = 0; c < 3; ++c) material[mesh.indices[3 * t + c]] = mesh.triangle_material[t];
+    return material;
+}
+
+TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material,
+                              const LocalMesh& local, TextureCache& textures, const AtlasOptions& options,
+                              AtlasStats* stats) {
+    TileContent content;
+    content.positions = local.positions;
+    content.indices = local.indices;
+    const std::size_t nv = local.source_vertex.size();
+    std::vector<std::uint32_t> vertex_material(nv, 0);
+    for (std::size_t i = 0; i < nv; ++i) vertex_material[i] = source_vertex_material[local.source_vertex[i]];
+
+    bool any_textured = false;
+    if (mesh.has_uvs())
+        for (std::size_t i = 0; i < nv && !any_textured; ++i)
+            any_textured = mesh.materials[vertex_material[i]].has_texture();
+    if (!any_textured) {
+        if (mesh.has_colors()) {
+            content.colors.resize(nv * 4);
+            for (std::size_t i = 0; i < nv; ++i)
+                std::copy_n(&mesh.colors[4 * std::size_t(local.source_vertex[i])], 4, &content.colors[4 * i]);
+        }
+        if (stats) *stats = AtlasStats{};
+        return content;
+    }
+
+    // Charts: vertices connected through triangles (shared vertices share uvs by construction).
+    DisjointSets sets(nv);
+    for (std::size_t t = 0; t + 2 < local.indices.size(); t += 3) {
+        sets.unite(local.indices[t], local.indices[t + 1]);
+        sets.unite(local.indices[t + 1], local.indices[t + 2]);
+    }
+    std::vector<std::int32_t> chart_of_root(nv, -1);
+    std::vector<std::uint32_t> vertex_chart(nv);
+    std::vector<Chart> charts;
+    for (std::size_t i = 0; i < nv; ++i) {
+        std::uint32_t r = sets.find(std::uint32_t(i));
+        if (chart_of_root[r] < 0) {
+            chart_of_root[r] = std::int32_t(charts.size());
+            Chart c;
+            c.material = vertex_material[i];
+            c.textured = mesh.materials[c.material].has_texture();
+            charts.push_back(c);
+        }
+        Chart& c = charts[std::size_t(chart_of_root[r])];
+        vertex_chart[i] = std::uint32_t(chart_of_root[r]);
+        const float u = mesh.uvs[2 * std::size_t(local.source_vertex[i])], v = mesh.uvs[2 * std::size_t(local.source_vertex[i]) + 1];
+        c.umin = std::min(c.umin, u), c.umax = std::max(c.umax, u);
+        c.vmin = std::min(c.vmin, v), c.vmax = std::max(c.vmax, v);
+    }
+
+    int shift = options.shift, width = 0, height = 0;
+    for (;; ++shift) {
+        for (auto& c : charts) {
+            if (!c.textured) {
+                c.x0 = c.y0 = 0, c.w = c.h = solid_patch;
+                continue;
+            }
+            const RgbImage& tex = textures.get(c.material, shift);
+            c.x0 = int(std::floor(c.umin * tex.width)) - options.gutter;
+            c.y0 = int(std::floor(c.vmin * tex.height)) - options.gutter;
+            c.w = std::max(1, int(std::ceil(c.umax * tex.width)) + options.gutter - c.x0);
+            c.h = std::max(1, int(std::ceil(c.vmax * tex.height)) + options.gutter - c.y0);
+        }
+        if (pack(charts, options.max_size, width, height)) break;
+        if (shift > 16) throw std::runtime_error("tile texture cannot fit a " + std::to_string(options.max_size) + " atlas");
+    }
+
+    RgbImage atlas{width, height, std::vector<std::uint8_t>(std::size_t(width) * height * 3, 128)};
+    double used = 0;
+    for (const auto& c : charts) {
+        used += double(c.w) * c.h;
+        std::uint8_t solid[3];
+        const RgbImage* tex = c.textured ? &textures.get(c.material, shift) : nullptr;
+        if (!tex)
+            for (int k = 0; k < 3; ++k)
+                solid[k] = std::uint8_t(std::clamp(std::pow(mesh.materials[c.material].color[k], 1 / 2.2f), 0.0f, 1.0f) * 255 + 0.5f);
+        for (int y = 0; y < c.h; ++y) {
+            std::uint8_t* dst = &atlas.pixels[(std::size_t(c.ay + y) * width + c.ax) * 3];
+            if (!tex) {
+                for (int x = 0; x < c.w; ++x) std::copy_n(solid, 3, dst + 3 * x);
+                continue;
+            }
+            // Repeat addressing, as a renderer samples uvs outside [0,1].
+            const int sy = ((c.y0 + y) % tex->height + tex->height) % tex->height;
+            for (int x = 0; x < c.w; ++x) {
+                const int sx = ((c.x0 + x) % tex->width + tex->width) % tex->width;
+                std::copy_n(&tex->pixels[(std::size_t(sy) * tex->width + sx) * 3], 3, dst + 3 * x);
+            }
+        }
+    }
+
+    content.uvs.resize(nv * 2);
+    for (std::size_t i = 0; i < nv; ++i) {
+        const Chart& c = charts[vertex_chart[i]];
+        if (!c.textured) {
+            content.uvs[2 * i] = (c.ax + solid_patch * 0.5f) / float(width);
+            content.uvs[2 * i + 1] = (c.ay + solid_patch * 0.5f) / float(height);
+            continue;
+        }
+        const RgbImage& tex = textures.get(c.material, shift);
+        const double u = mesh.uvs[2 * std::size_t(local.source_vertex[i])], v = mesh.uvs[2 * std::size_t(local.source_vertex[i]) + 1];
+        content.uvs[2 * i] = float((u * tex.width - c.x0 + c.ax) / width);
+        content.uvs[2 * i + 1] = float((v * tex.height - c.y0 + c.ay) / height);
+    }
+    content.image = encode_jpeg(atlas, options.jpeg_quality);
+    content.image_mime = "image/jpeg";
+    if (stats) *stats = AtlasStats{width, height, shift, used / (double(width) * height), charts.size()};
+    return content;
+}
+
+}  // namespace tessera

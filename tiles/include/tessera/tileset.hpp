@@ -1,0 +1,61 @@
+// 3D Tiles 1.1 tileset model: oriented boxes, the tile tree, tileset.json writing and checking.
+#pragma once
+
+#include <array>
+#include <filesystem>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include <Eigen/Dense>
+#include <nlohmann/json.hpp>
+
+namespace tessera {
+
+// An oriented box: centre plus three half-axis vectors (columns), as 3D Tiles `boundingVolume.box`.
+struct OrientedBox {
+    Eigen::Vector3d center = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d half_axes = Eigen::Matrix3d::Identity();
+
+    // Tight box along the principal axes of the points (xyz triples); half extents are at least
+    // `min_half_extent` so that flat tiles keep an invertible box.
+    static OrientedBox fit(std::span<const double> xyz, double min_half_extent = 1e-3);
+    std::array<Eigen::Vector3d, 8> corners() const;
+    // True when every point lies inside the box enlarged by `tolerance` (metres).
+    bool contains(const Eigen::Vector3d& p, double tolerance) const;
+    bool contains(const OrientedBox& other, double tolerance) const;
+    std::array<double, 12> to_array() const;
+};
+
+struct Tile {
+    OrientedBox box;
+    double geometric_error = 0.0;
+    std::string content_uri;  // relative to tileset.json; empty for a tile without content
+    std::optional<std::array<double, 16>> transform;  // column-major, as 3D Tiles
+    std::vector<Tile> children;
+};
+
+struct Tileset {
+    Tile root;
+    double geometric_error = 0.0;  // error when the root itself is not rendered
+    nlohmann::json asset_extras = nlohmann::json::object();
+};
+
+nlohmann::json to_json(const Tileset& tileset);
+
+// Structure checks of a tileset.json against the 3D Tiles 1.1 specification: asset.version,
+// every content URI resolves to a file inside the folder, children's boxes inside their parent's,
+// geometricError never grows from parent to child, leaves 0, refine at the root, transforms
+// well-formed. Returns one message per problem (empty when the tileset passes).
+std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json);
+
+// Write `bytes` to `path` atomically: a temporary file in the same folder, then rename.
+void write_file_atomic(const std::filesystem::path& path, std::span<const std::uint8_t> bytes);
+void write_file_atomic(const std::filesystem::path& path, const std::string& text);
+
+// ENU (east-north-up) frame at a geodetic position (WGS84, degrees and metres above the
+// ellipsoid) to ECEF (EPSG:4978), column-major 4x4. Uses PROJ for the geodetic → ECEF step.
+std::array<double, 16> enu_to_ecef(double lat_deg, double lon_deg, double height_m);
+
+}  // namespace tessera

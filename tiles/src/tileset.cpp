@@ -1,0 +1,266 @@
+#include "tessera/tileset.hpp"
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+#include <unistd.h>
+
+#include <proj.h>
+
+namespace tessera {
+
+OrientedBox OrientedBox::fit(std::span<const double> xyz, double min_half_extent) {
+    OrientedBox box;
+    const std::size_t n = xyz.size() / 3;
+    if (n == 0) {
+        box.half_axes = Eigen::Matrix3d::Identity() * min_half_extent;
+        return box;
+    }
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (std::size_t i = 0; i < n; ++i) mean += Eigen::Vector3d(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2]);
+    mean /= double(n);
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    for (std::size_t i = 0; i < n; ++i) {
+        Eigen::Vector3d d = Eigen::Vector3d(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2]) - mean;
+        cov += d * d.transpose();
+    }
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(cov);
+    Eigen::Matrix3d axes = solver.eigenvectors();
+    if (!axes.allFinite()) axes = Eigen::Matrix3d::Identity();
+    // Right-handed, so the box maps to a proper rotation.
+    if (axes.determinant() < 0) axes.col(2) = -axes.col(2);
+    Eigen::Vector3d lo = Eigen::Vector3d::Constant(INFINITY), hi = Eigen::Vector3d::Constant(-INFINITY);
+    for (std::size_t i = 0; i < n; ++i) {
+        Eigen::Vector3d local = axes.transpose() * Eigen::Vector3d(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2]);
+        lo = lo.cwiseMin(local);
+        hi = hi.cwiseMax(local);
+    }
+    Eigen::Vector3d half = ((hi - lo) * 0.5).cwiseMax(min_half_extent);
+    box.center = axes * ((hi + lo) * 0.5);
+    box.half_axes = axes * half.asDiagonal();
+    return box;
+}
+
+std::array<Eigen::Vector3d, 8> OrientedBox::corners() const {
+    std::array<Eigen::Vector3d, 8> c;
+    for (int i = 0; i < 8; ++i) {
+        Eigen::Vector3d s((i & 1) ? 1 : -1, (i & 2) ? 1 : -1, (i & 4) ? 1 : -1);
+        c[i] = center + half_axes * s;
+    }
+    return c;
+}
+
+bool OrientedBox::contains(const Eigen::Vector3d& p, double tolerance) const {
+    // Project onto each half axis: |d·a| ≤ |a|² + tolerance·|a| means inside along that axis.
+    Eigen::Vector3d d = p - center;
+    for (int k = 0; k < 3; ++k) {
+        Eigen::Vector3d a = half_axes.col(k);
+        double len = a.norm();
+        if (len == 0) return false;
+        if (std::abs(d.dot(a)) / len > len + tolerance) return false;
+    }
+    return true;
+}
+
+bool OrientedBox::contains(const OrientedBox& other, double tolerance) const {
+    for (const auto& c : other.corners())
+        if (!contains(c, tolerance)) return false;
+    return true;
+}
+
+std::array<double, 12> OrientedBox::to_array() const {
+    std::array<double, 12> a;
+    for (int i = 0; i < 3; ++i) a[i] = center[i];
+    for (int k = 0; k < 3; ++k)
+        for (int i = 0; i < 3; ++i) a[3 + 3 * k + i] = half_axes(i, k);
+    return a;
+}
+
+static nlohmann::json tile_json(const Tile& tile, bool is_root) {
+    nlohmann::json j;
+    j["boundingVolume"] = {{"box", tile.box.to_array()}};
+    j["geometricError"] = tile.geometric_error;
+    if (is_root) j["refine"] = "REPLACE";
+    if (tile.transform) j["transform"] = *tile.transform;
+    if (!tile.content_uri.empty()) j["content"] = {{"uri", tile.content_uri}};
+    if (!tile.children.empty()) {
+        j["children"] = nlohmann::json::array();
+        for (const Tile& c : tile.children) j["children"].push_back(tile_json(c, false));
+    }
+    return j;
+}
+
+nlohmann::json to_json(const Tileset& tileset) {
+    nlohmann::json j;
+    j["asset"] = {{"version", "1.1"}, {"generator", "Tessera"}};
+    if (!tileset.asset_extras.empty()) j["asset"]["extras"] = tileset.asset_extras;
+    j["geometricError"] = tileset.geometric_error;
+    j["root"] = tile_json(tileset.root, true);
+    return j;
+}
+
+namespace {
+
+struct Checker {
+    std::filesystem::path folder;
+    std::vector<std::string> problems;
+
+    void fail(const std::string& where, const std::string& what) { problems.push_back(where + ": " + what); }
+
+    static bool number(const nlohmann::json& j) { return j.is_number() && std::isfinite(j.get<double>()); }
+
+    std::optional<OrientedBox> box_of(const nlohmann::json& tile, const std::string& where) {
+        if (!tile.contains("boundingVolume") || !tile["boundingVolume"].is_object()) {
+            fail(where, "missing boundingVolume");
+            return std::nullopt;
+        }
+        const auto& bv = tile["boundingVolume"];
+        if (bv.contains("box")) {
+            const auto& b = bv["box"];
+            if (!b.is_array() || b.size() != 12) {
+                fail(where, "boundingVolume.box must have 12 numbers");
+                return std::nullopt;
+            }
+            OrientedBox box;
+            for (int i = 0; i < 12; ++i)
+                if (!number(b[i])) {
+                    fail(where, "boundingVolume.box has a non-finite value");
+                    return std::nullopt;
+                }
+            for (int i = 0; i < 3; ++i) box.center[i] = b[i].get<double>();
+            for (int k = 0; k < 3; ++k)
+                for (int i = 0; i < 3; ++i) box.half_axes(i, k) = b[3 + 3 * k + i].get<double>();
+            return box;
+        }
+        if (!bv.contains("region") && !bv.contains("sphere")) fail(where, "boundingVolume has no box, region or sphere");
+        return std::nullopt;  // region/sphere: valid but not checked for containment here
+    }
+
+    void check_uri(const nlohmann::json& tile, const std::string& where) {
+        if (!tile.contains("content")) return;
+        const auto& content = tile["content"];
+        if (!content.is_object() || !content.contains("uri") || !content["uri"].is_string()) {
+            fail(where, "content.uri missing or not a string");
+            return;
+        }
+        std::string uri = content["uri"].get<std::string>();
+        if (uri.find("..") != std::string::npos || uri.starts_with("/") || uri.find("://") != std::string::npos) {
+            fail(where, "content.uri '" + uri + "' leaves the tileset folder");
+            return;
+        }
+        std::error_code ec;
+        auto size = std::filesystem::file_size(folder / uri, ec);
+        if (ec) fail(where, "content.uri '" + uri + "' does not resolve to a file");
+        else if (size == 0) fail(where, "content '" + uri + "' is empty");
+    }
+
+    void check_transform(const nlohmann::json& tile, const std::string& where) {
+        if (!tile.contains("transform")) return;
+        const auto& t = tile["transform"];
+        if (!t.is_array() || t.size() != 16) return fail(where, "transform must have 16 numbers");
+        for (const auto& v : t)
+            if (!number(v)) return fail(where, "transform has a non-finite value");
+        // Column-major affine: the last row must be 0 0 0 1.
+        if (t[3].get<double>() != 0 || t[7].get<double>() != 0 || t[11].get<double>() != 0 || t[15].get<double>() != 1)
+            fail(where, "transform is not affine (last row must be 0 0 0 1)");
+    }
+
+    void visit(const nlohmann::json& tile, const std::string& where, const std::optional<OrientedBox>& parent_box,
+               double parent_error, int depth) {
+        if (depth > 64) return fail(where, "tree deeper than 64 levels");
+        if (!tile.is_object()) return fail(where, "tile is not an object");
+        if (!tile.contains("geometricError") || !number(tile["geometricError"]) || tile["geometricError"].get<double>() < 0)
+            return fail(where, "geometricError missing, negative or not finite");
+        double error = tile["geometricError"].get<double>();
+        if (error > parent_error * (1 + 1e-9) + 1e-12)
+            fail(where, "geometricError " + std::to_string(error) + " exceeds its parent's " + std::to_string(parent_error));
+        if (tile.contains("refine") && tile["refine"] != "REPLACE" && tile["refine"] != "ADD")
+            fail(where, "refine must be REPLACE or ADD");
+        check_transform(tile, where);
+        check_uri(tile, where);
+        auto box = box_of(tile, where);
+        if (box && parent_box && !tile.contains("transform")) {
+            double tol = 1e-6 * (1.0 + parent_box->half_axes.norm());
+            if (!parent_box->contains(*box, tol)) fail(where, "bounding box is not inside its parent's");
+        }
+        bool has_children = tile.contains("children") && tile["children"].is_array() && !tile["children"].empty();
+        if (!has_children && error != 0) fail(where, "leaf tile has geometricError " + std::to_string(error) + " (must be 0)");
+        if (!has_children) return;
+        const auto& children = tile["children"];
+        for (std::size_t i = 0; i < children.size(); ++i)
+            visit(children[i], where + ".children[" + std::to_string(i) + "]",
+                  tile.contains("transform") ? std::nullopt : box, error, depth + 1);
+    }
+};
+
+}  // namespace
+
+std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json) {
+    Checker checker{tileset_json.parent_path(), {}};
+    std::ifstream in(tileset_json, std::ios::binary);
+    if (!in) return {tileset_json.string() + ": cannot be opened"};
+    nlohmann::json j;
+    try {
+        j = nlohmann::json::parse(in);
+    } catch (const std::exception& e) {
+        return {tileset_json.string() + ": not valid JSON: " + e.what()};
+    }
+    if (!j.is_object()) return {"tileset.json is not a JSON object"};
+    if (!j.contains("asset") || !j["asset"].is_object() || !j["asset"].contains("version") ||
+        !j["asset"]["version"].is_string())
+        checker.fail("asset", "asset.version missing");
+    else if (j["asset"]["version"] != "1.1" && j["asset"]["version"] != "1.0")
+        checker.fail("asset", "asset.version must be 1.0 or 1.1");
+    if (!j.contains("geometricError") || !Checker::number(j["geometricError"]))
+        checker.fail("tileset", "geometricError missing");
+    if (!j.contains("root") || !j["root"].is_object()) {
+        checker.fail("tileset", "root missing");
+        return checker.problems;
+    }
+    if (!j["root"].contains("refine")) checker.fail("root", "refine must be set at the root");
+    double top = Checker::number(j["geometricError"]) ? j["geometricError"].get<double>() : INFINITY;
+    checker.visit(j["root"], "root", std::nullopt, top, 0);
+    return checker.problems;
+}
+
+void write_file_atomic(const std::filesystem::path& path, std::span<const std::uint8_t> bytes) {
+    auto tmp = path;
+    tmp += ".tmp-" + std::to_string(::getpid());
+    {
+        std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+        if (!out) throw std::runtime_error("cannot write " + tmp.string());
+        out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+        out.flush();
+        if (!out) {
+            std::filesystem::remove(tmp);
+            throw std::runtime_error("write failed for " + tmp.string() + " (disk full?)");
+        }
+    }
+    std::filesystem::rename(tmp, path);
+}
+
+void write_file_atomic(const std::filesystem::path& path, const std::string& text) {
+    write_file_atomic(path, std::span(reinterpret_cast<const std::uint8_t*>(text.data()), text.size()));
+}
+
+std::array<double, 16> enu_to_ecef(double lat_deg, double lon_deg, double height_m) {
+    PJ_CONTEXT* ctx = proj_context_create();
+    PJ* pj = proj_create_crs_to_crs(ctx, "EPSG:4979", "EPSG:4978", nullptr);
+    if (!pj) {
+        proj_context_destroy(ctx);
+        throw std::runtime_error("PROJ cannot create the EPSG:4979 → EPSG:4978 transformation");
+    }
+    // EPSG:4979 axis order is latitude, longitude, height.
+    PJ_COORD c = proj_trans(pj, PJ_FWD, proj_coord(lat_deg, lon_deg, height_m, 0));
+    proj_destroy(pj);
+    proj_context_destroy(ctx);
+    if (!std::isfinite(c.xyz.x)) throw std::runtime_error("PROJ could not transform the origin to ECEF");
+    const double lat = lat_deg * M_PI / 180.0, lon = lon_deg * M_PI / 180.0;
+    const Eigen::Vector3d east(-std::sin(lon), std::cos(lon), 0.0);
+    const Eigen::Vector3d north(-std::sin(lat) * std::cos(lon), -std::sin(lat) * std::sin(lon), std::cos(lat));
+    const Eigen::Vector3d up(std::cos(lat) * std::cos(lon), std::cos(lat) * std::sin(lon), std::sin(lat));
+    return {east.x(),  east.y(),  east.z(),  0.0, north.x(), north.y(), north.z(), 0.0,
+            up.x(),    up.y(),    up.z(),    0.0, c.xyz.x,   c.xyz.y,   c.xyz.z,   1.0};
+}
+
+}  // namespace tessera
