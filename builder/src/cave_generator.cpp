@@ -17,10 +17,12 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <fstream>
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <thread>
 
 namespace tessera {
 namespace {
@@ -590,9 +592,31 @@ CaveInfo generate_cave(const CaveOptions& options, const std::filesystem::path& 
         if (i == 0 || j == 0 || i == g.nx || j == g.ny) return wall_id(boundary_column(g, i, j), g.nz);
         return wall_count + g.interior_vertices() + interior(i, j);
     };
-    const auto cell_sector = [&](int i, int j) {
-        return sector_of_column(sectors, ray_column(g, -kHalfX + (i + 0.5) * g.dx, -kHalfY + (j + 0.5) * g.dy));
-    };
+    // Sector of each floor/dome cell (by the wall column its centre's ray reaches): 1 byte a cell.
+    std::vector<std::uint8_t> cell_sectors(std::size_t(g.nx) * g.ny);
+    for (int j = 0; j < g.ny; ++j)
+        for (int i = 0; i < g.nx; ++i)
+            cell_sectors[std::size_t(j) * g.nx + i] = static_cast<std::uint8_t>(sector_of_column(
+                sectors, ray_column(g, -kHalfX + (i + 0.5) * g.dx, -kHalfY + (j + 0.5) * g.dy)));
+    const auto cell_sector = [&](int i, int j) { return int(cell_sectors[std::size_t(j) * g.nx + i]); };
+
+    // The atlases depend only on the grid: paint them on a second thread while the OBJ streams out.
+    std::exception_ptr atlas_error;
+    std::thread atlas_writer([&] {
+        try {
+            for (int k = 0; k < K; ++k)
+                write_atlas(dir / ("atlas_" + std::to_string(k) + ".jpg"), g, sectors[k], arc, k, K,
+                            options.texture_size, options.seed);
+        } catch (...) {
+            atlas_error = std::current_exception();
+        }
+    });
+    struct JoinGuard {
+        std::thread& t;
+        ~JoinGuard() {
+            if (t.joinable()) t.join();
+        }
+    } join_guard{atlas_writer};
 
     ObjWriter obj(dir / "cave.obj.tmp");
     obj.text("# Tessera procedural cave, seed " + std::to_string(options.seed) + "\nmtllib cave.mtl\n");
@@ -683,9 +707,8 @@ CaveInfo generate_cave(const CaveOptions& options, const std::filesystem::path& 
     for (int k = 0; k < K; ++k)
         mtl += "newmtl atlas_" + std::to_string(k) + "\nKa 0 0 0\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd atlas_" +
                std::to_string(k) + ".jpg\n\n";
-    for (int k = 0; k < K; ++k)
-        write_atlas(dir / ("atlas_" + std::to_string(k) + ".jpg"), g, sectors[k], arc, k, K,
-                    options.texture_size, options.seed);
+    atlas_writer.join();
+    if (atlas_error) std::rethrow_exception(atlas_error);
     write_text_file(dir / "cave.mtl", mtl);
 
     CaveInfo info;
