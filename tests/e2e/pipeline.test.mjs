@@ -1,0 +1,154 @@
+// End to end: generate a cave, build it with tessera-build, serve it with tessera-serve, fetch
+// tileset.json and every glb over real HTTP, validate each glb with the Khronos glTF validator and
+// the tileset with the 3D Tiles structure checks.
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn, spawnSync } from 'node:child_process';
+import fs from 'node:fs';
+import path from 'node:path';
+import readline from 'node:readline';
+import validator from 'gltf-validator';
+
+const BUILD = process.env.TESSERA_BUILD;
+const SERVE = process.env.TESSERA_SERVE;
+const WORK = path.join(process.env.TESSERA_WORK_DIR ?? '/tmp/tessera-e2e', 'pipeline');
+const SHARED = path.resolve(process.env.TESSERA_SOURCE_DIR ?? '..', '..', 'shared', 'data', 'bali-mask');
+
+function run(exe, args) {
+  const r = spawnSync(exe, args, { encoding: 'utf8' });
+  return { code: r.status, out: r.stdout, err: r.stderr };
+}
+
+export async function startServer(tilesets, db) {
+  const child = spawn(SERVE, ['--tilesets', tilesets, '--db', db, '--port', '0', '--quiet'], { stdio: ['ignore', 'pipe', 'inherit'] });
+  const lines = readline.createInterface({ input: child.stdout });
+  const url = await new Promise((resolve, reject) => {
+    const timer = setTimeout(() => reject(new Error('tessera-serve did not start')), 10000);
+    lines.on('line', (line) => {
+      const m = line.match(/listening on (http:\/\/\S+)/);
+      if (m) { clearTimeout(timer); resolve(m[1].replace(/\/$/, '')); }
+    });
+    child.on('exit', (code) => reject(new Error(`tessera-serve exited with ${code}`)));
+  });
+  return { child, url };
+}
+
+function contentUris(tile, out = []) {
+  if (tile.content?.uri) out.push(tile.content.uri);
+  for (const c of tile.children ?? []) contentUris(c, out);
+  return out;
+}
+
+function depth(tile) {
+  return 1 + Math.max(0, ...(tile.children ?? []).map(depth));
+}
+
+let server;
+const tilesets = path.join(WORK, 'tilesets');
+
+before(() => {
+  assert.ok(BUILD && fs.existsSync(BUILD), 'TESSERA_BUILD must name the built tessera-build');
+  assert.ok(SERVE && fs.existsSync(SERVE), 'TESSERA_SERVE must name the built tessera-serve');
+  fs.rmSync(WORK, { recursive: true, force: true });
+  fs.mkdirSync(WORK, { recursive: true });
+});
+
+after(() => server?.child.kill());
+
+test('a generated cave with several textures builds into a valid tileset of at least three levels', async () => {
+  const cave = path.join(WORK, 'cave');
+  let r = run(BUILD, ['sample', '--triangles', '120000', '--atlases', '3', '--texture-size', '1024', '--seed', '7', '-o', cave]);
+  assert.equal(r.code, 0, r.err);
+  const textures = fs.readdirSync(cave).filter((f) => f.endsWith('.jpg'));
+  assert.equal(textures.length, 3);
+
+  r = run(BUILD, [path.join(cave, 'cave.obj'), '-o', path.join(tilesets, 'cave'), '--tile-triangles', '8000', '--quiet']);
+  assert.equal(r.code, 0, r.err);
+  const tilesetFile = path.join(tilesets, 'cave', 'tileset.json');
+  const tileset = JSON.parse(fs.readFileSync(tilesetFile, 'utf8'));
+  assert.equal(tileset.asset.version, '1.1');
+  assert.equal(tileset.root.refine, 'REPLACE');
+  assert.ok(depth(tileset.root) >= 3, `expected at least 3 levels, got ${depth(tileset.root)}`);
+
+  r = run(BUILD, ['check', tilesetFile]);
+  assert.equal(r.code, 0, `3D Tiles structure check failed:\n${r.out}`);
+
+  const report = JSON.parse(fs.readFileSync(path.join(tilesets, 'cave', 'build-report.json'), 'utf8'));
+  assert.equal(report.input.triangles, report.levels.at(-1).triangles, 'leaves keep every input triangle');
+  assert.ok(report.input.textures === 3);
+  for (const level of report.levels.slice(0, -1)) {
+    assert.ok(level.geometric_error_min > 0, `inner level ${level.depth} has a measured error`);
+    assert.ok(level.triangles < report.input.triangles);
+  }
+  assert.ok(report.levels[0].triangles <= 8000 * 1.1, 'the root is small');
+  for (const stage of report.stages) assert.ok(stage.wall_s >= 0 && stage.peak_rss_mb > 0);
+});
+
+test('the tileset streams through tessera-serve and every glb passes the Khronos validator', async () => {
+  server = await startServer(tilesets, path.join(WORK, 'tessera.sqlite'));
+  const base = `${server.url}/tilesets/cave`;
+  let res = await fetch(`${base}/tileset.json`);
+  assert.equal(res.status, 200);
+  assert.match(res.headers.get('content-type'), /application\/json/);
+  const etag = res.headers.get('etag');
+  assert.ok(etag);
+  const tileset = await res.json();
+  res = await fetch(`${base}/tileset.json`, { headers: { 'If-None-Match': etag } });
+  assert.equal(res.status, 304);
+
+  const uris = contentUris(tileset.root);
+  assert.ok(uris.length >= 21);
+  let errors = 0, warnings = 0;
+  for (const uri of uris) {
+    res = await fetch(`${base}/${uri}`);
+    assert.equal(res.status, 200, uri);
+    assert.equal(res.headers.get('content-type'), 'model/gltf-binary');
+    const bytes = new Uint8Array(await res.arrayBuffer());
+    const report = await validator.validateBytes(bytes, { uri, maxIssues: 50 });
+    if (report.issues.numErrors) console.error(uri, JSON.stringify(report.issues.messages.slice(0, 5)));
+    errors += report.issues.numErrors;
+    warnings += report.issues.numWarnings;
+    assert.ok(report.info.extensionsUsed.includes('KHR_draco_mesh_compression'));
+    assert.ok(report.info.extensionsUsed.includes('KHR_materials_unlit'));
+  }
+  assert.equal(errors, 0, 'Khronos glTF validator errors');
+  console.log(`validated ${uris.length} glb: ${errors} errors, ${warnings} warnings`);
+
+  res = await fetch(`${base}/${uris[0]}`, { headers: { Range: 'bytes=0-3' } });
+  assert.equal(res.status, 206);
+  assert.equal(Buffer.from(await res.arrayBuffer()).toString('latin1'), 'glTF');
+});
+
+test('bad input gives a clear error and leaves no tileset behind', () => {
+  const bad = path.join(WORK, 'bad');
+  fs.mkdirSync(bad, { recursive: true });
+  const cases = {
+    'nan.obj': ['v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n', /nan\.obj:3/],
+    'range.obj': ['v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n', /range\.obj:4/],
+    'missing.obj': [null, /missing\.obj/],
+    'truncated.ply': ['ply\nformat binary_little_endian 1.0\nelement vertex 100\nproperty float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0', /truncated\.ply/],
+  };
+  for (const [name, [text, pattern]] of Object.entries(cases)) {
+    if (text !== null) fs.writeFileSync(path.join(bad, name), text);
+    const out = path.join(tilesets, `bad-${name}`);
+    const r = run(BUILD, [path.join(bad, name), '-o', out, '--quiet']);
+    assert.notEqual(r.code, 0, `${name} must fail`);
+    assert.match(r.err, pattern, `${name}: ${r.err}`);
+    assert.ok(!fs.existsSync(out), `${name}: no output folder`);
+    assert.deepEqual(fs.readdirSync(tilesets).filter((f) => f.includes('partial')), []);
+  }
+});
+
+test('the real photogrammetry scan (glTF) builds and validates', { skip: !fs.existsSync(SHARED) && 'shared/data/bali-mask is absent' }, async () => {
+  const gltf = fs.readdirSync(SHARED).find((f) => f.endsWith('.gltf'));
+  const out = path.join(tilesets, 'mask');
+  const r = run(BUILD, [path.join(SHARED, gltf), '-o', out, '--tile-triangles', '10000', '--quiet']);
+  assert.equal(r.code, 0, r.err);
+  assert.equal(run(BUILD, ['check', path.join(out, 'tileset.json')]).code, 0);
+  const tileset = JSON.parse(fs.readFileSync(path.join(out, 'tileset.json'), 'utf8'));
+  assert.ok(depth(tileset.root) >= 3);
+  for (const uri of contentUris(tileset.root)) {
+    const report = await validator.validateBytes(new Uint8Array(fs.readFileSync(path.join(out, uri))), { uri });
+    assert.equal(report.issues.numErrors, 0, uri);
+  }
+});
