@@ -1,9 +1,16 @@
 // read_gltf: glTF 2.0 (.gltf + .bin, or .glb) through tinygltf, Draco primitives through draco.
 //
-// tinygltf: Debian ships it as a compiled shared library (libtinygltf.so, linked through
-// TinyGLTF::TinyGLTF, built with stb), so no .cpp of ours defines TINYGLTF_IMPLEMENTATION — a
-// second copy would shadow the library's symbols for every user of tinygltf in the program.
-// Images are not decoded: a custom image loader keeps embedded images as their encoded bytes.
+// The tinygltf implementation of the whole library is compiled HERE, and only here: other files
+// include <tiny_gltf.h> without TINYGLTF_IMPLEMENTATION. Debian's libtinygltf.so exists, but
+// libdraco.so exports its own, older and differently laid out copy of the same tinygltf symbols, so
+// which one a call reaches would depend on link order (it did: LoadASCIIFromFile saw null FS
+// callbacks). Definitions inside our static library bind first, whatever the order.
+// Images are never decoded (no stb): the image loader below keeps embedded images as encoded
+// bytes, and external images stay uris (TINYGLTF_NO_EXTERNAL_IMAGE: not even read).
+#define TINYGLTF_IMPLEMENTATION
+#define TINYGLTF_NO_STB_IMAGE
+#define TINYGLTF_NO_STB_IMAGE_WRITE
+#define TINYGLTF_NO_EXTERNAL_IMAGE
 #include <tiny_gltf.h>
 
 #include <draco/compression/decode.h>
@@ -14,6 +21,9 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <iterator>
+#include <nlohmann/json.hpp>
+#include <string_view>
 #include <limits>
 #include <memory>
 #include <string>
@@ -127,20 +137,24 @@ private:
     [[noreturn]] void fail(const std::string& what) const { throw InputError(file_.string() + ": " + what); }
 
     void load() {
-        std::ifstream probe(file_, std::ios::binary);
-        if (!probe) fail("cannot open");
-        char magic[4] = {};
-        probe.read(magic, 4);
-        const bool binary = probe.gcount() == 4 && std::memcmp(magic, "glTF", 4) == 0;
-        probe.close();
+        std::vector<unsigned char> bytes;
+        {
+            std::ifstream in(file_, std::ios::binary);
+            if (!in) fail("cannot open");
+            bytes.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+        }
+        const bool binary = bytes.size() >= 4 && std::memcmp(bytes.data(), "glTF", 4) == 0;
+        strip_draco_indices(bytes, binary);
 
         tinygltf::TinyGLTF loader;
         loader.SetImageLoader(keep_encoded_image, nullptr);
         std::string err, warn;
+        const std::string base_dir = file_.parent_path().string();
         bool ok = false;
         try {
-            ok = binary ? loader.LoadBinaryFromFile(&model_, &err, &warn, file_.string())
-                        : loader.LoadASCIIFromFile(&model_, &err, &warn, file_.string());
+            ok = binary ? loader.LoadBinaryFromMemory(&model_, &err, &warn, bytes.data(), unsigned(bytes.size()), base_dir)
+                        : loader.LoadASCIIFromString(&model_, &err, &warn, reinterpret_cast<const char*>(bytes.data()),
+                                                     unsigned(bytes.size()), base_dir);
         } catch (const std::exception& e) {
             fail(std::string("cannot parse: ") + e.what());
         }
@@ -148,6 +162,50 @@ private:
             while (!err.empty() && (err.back() == '\n' || err.back() == ' ')) err.pop_back();
             fail("cannot parse: " + (err.empty() ? std::string("unknown error") : err));
         }
+    }
+
+    // tinygltf without Draco support rejects a Draco primitive's `indices` accessor, which has no
+    // bufferView; the faces come from the Draco data anyway, so the reference is dropped first.
+    void strip_draco_indices(std::vector<unsigned char>& bytes, bool binary) const {
+        std::size_t json_begin = 0, json_size = bytes.size();
+        if (binary) {
+            if (bytes.size() < 20) fail("truncated glb (" + std::to_string(bytes.size()) + " bytes)");
+            std::uint32_t chunk_size, chunk_type;
+            std::memcpy(&chunk_size, &bytes[12], 4);
+            std::memcpy(&chunk_type, &bytes[16], 4);
+            if (chunk_type != 0x4E4F534Au || 20 + std::uint64_t(chunk_size) > bytes.size())
+                fail("truncated or malformed glb (JSON chunk)");
+            json_begin = 20;
+            json_size = chunk_size;
+        }
+        const std::string_view json_text(reinterpret_cast<const char*>(bytes.data()) + json_begin, json_size);
+        if (json_text.find("KHR_draco_mesh_compression") == std::string_view::npos) return;
+        nlohmann::json j = nlohmann::json::parse(json_text, nullptr, false);
+        if (j.is_discarded() || !j.contains("meshes") || !j["meshes"].is_array()) return;  // tinygltf reports it
+        bool changed = false;
+        for (auto& mesh : j["meshes"]) {
+            if (!mesh.is_object() || !mesh.contains("primitives") || !mesh["primitives"].is_array()) continue;
+            for (auto& prim : mesh["primitives"])
+                if (prim.is_object() && prim.contains("indices") && prim.contains("extensions") && prim["extensions"].is_object() &&
+                    prim["extensions"].contains("KHR_draco_mesh_compression"))
+                    prim.erase("indices"), changed = true;
+        }
+        if (!changed) return;
+        std::string text = j.dump();
+        if (!binary) {
+            bytes.assign(text.begin(), text.end());
+            return;
+        }
+        while (text.size() % 4) text.push_back(' ');
+        std::vector<unsigned char> glb(bytes.begin(), bytes.begin() + 12);
+        const auto put32 = [&](std::uint32_t v) { glb.insert(glb.end(), reinterpret_cast<unsigned char*>(&v), reinterpret_cast<unsigned char*>(&v) + 4); };
+        put32(static_cast<std::uint32_t>(text.size()));
+        put32(0x4E4F534Au);
+        glb.insert(glb.end(), text.begin(), text.end());
+        glb.insert(glb.end(), bytes.begin() + std::ptrdiff_t(json_begin + json_size), bytes.end());
+        const auto total = static_cast<std::uint32_t>(glb.size());
+        std::memcpy(&glb[8], &total, 4);
+        bytes.swap(glb);
     }
 
     static Eigen::Matrix4d local_matrix(const tinygltf::Node& n) {

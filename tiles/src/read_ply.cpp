@@ -133,7 +133,8 @@ private:
         if (p_ >= end_) fail("unexpected end of file in header (no end_header)");
         ++line_;
         const char* nl = static_cast<const char*>(std::memchr(p_, '\n', std::size_t(end_ - p_)));
-        const char* le = nl ? nl : end_;
+        if (!nl) fail("unexpected end of file in header (no end_header)");
+        const char* le = nl;
         std::string_view s(p_, std::size_t(le - p_));
         p_ = nl ? nl + 1 : end_;
         if (!s.empty() && s.back() == '\r') s.remove_suffix(1);
@@ -209,6 +210,7 @@ private:
         }
         if (!have_format) fail("header has no format line");
         in_header_ = false;
+        ++line_;  // ASCII data starts on the line after end_header
     }
 
     void add_texture(std::string_view written) {
