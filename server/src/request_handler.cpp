@@ -353,10 +353,11 @@ Response RequestHandler::serve_file(const Request& req, const fs::path& file, co
         return res;
     }
     if (head) return headers_only(header, size);
-    FileResponse res{header};
-    res.body().open(file.c_str(), boost::beast::file_mode::scan, ec);
+    SpanResponse res{header};
+    res.body().file.open(file.c_str(), boost::beast::file_mode::scan, ec);
     if (ec) return error(req, http::status::forbidden, "cannot read file", false);
-    res.content_length(res.body().size());
+    res.body().length = size;
+    res.content_length(size);
     return res;
 }
 

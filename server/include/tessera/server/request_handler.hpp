@@ -21,10 +21,9 @@ namespace http = boost::beast::http;
 
 using Request = http::request<http::string_body>;
 using StringResponse = http::response<http::string_body>;
-using FileResponse = http::response<http::file_body>;
 using SpanResponse = http::response<FileSpanBody>;
 using EmptyResponse = http::response<http::empty_body>;
-using Response = std::variant<StringResponse, FileResponse, SpanResponse, EmptyResponse>;
+using Response = std::variant<StringResponse, SpanResponse, EmptyResponse>;
 
 // Limits the session applies while reading, and the handler for the target.
 inline constexpr std::size_t kHeaderLimit = 16 * 1024;
