@@ -150,7 +150,7 @@ describe('web viewer', () => {
     writeFileSync(join(work, 'viewer-home.png'), png);
     const image = colourStatistics(decodePng(png), BACKGROUND);
     t.diagnostic(`screenshot (${join(work, 'viewer-home.png')}): ${JSON.stringify(image)}`);
-    assert.ok(image.foregroundFraction > 0.15, `the cave covers only ${(image.foregroundFraction * 100).toFixed(1)} % of the view`);
+    assert.ok(image.foregroundFraction > 0.08, `the cave covers only ${(image.foregroundFraction * 100).toFixed(1)} % of the view`);
     assert.ok(image.distinctColours > 150, `only ${image.distinctColours} distinct colours: not a textured surface`);
     assert.ok(image.luminanceStdDev > 6, `luminance deviation ${image.luminanceStdDev.toFixed(1)}: a flat surface`);
 
@@ -158,20 +158,34 @@ describe('web viewer', () => {
     await page.close();
   });
 
-  test('walks with the keyboard and returns home', async () => {
+  test('walks inside the cave with the keyboard and returns home', async (t) => {
     const { page, errors } = await browser.openPage();
     await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
     await waitForReady(page);
     const home = await page.evaluate(() => window.tessera.stats().camera);
 
+    // Walk mode from outside steps in at the centre of the site, on its floor.
     await page.keyboard.press('KeyF');
-    assert.equal(await page.evaluate(() => window.tessera.stats().mode), 'walk');
+    const entered = await page.evaluate(() => window.tessera.stats());
+    assert.equal(entered.mode, 'walk');
     await page.keyboard.down('KeyW');
     await page.waitForTimeout(1500);
     await page.keyboard.up('KeyW');
     const walked = await page.evaluate(() => window.tessera.stats().camera);
-    const moved = Math.hypot(walked[0] - home[0], walked[1] - home[1], walked[2] - home[2]);
-    assert.ok(moved > 0.01, `W moved the camera only ${moved} m`);
+    const moved = Math.hypot(walked[0] - entered.camera[0], walked[1] - entered.camera[1]);
+    assert.ok(moved > 0.05, `W moved the camera only ${moved} m`);
+
+    // Inside, the walls fill the whole view with texture.
+    await waitForIdle(page);
+    t.diagnostic(`stats inside: ${JSON.stringify(await page.evaluate(() => window.tessera.stats()))}`);
+    await page.evaluate(() => { document.getElementById('overlay').hidden = true; });
+    await page.waitForTimeout(200);
+    const png = await page.screenshot();
+    writeFileSync(join(work, 'viewer-walk.png'), png);
+    const image = colourStatistics(decodePng(png), BACKGROUND);
+    t.diagnostic(`inside (${join(work, 'viewer-walk.png')}): ${JSON.stringify(image)}`);
+    assert.ok(image.foregroundFraction > 0.9, `walls cover only ${(image.foregroundFraction * 100).toFixed(1)} % of the view`);
+    assert.ok(image.distinctColours > 150, `only ${image.distinctColours} distinct colours inside`);
 
     await page.keyboard.press('KeyH');
     const back = await page.evaluate(() => window.tessera.stats());

@@ -19,6 +19,7 @@ export class Navigation {
     this.surface = surface;   // Object3D to walk on (the tiles group)
     this.mode = 'orbit';
     this.home = null;
+    this.bounds = null;     // root bounding box in the local frame
     this.walkSpeed = 1.4;     // m/s, rescaled to the site by setHome
     this.eyeHeight = EYE_HEIGHT;
     this.onModeChange = () => {};
@@ -70,13 +71,24 @@ export class Navigation {
     });
   }
 
-  // Home view: the whole root bounding sphere seen obliquely from the south-west.
-  setHome(sphere) {
-    const radius = Math.max(sphere.radius, 1e-3);
-    const fov = (this.camera.fov * Math.PI) / 180;
-    const distance = (radius / Math.sin(fov / 2)) * 1.05;
-    const direction = new Vector3(-0.5, -1, 0.6).normalize();
-    this.home = { target: sphere.center.clone(), position: sphere.center.clone().addScaledVector(direction, distance) };
+  // Home view: the whole root bounding box seen obliquely from the south-west, just fitting the view.
+  setHome(box) {
+    this.bounds = box.clone();
+    const center = box.getCenter(new Vector3());
+    const radius = Math.max(box.getSize(new Vector3()).length() / 2, 1e-3);
+    const forward = new Vector3(0.5, 1, -0.6).normalize();
+    const right = new Vector3().crossVectors(forward, UP).normalize();
+    const up = new Vector3().crossVectors(right, forward);
+    const tanV = Math.tan((this.camera.fov * Math.PI) / 360);
+    const tanH = tanV * this.camera.aspect;
+    let distance = 0;
+    for (let i = 0; i < 8; i++) {
+      const offset = new Vector3(i & 1 ? box.max.x : box.min.x, i & 2 ? box.max.y : box.min.y, i & 4 ? box.max.z : box.min.z).sub(center);
+      const depth = -offset.dot(forward);   // how much nearer the camera the corner is than the centre
+      distance = Math.max(distance, depth + Math.abs(offset.dot(right)) / tanH, depth + Math.abs(offset.dot(up)) / tanV);
+    }
+    distance *= 1.1;
+    this.home = { target: center, position: center.clone().addScaledVector(forward, -distance) };
     this.walkSpeed = Math.min(Math.max(radius / 8, 0.05), 50);
     this.eyeHeight = Math.min(EYE_HEIGHT, radius / 4);
     this.camera.near = Math.max(radius * 1e-4, 0.01);
@@ -101,6 +113,12 @@ export class Navigation {
       this.yaw = Math.atan2(forward.y, forward.x);
       this.pitch = Math.asin(Math.max(-1, Math.min(1, forward.z)));
       this.orbit.enabled = false;
+      // From outside the site, step in at its centre, onto the floor if there is one (a cave's).
+      if (this.bounds && !this.bounds.containsPoint(this.camera.position)) {
+        this.bounds.getCenter(this.camera.position);
+        this.pitch = 0;
+        this.followFloor(this.camera.position.z - this.bounds.min.z);
+      }
     } else {
       if (document.pointerLockElement) document.exitPointerLock();
       const reach = this.home ? this.home.position.distanceTo(this.home.target) / 4 : 5;
@@ -145,9 +163,9 @@ export class Navigation {
   }
 
   // Keeps eye height above the floor when there is one close below.
-  followFloor() {
+  followFloor(search = this.eyeHeight + FLOOR_SEARCH) {
     this.raycaster.set(this.camera.position, new Vector3(0, 0, -1));
-    this.raycaster.far = this.eyeHeight + FLOOR_SEARCH;
+    this.raycaster.far = search;
     const [hit] = this.raycaster.intersectObject(this.surface, true);
     if (hit) this.camera.position.z = hit.point.z + this.eyeHeight;
   }

@@ -1,5 +1,5 @@
 // Opening a tileset: which URL, the TilesRenderer with its glTF decoders, and the local frame.
-import { DoubleSide, Matrix4, Sphere } from 'three';
+import { Box3, DoubleSide, Matrix4, Sphere, Vector3 } from 'three';
 import { TilesRenderer } from '3d-tiles-renderer';
 import { GLTFExtensionsPlugin } from '3d-tiles-renderer/three/plugins';
 import { DRACO_GLTF_CONFIG, DRACOLoader } from 'three/examples/jsm/loaders/DRACOLoader.js';
@@ -61,7 +61,7 @@ export function createTiles(url) {
 
 // Places the tileset in its local metric frame (z up): a georeferenced Tessera tileset carries a root
 // ENU→ECEF transform, which the group undoes so that coordinates stay small and match annotations.
-// Returns the root bounding sphere in that frame.
+// Returns the root bounding volume as an axis-aligned box in that frame.
 export function enterLocalFrame(tiles) {
   const rootTransform = tiles.rootTileset.root.transform;
   const toLocal = new Matrix4();
@@ -80,9 +80,16 @@ export function enterLocalFrame(tiles) {
   toLocal.decompose(tiles.group.position, tiles.group.quaternion, tiles.group.scale);
   tiles.group.updateMatrixWorld(true);
 
-  const sphere = new Sphere();
-  tiles.getBoundingSphere(sphere);
-  return sphere.applyMatrix4(tiles.group.matrixWorld);
+  const obb = new Box3();
+  const obbToGroup = new Matrix4();
+  tiles.getOrientedBoundingBox(obb, obbToGroup);
+  const obbToLocal = obbToGroup.premultiply(tiles.group.matrixWorld);
+  const corners = [];
+  for (let i = 0; i < 8; i++) {
+    const corner = new Vector3(i & 1 ? obb.max.x : obb.min.x, i & 2 ? obb.max.y : obb.min.y, i & 4 ? obb.max.z : obb.min.z);
+    corners.push(corner.applyMatrix4(obbToLocal));
+  }
+  return new Box3().setFromPoints(corners);
 }
 
 export function isTextured(scene) {
