@@ -5,9 +5,8 @@
 #include <numeric>
 
 #include <OpenImageIO/filesystem.h>
-#include <OpenImageIO/imagebuf.h>
-#include <OpenImageIO/imagebufalgo.h>
 #include <OpenImageIO/imageio.h>
+#include <stb/stb_image_resize.h>
 #include <stb/stb_rect_pack.h>
 
 namespace tessera {
@@ -44,13 +43,13 @@ RgbImage decode(const Material& material) {
     return img;
 }
 
+// Halves the texture with stb's resampler in sRGB space (OIIO's generic resize was 60 % of a build).
 RgbImage halve(const RgbImage& src) {
     const int w = std::max(1, src.width / 2), h = std::max(1, src.height / 2);
-    OIIO::ImageBuf in(OIIO::ImageSpec(src.width, src.height, 3, OIIO::TypeDesc::UINT8),
-                      const_cast<std::uint8_t*>(src.pixels.data()));
-    OIIO::ImageBuf out = OIIO::ImageBufAlgo::resize(in, "", 0.0f, OIIO::ROI(0, w, 0, h, 0, 1, 0, 3));
     RgbImage img{w, h, std::vector<std::uint8_t>(std::size_t(w) * h * 3)};
-    out.get_pixels(OIIO::ROI(0, w, 0, h, 0, 1, 0, 3), OIIO::TypeDesc::UINT8, img.pixels.data());
+    if (!stbir_resize_uint8_srgb(src.pixels.data(), src.width, src.height, 0, img.pixels.data(), w, h, 0, 3,
+                                 STBIR_ALPHA_CHANNEL_NONE, 0))
+        throw std::runtime_error("texture downsampling failed");
     return img;
 }
 
