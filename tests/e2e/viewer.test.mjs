@@ -111,6 +111,7 @@ describe('web viewer', () => {
     tilesetDir = join(work, 'tilesets', 'cave');
     run(build, ['sample', '--triangles', String(TRIANGLES), '-o', cave]);
     run(build, [join(cave, 'cave.obj'), '-o', tilesetDir]);
+    run(build, [join(cave, 'cave.obj'), '--origin-lla', '40.11,113.12,1100', '-o', join(work, 'tilesets', 'cave-geo')]);
     assert.ok(existsSync(join(tilesetDir, 'tileset.json')), 'tessera-build wrote no tileset.json');
 
     server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
@@ -192,6 +193,28 @@ describe('web viewer', () => {
     assert.equal(back.mode, 'orbit');
     const offset = Math.hypot(back.camera[0] - home[0], back.camera[1] - home[1], back.camera[2] - home[2]);
     assert.ok(offset < 1e-3 * Math.max(1, Math.hypot(...home)), `home view is ${offset} m off`);
+    assert.deepEqual(errors, [], 'console errors');
+    await page.close();
+  });
+
+  test('shows a georeferenced tileset in its local east-north-up frame', async () => {
+    const { page, errors } = await browser.openPage();
+    await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
+    await waitForReady(page);
+    const local = await page.evaluate(() => window.tessera.stats().camera);
+    await page.goto(`${base}/?tileset=/tilesets/cave-geo/tileset.json`);
+    await waitForReady(page);
+    const geo = await page.evaluate(() => ({
+      camera: window.tessera.stats().camera,
+      up: window.tessera.camera.up.toArray(),
+      transform: window.tessera.tiles.rootTileset.root.transform,
+    }));
+    assert.ok(geo.transform && Math.hypot(geo.transform[12], geo.transform[13], geo.transform[14]) > 6e6,
+      'the georeferenced tileset has no ENU→ECEF root transform');
+    // Same mesh, same local frame: the same home view, in small metric coordinates, z up.
+    const offset = Math.hypot(geo.camera[0] - local[0], geo.camera[1] - local[1], geo.camera[2] - local[2]);
+    assert.ok(offset < 1e-3, `home view ${offset} m away from the local tileset's`);
+    assert.deepEqual(geo.up, [0, 0, 1]);
     assert.deepEqual(errors, [], 'console errors');
     await page.close();
   });
