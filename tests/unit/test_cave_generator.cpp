@@ -1,5 +1,7 @@
 // generate_cave: triangle budget, files, determinism, niches, and a structural parse of the OBJ.
 #include "tessera/builder/cave_generator.hpp"
+#include "tessera/glb_writer.hpp"
+#include "tessera/readers.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -226,6 +228,52 @@ TEST(CaveGenerator, RejectsBadOptions) {
     o.triangles = 10'000;
     o.atlases = 0;
     EXPECT_THROW(generate_cave(o, work_dir("bad")), std::invalid_argument);
+}
+
+// The project's OBJ reader loads the cave with every atlas; a one-material tile cut from it gives
+// realistic glb sizes (noisy relief, uv seams) and one more sample for the Khronos validator.
+TEST(CaveGenerator, ReadsBackWithReadObjAndCompresses) {
+    CaveOptions o;
+    o.triangles = 200'000;
+    o.atlases = 4;
+    o.texture_size = 256;
+    const fs::path dir = work_dir("readback");
+    const CaveInfo info = generate_cave(o, dir);
+    const tessera::Mesh mesh = tessera::read_obj(dir / "cave.obj");
+    EXPECT_EQ(mesh.triangle_count(), info.triangles);
+    ASSERT_EQ(mesh.materials.size(), 4u);
+    for (const auto& m : mesh.materials) EXPECT_TRUE(m.has_texture()) << m.name;
+    ASSERT_TRUE(mesh.has_uvs());
+
+    tessera::TileContent tile;
+    std::vector<std::uint32_t> remap(mesh.vertex_count(), UINT32_MAX);
+    for (std::size_t t = 0; t < mesh.triangle_count(); ++t) {
+        if (mesh.triangle_material[t] != 0) continue;
+        for (int k = 0; k < 3; ++k) {
+            const std::uint32_t v = mesh.indices[3 * t + k];
+            if (remap[v] == UINT32_MAX) {
+                remap[v] = static_cast<std::uint32_t>(tile.positions.size() / 3);
+                for (int a = 0; a < 3; ++a) tile.positions.push_back(mesh.positions[3 * v + a]);
+                tile.uvs.push_back(mesh.uvs[2 * v]);
+                tile.uvs.push_back(mesh.uvs[2 * v + 1]);
+            }
+            tile.indices.push_back(remap[v]);
+        }
+    }
+    const std::string jpg = read_all(dir / "atlas_0.jpg");
+    tile.image.assign(jpg.begin(), jpg.end());
+    tessera::GlbOptions plain;
+    plain.draco = false;
+    const auto a = tessera::write_glb(tile, plain);
+    const auto b = tessera::write_glb(tile);
+    const double tris = double(tile.indices.size() / 3);
+    std::cout << "[ glb size ] cave tile, " << tris << " triangles: plain " << (a.size() - jpg.size()) / tris
+              << " B/triangle, draco " << (b.size() - jpg.size()) / tris << " B/triangle (image excluded)\n";
+    EXPECT_LT(b.size(), a.size());
+    const fs::path samples = fs::path(TESSERA_BINARY_DIR) / "glb-samples";
+    fs::create_directories(samples);
+    std::ofstream(samples / "cave_tile_draco.glb", std::ios::binary)
+        .write(reinterpret_cast<const char*>(b.data()), std::streamsize(b.size()));
 }
 
 // Throughput figure for the README; set TESSERA_CAVE_BENCH_TRIANGLES for bigger runs.
