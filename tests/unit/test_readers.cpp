@@ -764,6 +764,26 @@ TEST_F(ReadTest, ReadGltfBaliMaskScan) {
     for (float uv : m.uvs) ASSERT_TRUE(uv >= -0.01f && uv <= 1.01f);
 }
 
+TEST_F(ReadTest, ReadTruncatedAtEveryByte) {
+    // Binary PLY and glb cut at every length: always an InputError, never a crash or partial mesh.
+    const auto ply = binary_square_ply(true);
+    GltfQuad q;
+    const auto glb = q.glb();
+    for (const auto& [name, bytes] : {std::pair{std::string("cut.ply"), ply}, std::pair{std::string("cut.glb"), glb}}) {
+        std::size_t errors = 0;
+        for (std::size_t n = 0; n < bytes.size(); ++n) {
+            const auto p = write(name, std::vector<std::uint8_t>(bytes.begin(), bytes.begin() + std::ptrdiff_t(n)));
+            try {
+                read_mesh(p);
+                ADD_FAILURE() << name << " cut to " << n << " of " << bytes.size() << " bytes was read";
+            } catch (const InputError&) {
+                ++errors;
+            }
+        }
+        EXPECT_EQ(errors, bytes.size()) << name;
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // read_mesh and append_mesh
 
