@@ -385,8 +385,7 @@ private:
             auto pos = prim.attributes.find("POSITION");
             if (pos == prim.attributes.end()) fail(where + " has no POSITION");
             d.position = accessor(pos->second, where + " POSITION");
-            if (d.position.components != 3 || d.position.component_type != TINYGLTF_COMPONENT_TYPE_FLOAT)
-                fail(where + ": POSITION must be float VEC3");
+            if (d.position.components != 3) fail(where + ": POSITION must be VEC3");  // integer ones: KHR_mesh_quantization
             d.vertex_count = d.position.count;
             if (auto uv = prim.attributes.find("TEXCOORD_0"); uv != prim.attributes.end()) {
                 d.uv = accessor(uv->second, where + " TEXCOORD_0");
