@@ -5,6 +5,7 @@
 #include <fstream>
 #include <functional>
 #include <map>
+#include <mutex>
 #include <unistd.h>
 
 #include <tbb/global_control.h>
@@ -126,6 +127,13 @@ nlohmann::json build_tileset(const BuildOptions& options) {
             for (int c : nodes[i].children) fs::create_directories((partial / tile_name(nodes[std::size_t(c)])).parent_path());
         fs::create_directories((partial / tile_name(nodes[0])).parent_path());
 
+        // One distance structure over the whole full-resolution surface, built when first needed.
+        std::once_flag full_once;
+        std::unique_ptr<SurfaceDistance> full;
+        auto full_surface = [&]() -> const SurfaceDistance& {
+            std::call_once(full_once, [&] { full = std::make_unique<SurfaceDistance>(mesh.positions, mesh.indices); });
+            return *full;
+        };
         TextureCache texture_cache(mesh);
         const std::vector<std::uint32_t> vertex_material = vertex_materials(mesh);
         Progress progress("lod", nodes.size(), options.quiet);
@@ -147,8 +155,14 @@ nlohmann::json build_tileset(const BuildOptions& options) {
                             box_points.insert(box_points.end(), {corner.x(), corner.y(), corner.z()});
                     }
                     node.indices = simplify_tile(mesh, merged, std::max<std::size_t>(1, merged.size() / 12));
-                    const double measured = hausdorff_distance(mesh.positions, node.indices, mesh.positions,
-                                                               r.full_resolution, options.error_samples);
+                    // Two-sided: the tile's surface against the full resolution (its vertices lie on
+                    // it, so sample between them), and the full resolution against the tile.
+                    const SurfaceDistance tile_surface(mesh.positions, node.indices);
+                    const double measured = std::max(
+                        max_distance(sample_surface(mesh.positions, node.indices, options.error_samples, Sampling::interior),
+                                     full_surface()),
+                        max_distance(sample_surface(mesh.positions, r.full_resolution, options.error_samples, Sampling::all),
+                                     tile_surface));
                     r.geometric_error = std::max(measured, child_error);
                     // Children keep only what their parent still needs.
                     for (int c : node.children)

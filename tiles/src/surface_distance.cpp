@@ -53,27 +53,34 @@ double SurfaceDistance::distance(const Eigen::Vector3d& p) const {
 }
 
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,
-                                            std::size_t max_samples) {
+                                            std::size_t max_samples, Sampling sampling) {
     const std::size_t triangles = indices.size() / 3;
-    // Per triangle: one vertex (the others are visited by neighbours), the centroid, three midpoints.
-    const std::size_t per_triangle = 5;
-    const std::size_t stride = std::max<std::size_t>(1, (triangles * per_triangle + max_samples - 1) / std::max<std::size_t>(max_samples, 1));
+    const std::size_t per_triangle = sampling == Sampling::all ? 5 : sampling == Sampling::vertices ? 3 : 4;
+    const std::size_t candidates = triangles * per_triangle;
+    const std::size_t stride = std::max<std::size_t>(1, (candidates + max_samples - 1) / std::max<std::size_t>(max_samples, 1));
     std::vector<Eigen::Vector3d> samples;
-    samples.reserve(std::min(triangles * per_triangle, max_samples + per_triangle));
+    samples.reserve(std::min(candidates, max_samples + per_triangle));
     auto vertex = [&](std::uint32_t v) {
         return Eigen::Vector3d(positions[3 * std::size_t(v)], positions[3 * std::size_t(v) + 1], positions[3 * std::size_t(v) + 2]);
     };
     std::size_t counter = 0;
+    auto take = [&](const Eigen::Vector3d& p) {
+        if (counter++ % stride == 0) samples.push_back(p);
+    };
     for (std::size_t t = 0; t < triangles; ++t) {
         Eigen::Vector3d a = vertex(indices[3 * t]), b = vertex(indices[3 * t + 1]), c = vertex(indices[3 * t + 2]);
-        const Eigen::Vector3d candidates[per_triangle] = {a, (a + b + c) / 3.0, (a + b) * 0.5, (b + c) * 0.5, (c + a) * 0.5};
-        for (const auto& s : candidates)
-            if (counter++ % stride == 0) samples.push_back(s);
+        if (sampling == Sampling::vertices) {
+            take(a), take(b), take(c);
+            continue;
+        }
+        if (sampling == Sampling::all) take(a);
+        take((a + b + c) / 3.0), take((a + b) * 0.5), take((b + c) * 0.5), take((c + a) * 0.5);
     }
     return samples;
 }
 
-static double one_sided(const std::vector<Eigen::Vector3d>& samples, const SurfaceDistance& to) {
+double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to) {
+    if (samples.empty()) return 0.0;
     return tbb::parallel_reduce(
         tbb::blocked_range<std::size_t>(0, samples.size(), 1024), 0.0,
         [&](const tbb::blocked_range<std::size_t>& range, double worst) {
@@ -88,8 +95,8 @@ double hausdorff_distance(std::span<const float> positions_a, std::span<const st
                           std::size_t max_samples) {
     SurfaceDistance a(positions_a, indices_a), b(positions_b, indices_b);
     if (a.empty() || b.empty()) return a.empty() && b.empty() ? 0.0 : INFINITY;
-    return std::max(one_sided(sample_surface(positions_a, indices_a, max_samples), b),
-                    one_sided(sample_surface(positions_b, indices_b, max_samples), a));
+    return std::max(max_distance(sample_surface(positions_a, indices_a, max_samples), b),
+                    max_distance(sample_surface(positions_b, indices_b, max_samples), a));
 }
 
 }  // namespace tessera

@@ -27,10 +27,17 @@ private:
     std::unique_ptr<Impl> impl_;
 };
 
-// Points on the surface: every vertex used, each triangle's centroid and edge midpoints, thinned
-// to at most `max_samples` by a fixed stride (deterministic).
+// Where to sample a surface: `all` takes each triangle's first vertex, centroid and edge midpoints;
+// `vertices` only the corners (for a surface whose deviation peaks at its vertices: the finer one);
+// `interior` only centroids and midpoints (for a surface whose vertices lie on the other one).
+enum class Sampling { all, vertices, interior };
+
+// Points on the surface, thinned to at most `max_samples` by a fixed stride (deterministic).
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,
-                                            std::size_t max_samples);
+                                            std::size_t max_samples, Sampling sampling = Sampling::all);
+
+// Largest distance from the samples to the surface (parallel).
+double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to);
 
 // Sampled two-sided Hausdorff distance between surfaces A and B (max of both one-sided maxima).
 double hausdorff_distance(std::span<const float> positions_a, std::span<const std::uint32_t> indices_a,
