@@ -25,6 +25,8 @@ LocalMesh make_local(const Mesh& mesh, std::span<const std::uint32_t> indices) {
 
 std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
                                          std::size_t target_triangles) {
+    // meshopt_simplify asserts target ≤ input: a tile already within its target stays as it is.
+    if (target_triangles * 3 >= indices.size()) return {indices.begin(), indices.end()};
     LocalMesh local = make_local(mesh, indices);
     std::vector<std::uint32_t> out(local.indices.size());
     // The triangle count drives the simplification; the measured error is what gets declared.
