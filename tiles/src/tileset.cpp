@@ -179,6 +179,8 @@ struct Checker {
         check_transform(tile, where);
         check_uri(tile, where);
         auto box = box_of(tile, where);
+        // A tile's transform applies to its own box and to its children's: they share a frame.
+        // Only a child with a transform of its own is in another frame than its parent.
         if (box && parent_box && !tile.contains("transform")) {
             double tol = 1e-6 * (1.0 + parent_box->half_axes.norm());
             if (!parent_box->contains(*box, tol)) fail(where, "bounding box is not inside its parent's");
@@ -188,8 +190,7 @@ struct Checker {
         if (!has_children) return;
         const auto& children = tile["children"];
         for (std::size_t i = 0; i < children.size(); ++i)
-            visit(children[i], where + ".children[" + std::to_string(i) + "]",
-                  tile.contains("transform") ? std::nullopt : box, error, depth + 1);
+            visit(children[i], where + ".children[" + std::to_string(i) + "]", box, error, depth + 1);
     }
 };
 
