@@ -1,0 +1,245 @@
+// build_tileset on a small generated cave: a valid tileset, a consistent report, atomic
+// replacement of the output folder, and clean failures.
+#include "tessera/builder/cave_generator.hpp"
+#include "tessera/builder/pipeline.hpp"
+#include "tessera/mesh.hpp"
+#include "tessera/tileset.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <map>
+#include <set>
+
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+fs::path work_dir(const std::string& name) {
+    const fs::path dir = fs::path(TESSERA_BINARY_DIR) / "pipeline-tests" / name;
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    return dir;
+}
+
+json read_json(const fs::path& file) {
+    std::ifstream in(file);
+    return json::parse(in);
+}
+
+// Names in `dir` that start with `prefix`.
+std::vector<std::string> entries_starting(const fs::path& dir, const std::string& prefix) {
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(dir))
+        if (e.path().filename().string().starts_with(prefix)) names.push_back(e.path().filename().string());
+    return names;
+}
+
+std::string joined(const std::vector<std::string>& v) {
+    std::string s;
+    for (const auto& x : v) s += x + "\n";
+    return s;
+}
+
+struct Pipeline : ::testing::Test {
+    static inline fs::path cave_dir;
+    static inline tessera::CaveInfo cave;
+
+    static void SetUpTestSuite() {
+        cave_dir = work_dir("cave");
+        tessera::CaveOptions o;
+        o.triangles = 30000;
+        o.atlases = 2;
+        o.texture_size = 256;
+        cave = tessera::generate_cave(o, cave_dir);
+    }
+
+    static tessera::BuildOptions options(const fs::path& output) {
+        tessera::BuildOptions b;
+        b.inputs = {cave_dir / "cave.obj"};
+        b.output = output;
+        b.tile_triangles = 2000;
+        b.quiet = true;
+        b.jobs = 2;
+        b.error_samples = 20000;
+        return b;
+    }
+};
+
+void collect(const json& tile, int depth, std::vector<std::pair<const json*, int>>& out) {
+    out.push_back({&tile, depth});
+    if (tile.contains("children"))
+        for (const auto& c : tile["children"]) collect(c, depth + 1, out);
+}
+
+TEST_F(Pipeline, BuildsValidTilesetAndConsistentReport) {
+    const fs::path root = work_dir("build");
+    const fs::path out = root / "cave";
+    const json report = tessera::build_tileset(options(out));
+
+    ASSERT_TRUE(fs::exists(out / "tileset.json"));
+    const auto problems = tessera::check_tileset(out / "tileset.json");
+    EXPECT_TRUE(problems.empty()) << joined(problems);
+    EXPECT_EQ(read_json(out / "build-report.json"), report);
+
+    const json tileset = read_json(out / "tileset.json");
+    EXPECT_EQ(tileset["asset"]["version"], "1.1");
+    EXPECT_EQ(tileset["root"]["refine"], "REPLACE");
+    std::vector<std::pair<const json*, int>> tiles;
+    collect(tileset["root"], 0, tiles);
+    EXPECT_EQ(tiles.size(), report["tile_count"].get<std::size_t>());
+
+    std::map<std::string, json> by_uri;
+    for (const auto& t : report["tiles"]) by_uri[t["uri"].get<std::string>()] = t;
+    EXPECT_EQ(by_uri.size(), tiles.size()) << "content uris are unique";
+
+    std::size_t leaf_triangles = 0;
+    for (const auto& [tile, depth] : tiles) {
+        ASSERT_TRUE(tile->contains("content"));
+        const std::string uri = (*tile)["content"]["uri"];
+        EXPECT_TRUE(fs::is_regular_file(out / uri)) << uri;
+        ASSERT_TRUE(by_uri.count(uri)) << uri;
+        const json& r = by_uri[uri];
+        EXPECT_EQ(r["bytes"].get<std::size_t>(), fs::file_size(out / uri)) << uri;
+        const bool leaf = !tile->contains("children");
+        const double error = (*tile)["geometricError"];
+        if (leaf) {
+            EXPECT_EQ(error, 0.0) << uri;
+            EXPECT_LE(r["triangles"].get<std::size_t>(), 2000u) << uri;
+            leaf_triangles += r["triangles"].get<std::size_t>();
+        } else {
+            EXPECT_GT(error, 0.0) << "inner tile " << uri << " must refine";
+            EXPECT_LT(error, 2.0) << uri << ": errors are measured, not guessed (cave is ~10 m)";
+            std::size_t children_triangles = 0;
+            for (const auto& c : (*tile)["children"]) children_triangles += by_uri[c["content"]["uri"].get<std::string>()]["triangles"].get<std::size_t>();
+            EXPECT_LT(r["triangles"].get<std::size_t>(), children_triangles) << uri << " is simplified";
+        }
+    }
+    EXPECT_EQ(leaf_triangles, report["input"]["triangles"].get<std::size_t>());
+    EXPECT_EQ(report["input"]["triangles"].get<std::uint64_t>(), cave.triangles);
+
+    const json& levels = report["levels"];
+    ASSERT_GE(levels.size(), 3u);
+    for (std::size_t d = 0; d + 1 < levels.size(); ++d) {
+        EXPECT_EQ(levels[d]["depth"], int(d));
+        EXPECT_LT(levels[d]["triangles"].get<std::size_t>(), levels[d + 1]["triangles"].get<std::size_t>()) << "depth " << d;
+        EXPECT_GT(levels[d]["geometric_error_min"].get<double>(), 0.0) << "depth " << d;
+    }
+    EXPECT_EQ(levels.back()["geometric_error_max"].get<double>(), 0.0);
+    EXPECT_GT(levels[0]["texture_shift_max"].get<int>(), 0) << "coarse levels use downsampled textures";
+    EXPECT_GT(tileset["geometricError"].get<double>(), tileset["root"]["geometricError"].get<double>());
+    EXPECT_TRUE(entries_starting(root, "cave.").empty()) << joined(entries_starting(root, "cave."));
+}
+
+TEST_F(Pipeline, RebuildReplacesTheFolder) {
+    const fs::path root = work_dir("rebuild");
+    const fs::path out = root / "cave";
+    auto o = options(out);
+    o.tile_triangles = 8000;
+    tessera::build_tileset(o);
+    std::ofstream(out / "stale.txt") << "from the first build";
+    o.tile_triangles = 4000;
+    const json report = tessera::build_tileset(o);
+    EXPECT_FALSE(fs::exists(out / "stale.txt")) << "the folder is replaced, not merged";
+    EXPECT_EQ(read_json(out / "build-report.json")["options"]["tile_triangles"], 4000);
+    EXPECT_TRUE(tessera::check_tileset(out / "tileset.json").empty());
+    const auto names = entries_starting(root, "");
+    EXPECT_EQ(names, std::vector<std::string>{"cave"}) << "no .partial-* or .old-* left: " << joined(names);
+    // Every glb in the folder is referenced by the new tileset (nothing left from the first build).
+    std::set<std::string> uris;
+    for (const auto& t : report["tiles"]) uris.insert(t["uri"].get<std::string>());
+    for (const auto& e : fs::recursive_directory_iterator(out / "Data"))
+        if (e.is_regular_file()) {
+            EXPECT_TRUE(uris.count(fs::relative(e.path(), out).generic_string())) << e.path();
+        }
+}
+
+TEST_F(Pipeline, GeoreferencedBuildHasEcefRootTransform) {
+    const fs::path out = work_dir("georef") / "cave";
+    auto o = options(out);
+    o.tile_triangles = 8000;
+    o.origin_lla = std::array<double, 3>{40.1, 113.1, 1150.0};
+    const json report = tessera::build_tileset(o);
+    const json tileset = read_json(out / "tileset.json");
+    ASSERT_TRUE(tileset["root"].contains("transform"));
+    const auto t = tileset["root"]["transform"].get<std::array<double, 16>>();
+    const auto enu = tessera::enu_to_ecef(40.1, 113.1, 1150.0);
+    for (int i = 12; i < 15; ++i) EXPECT_NEAR(t[i], enu[i], 100.0) << "origin within the cave's extent";
+    EXPECT_TRUE(tessera::check_tileset(out / "tileset.json").empty());
+    EXPECT_TRUE(report.contains("georeference"));
+}
+
+TEST_F(Pipeline, InputErrorLeavesNoOutput) {
+    const fs::path root = work_dir("input-error");
+    std::ofstream(root / "bad.obj") << "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n";
+    auto o = options(root / "out");
+    o.inputs = {root / "bad.obj"};
+    try {
+        tessera::build_tileset(o);
+        FAIL() << "no InputError";
+    } catch (const tessera::InputError& e) {
+        EXPECT_NE(std::string(e.what()).find("bad.obj"), std::string::npos) << e.what();
+    }
+    const auto names = entries_starting(root, "");
+    EXPECT_EQ(names, std::vector<std::string>{"bad.obj"}) << joined(names);
+}
+
+TEST_F(Pipeline, MissingTextureFailsCleanly) {
+    const fs::path root = work_dir("missing-texture");
+    for (const auto& e : fs::directory_iterator(cave_dir)) fs::copy(e.path(), root / e.path().filename());
+    fs::remove(root / "atlas_1.jpg");
+    auto o = options(root / "out");
+    o.inputs = {root / "cave.obj"};
+    try {
+        tessera::build_tileset(o);
+        FAIL() << "no InputError";
+    } catch (const tessera::InputError& e) {
+        EXPECT_NE(std::string(e.what()).find("atlas_1.jpg"), std::string::npos) << e.what();
+    }
+    EXPECT_TRUE(entries_starting(root, "out").empty()) << joined(entries_starting(root, "out"));
+}
+
+TEST_F(Pipeline, CorruptTextureFailsDuringLodAndRemovesPartialFolder) {
+    // The file exists, so reading succeeds; decoding fails inside the parallel LOD stage, after
+    // the partial folder was made, and an earlier tileset in the output folder stays untouched.
+    const fs::path root = work_dir("corrupt-texture");
+    for (const auto& e : fs::directory_iterator(cave_dir)) fs::copy(e.path(), root / e.path().filename());
+    auto o = options(root / "out");
+    o.inputs = {root / "cave.obj"};
+    o.tile_triangles = 16000;
+    tessera::build_tileset(o);
+    const std::string before = read_json(root / "out" / "tileset.json").dump();
+    std::ofstream(root / "atlas_1.jpg", std::ios::binary | std::ios::trunc) << "not a jpeg at all";
+    o.tile_triangles = 4000;
+    try {
+        tessera::build_tileset(o);
+        FAIL() << "no InputError";
+    } catch (const tessera::InputError& e) {
+        EXPECT_NE(std::string(e.what()).find("atlas_1.jpg"), std::string::npos) << e.what();
+    }
+    EXPECT_EQ(entries_starting(root, "out"), std::vector<std::string>{"out"}) << joined(entries_starting(root, "out"));
+    EXPECT_EQ(read_json(root / "out" / "tileset.json").dump(), before);
+    EXPECT_TRUE(tessera::check_tileset(root / "out" / "tileset.json").empty());
+}
+
+TEST_F(Pipeline, RefusesFolderHoldingOtherFiles) {
+    const fs::path root = work_dir("refuse");
+    fs::create_directories(root / "out");
+    std::ofstream(root / "out" / "thesis.docx") << "precious";
+    EXPECT_THROW(tessera::build_tileset(options(root / "out")), std::runtime_error);
+    EXPECT_TRUE(fs::exists(root / "out" / "thesis.docx"));
+    const auto names = entries_starting(root, "");
+    EXPECT_EQ(names, std::vector<std::string>{"out"}) << joined(names);
+}
+
+TEST_F(Pipeline, BuildsIntoAnEmptyExistingFolder) {
+    const fs::path root = work_dir("empty-existing");
+    fs::create_directories(root / "out");
+    auto o = options(root / "out");
+    o.tile_triangles = 16000;
+    tessera::build_tileset(o);
+    EXPECT_TRUE(tessera::check_tileset(root / "out" / "tileset.json").empty());
+}
+
+}  // namespace

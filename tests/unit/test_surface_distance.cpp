@@ -1,0 +1,144 @@
+// SurfaceDistance, sample_surface and hausdorff_distance against closed-form answers.
+#include "tessera/surface_distance.hpp"
+
+#include <Eigen/Dense>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <functional>
+#include <set>
+
+namespace {
+
+struct Soup {
+    std::vector<float> positions;
+    std::vector<std::uint32_t> indices;
+};
+
+// (n+1)² vertices from `point(i/n, j/n)`, two triangles per quad.
+Soup grid(int n, const std::function<std::array<double, 3>(double, double)>& point) {
+    Soup s;
+    for (int j = 0; j <= n; ++j)
+        for (int i = 0; i <= n; ++i) {
+            auto p = point(double(i) / n, double(j) / n);
+            s.positions.insert(s.positions.end(), {float(p[0]), float(p[1]), float(p[2])});
+        }
+    auto id = [n](int i, int j) { return std::uint32_t(j * (n + 1) + i); };
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i) {
+            s.indices.insert(s.indices.end(), {id(i, j), id(i + 1, j), id(i + 1, j + 1)});
+            s.indices.insert(s.indices.end(), {id(i, j), id(i + 1, j + 1), id(i, j + 1)});
+        }
+    return s;
+}
+
+Soup plane(int n, float z) {
+    return grid(n, [z](double u, double v) { return std::array<double, 3>{2 * u, 3 * v, z}; });
+}
+
+TEST(SurfaceDistance, PointToPlane) {
+    const Soup p = plane(4, 0.0f);
+    tessera::SurfaceDistance d(p.positions, p.indices);
+    EXPECT_FALSE(d.empty());
+    EXPECT_NEAR(d.distance({1.0, 1.0, 0.7}), 0.7, 1e-12);
+    EXPECT_NEAR(d.distance({0.3, 2.9, -0.25}), 0.25, 1e-12);
+    EXPECT_NEAR(d.distance({5.0, 1.0, 0.0}), 3.0, 1e-12);  // beyond the edge x = 2
+    EXPECT_NEAR(d.distance({-3.0, -4.0, 0.0}), 5.0, 1e-12);  // nearest is the corner
+}
+
+TEST(SurfaceDistance, PlaneToShiftedPlaneIsTheShift) {
+    const Soup a = plane(10, 0.0f), b = plane(7, 0.375f);
+    EXPECT_NEAR(tessera::hausdorff_distance(a.positions, a.indices, b.positions, b.indices), 0.375, 1e-9);
+    EXPECT_NEAR(tessera::hausdorff_distance(b.positions, b.indices, a.positions, a.indices), 0.375, 1e-9);
+    EXPECT_NEAR(tessera::hausdorff_distance(a.positions, a.indices, a.positions, a.indices), 0.0, 1e-12);
+}
+
+TEST(SurfaceDistance, HausdorffIsTwoSided) {
+    // A is a small patch inside the big plane B: A→B is 0, but B→A is far (B's far corner).
+    const Soup a = grid(2, [](double u, double v) { return std::array<double, 3>{u, v, 0}; });
+    const Soup b = grid(4, [](double u, double v) { return std::array<double, 3>{4 * u, 4 * v, 0}; });
+    const double expected = std::hypot(3.0, 3.0);
+    EXPECT_NEAR(tessera::hausdorff_distance(a.positions, a.indices, b.positions, b.indices), expected, 1e-6);
+    EXPECT_NEAR(tessera::hausdorff_distance(b.positions, b.indices, a.positions, a.indices), expected, 1e-6);
+}
+
+TEST(SurfaceDistance, SpherePatchAgainstInscribedCoarseMeshIsNearSagitta) {
+    const double r = 10.0;
+    auto sphere = [r](double u, double v) {
+        const double theta = M_PI / 4 + u * M_PI / 2, phi = v * M_PI / 2;
+        return std::array<double, 3>{r * std::sin(theta) * std::cos(phi), r * std::sin(theta) * std::sin(phi), r * std::cos(theta)};
+    };
+    const Soup fine = grid(64, sphere), coarse = grid(4, sphere);
+    // Bound: a triangle inscribed in the sphere lies at sqrt(r² - ρ²) from the centre (ρ its
+    // circumradius), so no point of the sphere above it is further than the sagitta r - sqrt(r² - ρ²).
+    double bound = 0;
+    for (std::size_t t = 0; t < coarse.indices.size(); t += 3) {
+        Eigen::Vector3d p[3];
+        for (int c = 0; c < 3; ++c)
+            for (int k = 0; k < 3; ++k) p[c][k] = coarse.positions[3 * coarse.indices[t + c] + k];
+        const double a = (p[1] - p[2]).norm(), b = (p[0] - p[2]).norm(), c = (p[0] - p[1]).norm();
+        const double area2 = (p[1] - p[0]).cross(p[2] - p[0]).norm();
+        const double rho = a * b * c / (2 * area2);
+        bound = std::max(bound, r - std::sqrt(r * r - rho * rho));
+    }
+    const double h = tessera::hausdorff_distance(fine.positions, fine.indices, coarse.positions, coarse.indices);
+    EXPECT_LE(h, bound * 1.001 + 1e-5);
+    EXPECT_GE(h, bound * 0.8) << "bound " << bound;
+}
+
+TEST(SurfaceDistance, EmptyMeshes) {
+    const Soup p = plane(2, 0.0f);
+    const std::vector<float> no_positions;
+    const std::vector<std::uint32_t> no_indices;
+    tessera::SurfaceDistance empty(no_positions, no_indices);
+    EXPECT_TRUE(empty.empty());
+    EXPECT_TRUE(std::isinf(empty.distance({0, 0, 0})));
+    EXPECT_EQ(tessera::hausdorff_distance(no_positions, no_indices, no_positions, no_indices), 0.0);
+    EXPECT_TRUE(std::isinf(tessera::hausdorff_distance(p.positions, p.indices, no_positions, no_indices)));
+    EXPECT_TRUE(std::isinf(tessera::hausdorff_distance(no_positions, no_indices, p.positions, p.indices)));
+    EXPECT_TRUE(tessera::sample_surface(no_positions, no_indices, 100).empty());
+    // Degenerate triangles only: no surface.
+    const std::vector<float> line = {0, 0, 0, 1, 0, 0, 2, 0, 0};
+    const std::vector<std::uint32_t> flat = {0, 1, 2, 0, 0, 1};
+    EXPECT_TRUE(tessera::SurfaceDistance(line, flat).empty());
+}
+
+TEST(SurfaceDistance, SampleSurfaceRespectsMaxSamples) {
+    const Soup p = plane(20, 0.0f);  // 800 triangles → 4000 candidates
+    EXPECT_EQ(tessera::sample_surface(p.positions, p.indices, 1'000'000).size(), 4000u);
+    EXPECT_EQ(tessera::sample_surface(p.positions, p.indices, 4000).size(), 4000u);
+    for (std::size_t max : {1u, 7u, 100u, 999u, 1001u, 3999u}) {
+        const auto s = tessera::sample_surface(p.positions, p.indices, max);
+        EXPECT_LE(s.size(), max) << max;
+        EXPECT_GE(s.size(), max / 2) << max;
+    }
+    // Deterministic.
+    EXPECT_EQ(tessera::sample_surface(p.positions, p.indices, 333), tessera::sample_surface(p.positions, p.indices, 333));
+}
+
+TEST(SurfaceDistance, SamplesIncludeVerticesCentroidsAndMidpoints) {
+    const std::vector<float> tri = {0, 0, 0, 3, 0, 0, 0, 3, 0};
+    const std::vector<std::uint32_t> idx = {0, 1, 2};
+    const auto s = tessera::sample_surface(tri, idx, 100);
+    std::set<std::array<double, 3>> got;
+    for (const auto& p : s) got.insert({p.x(), p.y(), p.z()});
+    const std::set<std::array<double, 3>> expected = {{0, 0, 0}, {1, 1, 0}, {1.5, 0, 0}, {1.5, 1.5, 0}, {0, 1.5, 0}};
+    EXPECT_EQ(got, expected);
+}
+
+TEST(SurfaceDistance, ThinnedSamplesAreNotOnlyVertices) {
+    // Thinning to a fifth (stride 5) must still sample inside triangles: a simplified tile's
+    // vertices all lie on the full-resolution surface, so vertex-only samples measure nothing.
+    const Soup p = plane(20, 0.0f);
+    std::set<std::array<float, 3>> vertices;
+    for (std::size_t v = 0; v < p.positions.size(); v += 3) vertices.insert({p.positions[v], p.positions[v + 1], p.positions[v + 2]});
+    for (std::size_t max : {800u, 400u, 160u}) {
+        std::size_t interior = 0;
+        const auto s = tessera::sample_surface(p.positions, p.indices, max);
+        for (const auto& q : s)
+            if (!vertices.count({float(q.x()), float(q.y()), float(q.z())})) ++interior;
+        EXPECT_GT(interior, s.size() / 4) << "max_samples " << max << ": " << interior << " of " << s.size();
+    }
+}
+
+}  // namespace
