@@ -81,14 +81,20 @@ bool pack(std::vector<Chart>& charts, int max_size, int& width, int& height) {
         area += double(c.w) * c.h;
         widest = std::max({widest, c.w, c.h});
     }
-    int side = std::max(widest, int(std::ceil(std::sqrt(area * 1.1))));
-    for (; side <= max_size; side = std::min(max_size + 1, std::max(side + 4, int(side * 1.15)))) {
+    if (widest > max_size) return false;
+    // The growing side is capped at max_size and max_size itself is tried last: charts that fit
+    // it exactly must not be downsampled.
+    int side = std::min(max_size, std::max(widest, int(std::ceil(std::sqrt(area * 1.1)))));
+    for (;; side = std::min(max_size, std::max(side + 4, int(side * 1.15)))) {
         std::vector<stbrp_rect> rects(charts.size());
         for (std::size_t i = 0; i < charts.size(); ++i) rects[i] = stbrp_rect{int(i), charts[i].w, charts[i].h, 0, 0, 0};
         std::vector<stbrp_node> nodes(static_cast<std::size_t>(side), stbrp_node{});
         stbrp_context ctx;
         stbrp_init_target(&ctx, side, side, nodes.data(), side);
-        if (!stbrp_pack_rects(&ctx, rects.data(), int(rects.size()))) continue;
+        if (!stbrp_pack_rects(&ctx, rects.data(), int(rects.size()))) {
+            if (side == max_size) return false;
+            continue;
+        }
         width = height = 0;
         for (const auto& r : rects) {
             charts[std::size_t(r.id)].ax = r.x;
@@ -98,7 +104,6 @@ bool pack(std::vector<Chart>& charts, int max_size, int& width, int& height) {
         }
         return true;
     }
-    return false;
 }
 
 }  // namespace
