@@ -246,6 +246,24 @@ TEST_F(AtlasFixture, MaxSizeForcesDownsampling) {
     EXPECT_EQ(decode(content.image).width, stats.width);
 }
 
+TEST_F(AtlasFixture, ChartThatFitsMaxSizeExactlyIsNotDownsampled) {
+    // The whole 128² texture plus a 2-texel gutter on each side is 132² texels: a 132 atlas
+    // holds it at full resolution.
+    Mesh big = mesh;
+    big.indices.clear();
+    big.triangle_material.clear();
+    add_patch(big, 0, 1, 1, 0, 0, 1, 1, 5);
+    tessera::LocalMesh local = tessera::make_local(big, big.indices);
+    tessera::TextureCache cache(big);
+    tessera::AtlasOptions options;
+    options.max_size = 132;
+    tessera::AtlasStats stats;
+    tessera::make_tile_content(big, tessera::vertex_materials(big), local, cache, options, &stats);
+    EXPECT_EQ(stats.shift, 0);
+    EXPECT_EQ(stats.width, 132);
+    EXPECT_EQ(stats.height, 132);
+}
+
 TEST_F(AtlasFixture, TextureCacheLevels) {
     tessera::TextureCache cache(mesh);
     EXPECT_EQ(cache.bytes_decoded(), 0u);
