@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <functional>
 #include <map>
@@ -15,6 +16,7 @@
 #include "tessera/builder/progress.hpp"
 #include "tessera/builder/simplify.hpp"
 #include "tessera/builder/texture_atlas.hpp"
+#include "tessera/georeference.hpp"
 #include "tessera/readers.hpp"
 #include "tessera/surface_distance.hpp"
 #include "tessera/tileset.hpp"
@@ -103,6 +105,23 @@ nlohmann::json build_tileset(const BuildOptions& options) {
                        {"uvs", mesh.has_uvs()}, {"colors", mesh.has_colors()},
                        {"origin", mesh.origin}};
     report["stages"].push_back(read_timer.finish());
+
+    // Georeference: --origin-lla, else an ENU SRS in the reconstruction's metadata.xml.
+    std::optional<std::array<double, 3>> origin_lla = options.origin_lla;
+    std::array<double, 3> srs_origin{0, 0, 0};
+    if (!origin_lla)
+        if (auto file = find_metadata_xml(options.inputs.front())) {
+            SrsMetadata meta = read_metadata_xml(*file);
+            report["georeference"] = {{"metadata", file->string()}, {"srs", meta.srs}, {"srs_origin", meta.origin}};
+            if ((origin_lla = parse_enu_srs(meta.srs))) {
+                srs_origin = meta.origin;
+            } else {
+                report["georeference"]["warning"] = "SRS not supported yet: the tileset stays in the model's local frame";
+                if (!options.quiet)
+                    std::fprintf(stderr, "tessera-build: warning: %s: SRS '%s' is not supported yet (only ENU:lat,lon); "
+                                 "the tileset stays in the model's local frame\n", file->c_str(), meta.srs.c_str());
+            }
+        }
 
     // Stage: partition.
     StageTimer partition_timer("partition");
@@ -204,11 +223,13 @@ nlohmann::json build_tileset(const BuildOptions& options) {
         // The tileset frame is the input frame: the root transform adds back the origin that the
         // float positions were made relative to, then (if georeferenced) maps ENU to ECEF.
         Eigen::Matrix4d frame = Eigen::Matrix4d::Identity();
-        frame.block<3, 1>(0, 3) = Eigen::Vector3d(mesh.origin[0], mesh.origin[1], mesh.origin[2]);
-        if (options.origin_lla) {
-            auto enu = enu_to_ecef((*options.origin_lla)[0], (*options.origin_lla)[1], (*options.origin_lla)[2]);
+        frame.block<3, 1>(0, 3) = Eigen::Vector3d(mesh.origin[0] + srs_origin[0], mesh.origin[1] + srs_origin[1],
+                                                  mesh.origin[2] + srs_origin[2]);
+        if (origin_lla) {
+            auto enu = enu_to_ecef((*origin_lla)[0], (*origin_lla)[1], (*origin_lla)[2]);
             frame = Eigen::Map<const Eigen::Matrix4d>(enu.data()) * frame;
-            report["georeference"] = {{"origin_lla", *options.origin_lla}, {"frame", "ENU"}};
+            report["georeference"]["origin_lla"] = *origin_lla;
+            report["georeference"]["frame"] = "ENU";
         }
         std::array<double, 16> transform;
         Eigen::Map<Eigen::Matrix4d>(transform.data()) = frame;
