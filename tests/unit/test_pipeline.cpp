@@ -170,6 +170,41 @@ TEST_F(Pipeline, GeoreferencedBuildHasEcefRootTransform) {
     EXPECT_TRUE(report.contains("georeference"));
 }
 
+TEST_F(Pipeline, FlatTexturedWallStillRefines) {
+    // A mural on a flat wall: simplification is exact, so the measured distance is 0, but the
+    // coarse tiles carry downsampled textures; an inner tile with geometricError 0 is never
+    // refined by a client and the full-resolution texture is never shown.
+    const fs::path root = work_dir("flat-wall");
+    fs::copy(cave_dir / "atlas_0.jpg", root / "wall.jpg");
+    {
+        std::ofstream obj(root / "wall.obj");
+        obj << "mtllib wall.mtl\nusemtl wall\n";
+        const int n = 60;
+        for (int y = 0; y <= n; ++y)
+            for (int x = 0; x <= n; ++x) obj << "v " << 0.1 * x << " 0 " << 0.1 * y << "\nvt " << double(x) / n << " " << double(y) / n << "\n";
+        for (int y = 0; y < n; ++y)
+            for (int x = 0; x < n; ++x) {
+                const int a = y * (n + 1) + x + 1, b = a + 1, c = a + n + 2, d = a + n + 1;
+                obj << "f " << a << "/" << a << " " << b << "/" << b << " " << c << "/" << c << "\n";
+                obj << "f " << a << "/" << a << " " << c << "/" << c << " " << d << "/" << d << "\n";
+            }
+        std::ofstream(root / "wall.mtl") << "newmtl wall\nKd 1 1 1\nmap_Kd wall.jpg\n";
+    }
+    auto o = options(root / "out");
+    o.inputs = {root / "wall.obj"};
+    o.tile_triangles = 500;
+    tessera::build_tileset(o);
+    const json tileset = read_json(root / "out" / "tileset.json");
+    EXPECT_TRUE(tessera::check_tileset(root / "out" / "tileset.json").empty());
+    std::vector<std::pair<const json*, int>> tiles;
+    collect(tileset["root"], 0, tiles);
+    ASSERT_GT(tiles.size(), 1u);
+    for (const auto& [tile, depth] : tiles)
+        if (tile->contains("children")) {
+            EXPECT_GT((*tile)["geometricError"].get<double>(), 0.0) << (*tile)["content"]["uri"] << " is never refined";
+        }
+}
+
 TEST_F(Pipeline, InputErrorLeavesNoOutput) {
     const fs::path root = work_dir("input-error");
     std::ofstream(root / "bad.obj") << "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n";
