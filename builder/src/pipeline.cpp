@@ -29,7 +29,8 @@ namespace {
 
 struct NodeResult {
     std::vector<std::uint32_t> full_resolution;  // leaf triangles under the node (leaves only keep theirs)
-    double geometric_error = 0;
+    double geometric_error = 0;  // declared: never below the children's, nor the texture's error
+    double measured_error = 0;   // sampled two-sided Hausdorff distance to the full resolution
     OrientedBox box;
     std::string uri;
     std::size_t triangles = 0, bytes = 0;
@@ -183,6 +184,7 @@ nlohmann::json build_tileset(const BuildOptions& options) {
                         max_distance(sample_surface(mesh.positions, r.full_resolution, options.error_samples, Sampling::all),
                                      tile_surface));
                     r.geometric_error = std::max(measured, child_error);
+                    r.measured_error = measured;
                     // Children keep only what their parent still needs.
                     for (int c : node.children)
                         if (!nodes[std::size_t(c)].children.empty()) std::vector<std::uint32_t>().swap(results[std::size_t(c)].full_resolution);
@@ -197,6 +199,10 @@ nlohmann::json build_tileset(const BuildOptions& options) {
                 atlas_options.max_size = options.max_texture_size;
                 atlas_options.jpeg_quality = options.jpeg_quality;
                 TileContent content = make_tile_content(mesh, vertex_material, local, texture_cache, atlas_options, &r.atlas);
+                // A downsampled texture is an error too: half a texel of the tile's atlas on the
+                // surface, so that a flat mural (exact geometry) still refines to its full texture.
+                if (!node.children.empty() && r.atlas.shift > 0)
+                    r.geometric_error = std::max(r.geometric_error, 0.5 * r.atlas.texel_size);
                 std::vector<std::uint8_t> glb = write_glb(content, options.glb);
                 r.uri = tile_name(node);
                 write_file_atomic(partial / r.uri, glb);
@@ -257,6 +263,7 @@ nlohmann::json build_tileset(const BuildOptions& options) {
             l["texture_shift_max"] = std::max(l["texture_shift_max"].get<int>(), r.atlas.shift);
             tiles.push_back({{"uri", r.uri}, {"depth", nodes[i].depth}, {"triangles", r.triangles},
                              {"geometric_error", error}, {"bytes", r.bytes},
+                             {"measured_error", r.measured_error}, {"texel_size", r.atlas.texel_size},
                              {"atlas", {r.atlas.width, r.atlas.height}}, {"atlas_used", r.atlas.used_fraction},
                              {"texture_shift", r.atlas.shift}});
             total_bytes += r.bytes;

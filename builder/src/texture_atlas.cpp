@@ -4,6 +4,8 @@
 #include <cmath>
 #include <numeric>
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 #include <stb/stb_image_resize.h>
@@ -252,9 +254,25 @@ TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> s
         content.uvs[2 * i] = float((u * tex.width - c.x0 + c.ax) / width);
         content.uvs[2 * i + 1] = float((v * tex.height - c.y0 + c.ay) / height);
     }
+    // Texel size on the surface: sqrt(surface area / atlas texel area) over the textured triangles.
+    double surface_area = 0, texel_area = 0;
+    for (std::size_t t = 0; t + 2 < local.indices.size(); t += 3) {
+        const std::uint32_t i0 = local.indices[t], i1 = local.indices[t + 1], i2 = local.indices[t + 2];
+        if (!charts[vertex_chart[i0]].textured) continue;
+        const float* p = local.positions.data();
+        const Eigen::Vector3d a(p[3 * i0], p[3 * i0 + 1], p[3 * i0 + 2]), b(p[3 * i1], p[3 * i1 + 1], p[3 * i1 + 2]),
+            c(p[3 * i2], p[3 * i2 + 1], p[3 * i2 + 2]);
+        const float* uv = content.uvs.data();
+        const double du1 = (uv[2 * i1] - uv[2 * i0]) * width, dv1 = (uv[2 * i1 + 1] - uv[2 * i0 + 1]) * height;
+        const double du2 = (uv[2 * i2] - uv[2 * i0]) * width, dv2 = (uv[2 * i2 + 1] - uv[2 * i0 + 1]) * height;
+        surface_area += 0.5 * (b - a).cross(c - a).norm();
+        texel_area += 0.5 * std::abs(du1 * dv2 - du2 * dv1);
+    }
     content.image = encode_jpeg(atlas, options.jpeg_quality);
     content.image_mime = "image/jpeg";
-    if (stats) *stats = AtlasStats{width, height, shift, used / (double(width) * height), charts.size()};
+    if (stats)
+        *stats = AtlasStats{width, height, shift, used / (double(width) * height), charts.size(),
+                            texel_area > 0 ? std::sqrt(surface_area / texel_area) : 0.0};
     return content;
 }
 

@@ -104,9 +104,9 @@ TEST(SurfaceDistance, EmptyMeshes) {
 }
 
 TEST(SurfaceDistance, SampleSurfaceRespectsMaxSamples) {
-    const Soup p = plane(20, 0.0f);  // 800 triangles → 4000 candidates
-    EXPECT_EQ(tessera::sample_surface(p.positions, p.indices, 1'000'000).size(), 4000u);
-    EXPECT_EQ(tessera::sample_surface(p.positions, p.indices, 4000).size(), 4000u);
+    const Soup p = plane(20, 0.0f);  // 800 triangles → 5600 candidates (3 corners, centroid, 3 midpoints)
+    EXPECT_EQ(tessera::sample_surface(p.positions, p.indices, 1'000'000).size(), 5600u);
+    EXPECT_EQ(tessera::sample_surface(p.positions, p.indices, 5600).size(), 5600u);
     for (std::size_t max : {1u, 7u, 100u, 999u, 1001u, 3999u}) {
         const auto s = tessera::sample_surface(p.positions, p.indices, max);
         EXPECT_LE(s.size(), max) << max;
@@ -122,7 +122,8 @@ TEST(SurfaceDistance, SamplesIncludeVerticesCentroidsAndMidpoints) {
     const auto s = tessera::sample_surface(tri, idx, 100);
     std::set<std::array<double, 3>> got;
     for (const auto& p : s) got.insert({p.x(), p.y(), p.z()});
-    const std::set<std::array<double, 3>> expected = {{0, 0, 0}, {1, 1, 0}, {1.5, 0, 0}, {1.5, 1.5, 0}, {0, 1.5, 0}};
+    const std::set<std::array<double, 3>> expected = {{0, 0, 0}, {3, 0, 0}, {0, 3, 0}, {1, 1, 0},
+                                                      {1.5, 0, 0}, {1.5, 1.5, 0}, {0, 1.5, 0}};
     EXPECT_EQ(got, expected);
 }
 

@@ -55,27 +55,22 @@ double SurfaceDistance::distance(const Eigen::Vector3d& p) const {
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,
                                             std::size_t max_samples, Sampling sampling) {
     const std::size_t triangles = indices.size() / 3;
-    const std::size_t per_triangle = sampling == Sampling::all ? 5 : sampling == Sampling::vertices ? 3 : 4;
-    const std::size_t candidates = triangles * per_triangle;
-    const std::size_t stride = std::max<std::size_t>(1, (candidates + max_samples - 1) / std::max<std::size_t>(max_samples, 1));
+    const bool corners = sampling != Sampling::interior, interior = sampling != Sampling::vertices;
+    const std::size_t per_triangle = (corners ? 3 : 0) + (interior ? 4 : 0);
+    // Thin by whole triangles, so that every kind of point survives whatever the stride.
+    const std::size_t wanted = std::max<std::size_t>(max_samples, 1);
+    const std::size_t stride = std::max<std::size_t>(1, (triangles * per_triangle + wanted - 1) / wanted);
     std::vector<Eigen::Vector3d> samples;
-    samples.reserve(std::min(candidates, max_samples + per_triangle));
+    samples.reserve(std::min(triangles * per_triangle, max_samples + per_triangle));
     auto vertex = [&](std::uint32_t v) {
         return Eigen::Vector3d(positions[3 * std::size_t(v)], positions[3 * std::size_t(v) + 1], positions[3 * std::size_t(v) + 2]);
     };
-    std::size_t counter = 0;
-    auto take = [&](const Eigen::Vector3d& p) {
-        if (counter++ % stride == 0) samples.push_back(p);
-    };
-    for (std::size_t t = 0; t < triangles; ++t) {
-        Eigen::Vector3d a = vertex(indices[3 * t]), b = vertex(indices[3 * t + 1]), c = vertex(indices[3 * t + 2]);
-        if (sampling == Sampling::vertices) {
-            take(a), take(b), take(c);
-            continue;
-        }
-        if (sampling == Sampling::all) take(a);
-        take((a + b + c) / 3.0), take((a + b) * 0.5), take((b + c) * 0.5), take((c + a) * 0.5);
+    for (std::size_t t = 0; t < triangles; t += stride) {
+        const Eigen::Vector3d a = vertex(indices[3 * t]), b = vertex(indices[3 * t + 1]), c = vertex(indices[3 * t + 2]);
+        if (corners) samples.insert(samples.end(), {a, b, c});
+        if (interior) samples.insert(samples.end(), {(a + b + c) / 3.0, (a + b) * 0.5, (b + c) * 0.5, (c + a) * 0.5});
     }
+    if (samples.size() > max_samples) samples.resize(max_samples);
     return samples;
 }
 

@@ -27,7 +27,7 @@ private:
     std::unique_ptr<Impl> impl_;
 };
 
-// Where to sample a surface: `all` takes each triangle's first vertex, centroid and edge midpoints;
+// Where to sample a surface: `all` takes each triangle's corners, centroid and edge midpoints;
 // `vertices` only the corners (for a surface whose deviation peaks at its vertices: the finer one);
 // `interior` only centroids and midpoints (for a surface whose vertices lie on the other one).
 enum class Sampling { all, vertices, interior };

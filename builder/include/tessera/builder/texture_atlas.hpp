@@ -47,6 +47,7 @@ struct AtlasStats {
     int shift = 0;              // the shift finally used
     double used_fraction = 0;   // chart texels / atlas texels
     std::size_t charts = 0;
+    double texel_size = 0;      // metres per atlas texel on the surface (area-weighted), 0 if untextured
 };
 
 // Builds a tile's glTF content: the local vertices, uvs remapped into a new atlas made of the
