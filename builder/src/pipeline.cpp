@@ -157,7 +157,9 @@ nlohmann::json build_tileset(const BuildOptions& options) {
         TextureCache texture_cache(mesh);
         const std::vector<std::uint32_t> vertex_material = vertex_materials(mesh);
         Progress progress("lod", nodes.size(), options.quiet);
+        nlohmann::json lod_timings = nlohmann::json::array();
         for (const auto& level : by_height) {
+            StageTimer level_timer("level");
             tbb::parallel_for_each(level.begin(), level.end(), [&](int id) {
                 TileNode& node = nodes[std::size_t(id)];
                 NodeResult& r = results[std::size_t(id)];
@@ -210,8 +212,13 @@ nlohmann::json build_tileset(const BuildOptions& options) {
                 r.bytes = glb.size();
                 progress.advance();
             });
+            nlohmann::json timing = level_timer.finish();
+            timing["name"] = "lod height " + std::to_string(&level - by_height.data());
+            timing["tiles"] = level.size();
+            lod_timings.push_back(timing);
         }
         report["stages"].push_back(lod_timer.finish());
+        report["stages"].back()["heights"] = lod_timings;  // leaves first
 
         // Stage: tileset.json and report.
         StageTimer write_timer("write");
