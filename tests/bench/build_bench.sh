@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Builder benchmark (issue "Builder at scale"): generates caves with the project's generator, builds
+# each with tessera-build, and prints triangles/s, peak RSS and output size; on the smallest cave it
+# also times meshoptimizer's meshopt_simplify alone (the speed ceiling) and prints Tessera's ratio.
+#   tests/bench/build_bench.sh [TRIANGLES...]        default: 10000000 30000000 100000000
+# Environment: BUILD_DIR (build), BENCH_DIR (build/bench-work), EXTRA (extra tessera-build options).
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+BUILD_DIR=${BUILD_DIR:-build}
+BENCH_DIR=${BENCH_DIR:-$BUILD_DIR/bench-work}
+BUILD="$BUILD_DIR/builder/tessera-build"
+CEILING="$BUILD_DIR/tests/bench/tessera_meshopt_ceiling"
+sizes=("$@"); [ ${#sizes[@]} -gt 0 ] || sizes=(10000000 30000000 100000000)
+mkdir -p "$BENCH_DIR"
+echo "machine: $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GB, load $(cut -d' ' -f1-3 /proc/loadavg)"
+printf "%-12s %10s %12s %14s %12s %12s %10s\n" triangles build_s tri_per_s peak_rss_mb output_mb leaves_mb status
+first=""
+for n in "${sizes[@]}"; do
+  src="$BENCH_DIR/cave-$n"
+  [ -f "$src/cave.obj" ] || "$BUILD" sample --triangles "$n" --texture-size 4096 -o "$src" >/dev/null || { echo "$n: generator failed"; continue; }
+  [ -n "$first" ] || first=$n
+  rm -rf "$BENCH_DIR/tiles-$n"
+  start=$(date +%s.%N)
+  /usr/bin/time -f "%M" -o "$BENCH_DIR/time-$n" "$BUILD" "$src/cave.obj" -o "$BENCH_DIR/tiles-$n" -q ${EXTRA:-} \
+    > "$BENCH_DIR/log-$n" 2>&1
+  rc=$?
+  end=$(date +%s.%N)
+  secs=$(awk "BEGIN{print $end - $start}")
+  rss_mb=$(( $(tail -1 "$BENCH_DIR/time-$n" | tr -dc 0-9) / 1024 ))
+  if [ $rc -eq 0 ]; then
+    out_mb=$(du -sm "$BENCH_DIR/tiles-$n" | cut -f1)
+    leaves_mb=$(python3 -c "import json;r=json.load(open('$BENCH_DIR/tiles-$n/build-report.json'));print(round(r['levels'][-1]['bytes']/2**20,1))")
+    printf "%-12s %10.1f %12.0f %14s %12s %12s %10s\n" "$n" "$secs" "$(awk "BEGIN{print $n / $secs}")" "$rss_mb" "$out_mb" "$leaves_mb" ok
+    [ "$n" = "$first" ] && tessera_s=$secs
+  else
+    printf "%-12s %10.1f %12s %14s %12s %12s %10s\n" "$n" "$secs" - "$rss_mb" - - "failed($rc)"
+    tail -2 "$BENCH_DIR/log-$n"
+  fi
+done
+if [ -n "$first" ] && [ -x "$CEILING" ]; then
+  ceiling=$("$CEILING" "$BENCH_DIR/cave-$first/cave.obj")
+  echo "meshopt ceiling on $first triangles: $ceiling"
+  if [ -n "${tessera_s:-}" ]; then
+    simp=$(echo "$ceiling" | python3 -c "import json,sys;print(json.load(sys.stdin)['meshopt_simplify_s'])")
+    echo "tessera-build time / meshopt_simplify time on $first triangles: $(awk "BEGIN{printf \"%.2f\", $tessera_s / $simp}")"
+  fi
+fi
