@@ -1,4 +1,12 @@
-# tessera-serve: HTTP server for tilesets, the web viewer and (later) the annotation store.
+# tessera-serve: HTTP server for tilesets, the web viewer and the annotation store.
+
+# The default vocabulary is compiled in, so the binary needs no data files at run time.
+set(TESSERA_VOCABULARY_JSON ${PROJECT_SOURCE_DIR}/configs/vocabulary.json)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${TESSERA_VOCABULARY_JSON})
+file(READ ${TESSERA_VOCABULARY_JSON} TESSERA_VOCABULARY_TEXT)
+file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/default_vocabulary.cpp
+     CONTENT "// Generated from configs/vocabulary.json by server/CMakeLists.txt.\nnamespace tessera::server {\nextern const char* const kDefaultVocabularyJson;\nconst char* const kDefaultVocabularyJson = R\"tessera_vocab(@TESSERA_VOCABULARY_TEXT@)tessera_vocab\";\n}\n"
+     @ONLY)
 add_library(tessera_server STATIC
   src/options.cpp
   src/database.cpp
@@ -7,7 +15,14 @@ add_library(tessera_server STATIC
   src/http_semantics.cpp
   src/gzip.cpp
   src/request_handler.cpp
-  src/server.cpp)
+  src/server.cpp
+  src/vocabulary.cpp
+  src/geometry.cpp
+  src/annotation.cpp
+  src/sqlite_annotation_store.cpp
+  src/atlas_reports.cpp
+  src/annotation_api.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/default_vocabulary.cpp)
 target_include_directories(tessera_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(tessera_server
   PUBLIC Boost::boost Boost::program_options nlohmann_json::nlohmann_json SQLite::SQLite3 Threads::Threads

@@ -26,13 +26,47 @@ po::options_description make_description() {
         ("threads", po::value<unsigned>(), "I/O threads (default: hardware concurrency)")
         ("cors-origin", po::value<std::string>(), "send CORS headers for this origin, or * (default: none)")
         ("max-age", po::value<unsigned>(), "Cache-Control max-age in seconds for tiles and static assets (default 3600)")
-        ("quiet", "do not log one line per request on stderr");
+        ("quiet", "do not log one line per request on stderr")
+        ("vocabulary", po::value<std::vector<std::string>>(), "extra vocabulary JSON extending the built-in one (repeatable)")
+        ("tokens", po::value<std::string>(), "JSON file of API tokens: [{\"token\", \"user\", \"role\": reader|editor|admin}]");
     return desc;
 }
 
 std::uint16_t checked_port(long long value, const std::string& where) {
     if (value < 0 || value > 65535) throw std::runtime_error(where + ": port must be 0..65535");
     return static_cast<std::uint16_t>(value);
+}
+
+std::vector<ApiToken> parse_tokens(const nlohmann::json& j, const std::string& where) {
+    const auto& list = j.is_object() && j.contains("tokens") ? j["tokens"] : j;
+    if (!list.is_array()) throw std::runtime_error(where + ": expected an array of {token, user, role}");
+    std::vector<ApiToken> out;
+    for (std::size_t i = 0; i < list.size(); ++i) {
+        const auto& t = list[i];
+        const std::string at = where + ", token " + std::to_string(i + 1);
+        auto text = [&](const char* key) {
+            if (!t.is_object() || !t.contains(key) || !t[key].is_string() || t[key].get<std::string>().empty())
+                throw std::runtime_error(at + ": \"" + key + "\" must be a non-empty string");
+            return t[key].get<std::string>();
+        };
+        ApiToken tok{text("token"), text("user"), text("role")};
+        if (tok.role != "reader" && tok.role != "editor" && tok.role != "admin")
+            throw std::runtime_error(at + ": role must be reader, editor or admin, not \"" + tok.role + "\"");
+        out.push_back(std::move(tok));
+    }
+    return out;
+}
+
+std::vector<ApiToken> read_tokens_file(const std::filesystem::path& file) {
+    std::ifstream in(file);
+    if (!in) throw std::runtime_error("cannot read tokens file " + file.string());
+    nlohmann::json j;
+    try {
+        in >> j;
+    } catch (const nlohmann::json::parse_error& e) {
+        throw std::runtime_error("tokens file " + file.string() + " is not valid JSON: " + e.what());
+    }
+    return parse_tokens(j, "tokens file " + file.string());
 }
 
 // Config values are applied first; each must have the type its flag takes.
@@ -61,6 +95,18 @@ void apply_config(const std::filesystem::path& file, ServerOptions& o, bool& hav
         else if (key == "cors-origin") { need(value.is_string(), "a string"); o.cors_origin = value.get<std::string>(); }
         else if (key == "max-age") { need(value.is_number_unsigned(), "a non-negative integer"); o.max_age = value.get<unsigned>(); }
         else if (key == "quiet") { need(value.is_boolean(), "true or false"); o.quiet = value.get<bool>(); }
+        else if (key == "vocabulary") {
+            need(value.is_string() || value.is_array(), "a file name or an array of file names");
+            for (const auto& v : value.is_array() ? value : nlohmann::json::array({value})) {
+                need(v.is_string(), "a file name or an array of file names");
+                o.vocabulary.emplace_back(v.get<std::string>());
+            }
+        }
+        else if (key == "tokens") {
+            need(value.is_string() || value.is_array(), "a tokens file name or an array of {token, user, role}");
+            auto tokens = value.is_string() ? read_tokens_file(value.get<std::string>()) : parse_tokens(value, where);
+            o.tokens.insert(o.tokens.end(), tokens.begin(), tokens.end());
+        }
         else throw std::runtime_error(where + ": unknown key");
     }
 }
@@ -92,6 +138,12 @@ ParseResult parse_options(const std::vector<std::string>& args) {
         if (vm.count("cors-origin")) o.cors_origin = vm["cors-origin"].as<std::string>();
         if (vm.count("max-age")) o.max_age = vm["max-age"].as<unsigned>();
         if (vm.count("quiet")) o.quiet = true;
+        if (vm.count("vocabulary"))
+            for (const auto& v : vm["vocabulary"].as<std::vector<std::string>>()) o.vocabulary.emplace_back(v);
+        if (vm.count("tokens")) {
+            auto tokens = read_tokens_file(vm["tokens"].as<std::string>());
+            o.tokens.insert(o.tokens.end(), tokens.begin(), tokens.end());
+        }
         if (!have_tilesets) throw std::runtime_error("missing --tilesets DIR");
         if (!have_db) throw std::runtime_error("missing --db FILE");
         if (!have_port) throw std::runtime_error("missing --port N");

@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <fstream>
 #include <stdexcept>
 
@@ -26,7 +27,8 @@ constexpr std::size_t kMinGzipBytes = 256;
 constexpr std::uint64_t kMaxGzipBytes = 16 * 1024 * 1024;
 
 constexpr const char* kStaticAllow = "GET, HEAD, OPTIONS";
-// Only GET routes exist in /api so far; the annotation store will add writes.
+// Read-only /api routes; each annotation route has its own Allow (AnnotationApi::allow), which
+// is also what CORS preflights get as Access-Control-Allow-Methods.
 constexpr const char* kApiAllow = "GET, HEAD, OPTIONS";
 
 // Beast 1.74 hands out boost::string_view; the rest of the server speaks std::string_view.
@@ -87,6 +89,13 @@ std::vector<std::string> list_tilesets(const fs::path& root) {
     return names;
 }
 
+fs::path checked_tilesets_root(const fs::path& folder) {
+    std::error_code ec;
+    auto root = fs::canonical(folder, ec);
+    if (ec || !fs::is_directory(root)) throw std::runtime_error("--tilesets " + folder.string() + ": not a directory");
+    return root;
+}
+
 }  // namespace
 
 std::shared_ptr<const std::string> GzipCache::get(const std::string& key, const std::string& etag) {
@@ -114,11 +123,10 @@ void GzipCache::put(const std::string& key, const std::string& etag, std::shared
 RequestHandler::RequestHandler(const ServerOptions& options, Database& db)
     : cors_origin_(options.cors_origin),
       asset_cache_control_("public, max-age=" + std::to_string(options.max_age)),
-      db_(db) {
+      db_(db),
+      annotations_(options, db, checked_tilesets_root(options.tilesets)) {
+    tilesets_root_ = checked_tilesets_root(options.tilesets);
     std::error_code ec;
-    tilesets_root_ = fs::canonical(options.tilesets, ec);
-    if (ec || !fs::is_directory(tilesets_root_))
-        throw std::runtime_error("--tilesets " + options.tilesets.string() + ": not a directory");
     auto web = fs::canonical(options.web, ec);
     if (!ec && fs::is_directory(web)) web_root_ = std::move(web);
 }
@@ -131,7 +139,8 @@ Response RequestHandler::handle(const Request& req) {
         if (target.size() > kTargetLimit) return error(req, http::status::uri_too_long, "request target too long", false);
         if (target.empty() || target.front() != '/') return error(req, http::status::bad_request, "request target must be an absolute path", false);
         const auto path = target.substr(0, target.find('?'));
-        if (starts_with_segment(path, "/api")) return handle_api(req, path);
+        const auto query = target.find('?') == std::string_view::npos ? std::string_view() : target.substr(target.find('?') + 1);
+        if (starts_with_segment(path, "/api")) return handle_api(req, path, query);
         return handle_static(req, path);
     }();
     // HEAD of anything built as a string body: same headers, no body.
@@ -156,7 +165,7 @@ void RequestHandler::decorate(const Request& req, Response& res) const {
             msg.keep_alive(req.keep_alive());
             if (!cors_origin_.empty()) {
                 msg.set(http::field::access_control_allow_origin, cors_origin_);
-                msg.set(http::field::access_control_expose_headers, "ETag, Content-Range, Content-Length, Content-Encoding");
+                msg.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
                 if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
             }
         },
@@ -214,7 +223,38 @@ EmptyResponse RequestHandler::options_response(const Request& req, const char* a
     return res;
 }
 
-Response RequestHandler::handle_api(const Request& req, std::string_view path) {
+Response RequestHandler::handle_api(const Request& req, std::string_view path, std::string_view query) {
+    if (auto segments = decode_path_segments(path); segments && segments->size() >= 2) {
+        if (const char* allow = AnnotationApi::allow(*segments)) {
+            if (req.method() == http::verb::options) return options_response(req, allow);
+            const std::string allowed(allow);
+            const std::string method(req.method_string());
+            if (req.method() == http::verb::unknown || allowed.find(method) == std::string::npos ||
+                (method == "HEAD" && allowed.find("GET") == std::string::npos)) {
+                auto res = error(req, http::status::method_not_allowed, "method not allowed", true);
+                res.set(http::field::allow, allow);
+                return res;
+            }
+            try {
+                auto reply = annotations_.handle(req, *segments, query);
+                StringResponse res{reply.status, req.version()};
+                res.set(http::field::content_type, reply.content_type);
+                res.set(http::field::cache_control, "no-store");
+                for (const auto& [name, value] : reply.headers) res.set(name, value);
+                res.body() = std::move(reply.body);
+                res.prepare_payload();
+                return res;
+            } catch (const ApiError& e) {
+                auto res = error(req, e.status, e.what(), true);
+                if (e.status == http::status::unauthorized) res.set(http::field::www_authenticate, "Bearer realm=\"tessera\"");
+                return res;
+            } catch (const std::exception& e) {
+                std::fprintf(stderr, "tessera-serve: %s %s: %s\n", std::string(req.method_string()).c_str(),
+                             std::string(path).c_str(), e.what());
+                return error(req, http::status::internal_server_error, "internal error (see the server log)", true);
+            }
+        }
+    }
     const bool known = path == "/api/health" || path == "/api/tilesets";
     if (!known) return error(req, http::status::not_found, "no such API route: " + std::string(path), true);
     if (req.method() == http::verb::options) return options_response(req, kApiAllow);

@@ -8,6 +8,13 @@
 
 namespace tessera::server {
 
+// An API token from the config file or --tokens: writes need role editor or admin.
+struct ApiToken {
+    std::string token;
+    std::string user;
+    std::string role;  // reader, editor or admin
+};
+
 struct ServerOptions {
     std::filesystem::path tilesets;     // --tilesets DIR (required)
     std::filesystem::path db;           // --db FILE (required)
@@ -18,6 +25,8 @@ struct ServerOptions {
     std::string cors_origin;            // --cors-origin ORIGIN (empty = no CORS headers)
     unsigned max_age = 3600;            // --max-age SECONDS for tiles and static assets
     bool quiet = false;                 // --quiet: no per-request log lines
+    std::vector<std::filesystem::path> vocabulary;  // --vocabulary FILE (repeatable): extends the built-in one
+    std::vector<ApiToken> tokens;       // config "tokens" and --tokens FILE
 };
 
 // Result of parsing: either options to run with, or text to print and an exit code

@@ -1,6 +1,7 @@
 #pragma once
 // Maps one parsed HTTP request to one response: /api/*, /tilesets/<name>/<path>, and the web
 // viewer for every other path. Thread-safe; one instance is shared by all sessions.
+#include "tessera/server/annotation_api.hpp"
 #include "tessera/server/database.hpp"
 #include "tessera/server/file_span_body.hpp"
 #include "tessera/server/options.hpp"
@@ -61,7 +62,7 @@ public:
     bool has_web_root() const { return web_root_.has_value(); }
 
 private:
-    Response handle_api(const Request& req, std::string_view path);
+    Response handle_api(const Request& req, std::string_view path, std::string_view query);
     Response handle_static(const Request& req, std::string_view path);
     Response serve_file(const Request& req, const std::filesystem::path& file, const std::string& cache_control);
     StringResponse error(const Request& req, http::status status, const std::string& message, bool api) const;
@@ -74,6 +75,7 @@ private:
     std::string cors_origin_;
     std::string asset_cache_control_;
     Database& db_;
+    AnnotationApi annotations_;
     GzipCache gzip_cache_;
 };
 

@@ -1,0 +1,62 @@
+#pragma once
+// The deterioration atlas over HTTP (Web Annotation Protocol style): one container of annotations
+// per tileset, single annotations with ETag / If-Match, revisions and restore, statistics,
+// campaign comparison, export and the vocabulary. Bearer tokens gate every write.
+#include "tessera/server/annotation_store.hpp"
+#include "tessera/server/options.hpp"
+#include "tessera/server/vocabulary.hpp"
+
+#include <boost/beast/http.hpp>
+
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace tessera::server {
+
+class Database;
+
+struct ApiReply {
+    boost::beast::http::status status = boost::beast::http::status::ok;
+    std::string body;
+    std::string content_type = "application/json";
+    std::vector<std::pair<boost::beast::http::field, std::string>> headers;
+};
+
+// Any client or store error the HTTP layer turns into a JSON error reply.
+struct ApiError : std::runtime_error {
+    ApiError(boost::beast::http::status status, const std::string& message) : std::runtime_error(message), status(status) {}
+    boost::beast::http::status status;
+};
+
+class AnnotationApi {
+public:
+    // Throws std::runtime_error when a vocabulary extension cannot be read.
+    AnnotationApi(const ServerOptions& options, Database& db, std::filesystem::path tilesets_root);
+
+    // The Allow value of an annotation route, or nullptr if `segments` (decoded /api/... path) is none.
+    static const char* allow(const std::vector<std::string>& segments);
+
+    // Handles a request whose route allow() knows and whose method it allows. Throws ApiError.
+    ApiReply handle(const boost::beast::http::request<boost::beast::http::string_body>& req,
+                    const std::vector<std::string>& segments, std::string_view query);
+
+private:
+    struct Caller {
+        std::string user;
+        int level = 0;  // 0 anonymous, 1 reader, 2 editor, 3 admin
+    };
+    Caller authenticate(const boost::beast::http::request<boost::beast::http::string_body>& req) const;
+    void require_tileset(const std::string& name) const;
+
+    Vocabulary vocabulary_;
+    std::vector<ApiToken> tokens_;
+    std::filesystem::path tilesets_root_;
+    std::unique_ptr<AnnotationStore> store_;
+};
+
+}  // namespace tessera::server

@@ -1,0 +1,58 @@
+#pragma once
+// Where annotations live. The interface is what the HTTP layer uses; SqliteAnnotationStore is the
+// embedded default, and a PostgreSQL store (several replicas) implements the same contract:
+// every write is atomic, checks the expected revision, and appends one revision with a snapshot.
+#include "tessera/server/annotation.hpp"
+
+#include <cstddef>
+#include <memory>
+#include <optional>
+#include <set>
+#include <string>
+#include <vector>
+
+namespace tessera::server {
+
+class Database;
+
+struct AnnotationFilter {
+    std::string tileset;
+    std::optional<Box3> bbox;                 // intersects the annotation's bounding box
+    std::optional<std::set<std::string>> concepts;  // already expanded to narrower terms
+    std::string family, campaign, creator;    // empty = any
+    int severity_min = 1, severity_max = 5;   // annotations without assessment only when unrestricted
+    std::string created_from, created_to;     // ISO 8601 prefixes compared as text, inclusive
+    std::string text;                         // substring of descriptions, labels, campaign
+};
+
+struct Revision {
+    long revision = 0;
+    std::string action;  // create, update, delete, restore
+    std::string author;
+    std::string at;
+    std::string snapshot;  // the annotation JSON after the action
+};
+
+enum class WriteStatus { ok, not_found, conflict };
+
+class AnnotationStore {
+public:
+    virtual ~AnnotationStore() = default;
+
+    // Inserts revision 1. The id must be new.
+    virtual void create(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) = 0;
+    // Replaces the stored state (including `deleted`) if its revision is still `expected`;
+    // the stored revision becomes expected + 1.
+    virtual WriteStatus replace(const AnnotationRecord& rec, long expected, const std::string& action,
+                                const std::string& author, const std::string& snapshot) = 0;
+    // Soft-deleted ones too (rec.deleted tells).
+    virtual std::optional<AnnotationRecord> get(const std::string& id) = 0;
+    // Live annotations matching the filter, oldest first; `total` gets the count of all matches.
+    virtual std::vector<AnnotationRecord> find(const AnnotationFilter& filter, std::size_t offset, std::size_t limit,
+                                               std::size_t* total) = 0;
+    virtual std::vector<Revision> revisions(const std::string& id) = 0;
+};
+
+std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db);
+
+}  // namespace tessera::server

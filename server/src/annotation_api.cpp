@@ -1,0 +1,462 @@
+#include "tessera/server/annotation_api.hpp"
+
+#include "tessera/server/atlas_reports.hpp"
+#include "tessera/server/database.hpp"
+#include "tessera/server/static_files.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <fstream>
+#include <map>
+#include <random>
+
+namespace tessera::server {
+namespace {
+
+namespace http = boost::beast::http;
+using nlohmann::json;
+using Req = http::request<http::string_body>;
+
+constexpr std::size_t kDefaultPageSize = 100;
+constexpr std::size_t kMaxPageSize = 1000;
+constexpr const char* kJsonLd = "application/ld+json; profile=\"http://www.w3.org/ns/anno.jsonld\"";
+
+std::string_view field(const Req& req, http::field name) {
+    const auto v = req[name];
+    return {v.data(), v.size()};
+}
+
+[[noreturn]] void fail(http::status status, const std::string& message) { throw ApiError(status, message); }
+
+std::string now_iso() {
+    const auto now = std::chrono::system_clock::now();
+    const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count();
+    const std::time_t secs = static_cast<std::time_t>(ms / 1000);
+    std::tm tm{};
+    gmtime_r(&secs, &tm);
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                  tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms % 1000));
+    return buf;
+}
+
+std::string new_id() {
+    static thread_local std::mt19937_64 rng{std::random_device{}()};
+    char buf[40];
+    std::snprintf(buf, sizeof buf, "%016llx%016llx", static_cast<unsigned long long>(rng()),
+                  static_cast<unsigned long long>(rng()));
+    return buf;
+}
+
+std::string etag_of(const AnnotationRecord& r) { return "\"" + r.id + "-" + std::to_string(r.revision) + "\""; }
+
+int hex_value(char c) {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+std::string url_decode(std::string_view s, const std::string& name) {
+    std::string out;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        if (s[i] == '+') out += ' ';
+        else if (s[i] == '%') {
+            if (i + 2 >= s.size() + 0 || hex_value(s[i + 1]) < 0 || hex_value(s[i + 2]) < 0)
+                fail(http::status::bad_request, "query parameter " + name + ": malformed %-escape");
+            out += static_cast<char>(hex_value(s[i + 1]) * 16 + hex_value(s[i + 2]));
+            i += 2;
+        } else out += s[i];
+    }
+    return out;
+}
+
+std::map<std::string, std::string> parse_query(std::string_view q) {
+    std::map<std::string, std::string> out;
+    while (!q.empty()) {
+        const auto amp = q.find('&');
+        const auto item = q.substr(0, amp);
+        if (!item.empty()) {
+            const auto eq = item.find('=');
+            const auto key = url_decode(item.substr(0, eq), "name");
+            out[key] = eq == std::string_view::npos ? "" : url_decode(item.substr(eq + 1), key);
+        }
+        if (amp == std::string_view::npos) break;
+        q.remove_prefix(amp + 1);
+    }
+    return out;
+}
+
+std::string encode(const std::string& s) {
+    static constexpr char kHex[] = "0123456789ABCDEF";
+    std::string out;
+    for (unsigned char c : s) {
+        if (std::isalnum(c) || c == '-' || c == '_' || c == '.' || c == '~' || c == ',' || c == ':') out += static_cast<char>(c);
+        else {
+            out += '%';
+            out += kHex[c >> 4];
+            out += kHex[c & 15];
+        }
+    }
+    return out;
+}
+
+long long parse_integer(const std::string& text, const std::string& name, long long lo, long long hi) {
+    std::size_t used = 0;
+    long long v = 0;
+    try {
+        v = std::stoll(text, &used);
+    } catch (...) {
+        used = 0;
+    }
+    if (used == 0 || used != text.size() || v < lo || v > hi)
+        fail(http::status::bad_request, "query parameter " + name + ": expected an integer from " + std::to_string(lo) +
+                                            " to " + std::to_string(hi) + ", got \"" + text + "\"");
+    return v;
+}
+
+json parse_body(const Req& req) {
+    try {
+        return json::parse(req.body());
+    } catch (const json::parse_error& e) {
+        fail(http::status::bad_request, std::string("malformed JSON in request body: ") + e.what());
+    }
+}
+
+bool valid_date_prefix(const std::string& s) {
+    // YYYY-MM-DD, optionally followed by a time; digits where digits belong.
+    if (s.size() < 10 || s[4] != '-' || s[7] != '-') return false;
+    for (int i : {0, 1, 2, 3, 5, 6, 8, 9})
+        if (!std::isdigit(static_cast<unsigned char>(s[i]))) return false;
+    return true;
+}
+
+std::string base_url(const Req& req) {
+    const auto host = field(req, http::field::host);
+    return host.empty() ? std::string() : "http://" + std::string(host);
+}
+
+}  // namespace
+
+AnnotationApi::AnnotationApi(const ServerOptions& options, Database& db, std::filesystem::path tilesets_root)
+    : vocabulary_(Vocabulary::builtin()),
+      tokens_(options.tokens),
+      tilesets_root_(std::move(tilesets_root)),
+      store_(make_sqlite_annotation_store(db)) {
+    for (const auto& file : options.vocabulary) {
+        std::ifstream in(file);
+        if (!in) throw std::runtime_error("cannot read vocabulary file " + file.string());
+        json doc;
+        try {
+            in >> doc;
+        } catch (const json::parse_error& e) {
+            throw std::runtime_error("vocabulary file " + file.string() + " is not valid JSON: " + e.what());
+        }
+        vocabulary_.extend(doc, "vocabulary file " + file.string());
+    }
+}
+
+const char* AnnotationApi::allow(const std::vector<std::string>& s) {
+    if (s.size() == 2 && s[1] == "vocabulary") return "GET, HEAD, OPTIONS";
+    if (s.size() == 4 && s[1] == "tilesets") {
+        if (s[3] == "annotations") return "GET, HEAD, POST, OPTIONS";
+        if (s[3] == "statistics" || s[3] == "compare" || s[3] == "export") return "GET, HEAD, OPTIONS";
+    }
+    if (s.size() == 3 && s[1] == "annotations") return "GET, HEAD, PUT, PATCH, DELETE, OPTIONS";
+    if (s.size() == 4 && s[1] == "annotations") {
+        if (s[3] == "revisions") return "GET, HEAD, OPTIONS";
+        if (s[3] == "restore") return "POST, OPTIONS";
+    }
+    return nullptr;
+}
+
+AnnotationApi::Caller AnnotationApi::authenticate(const Req& req) const {
+    const auto auth = field(req, http::field::authorization);
+    if (auth.empty()) return {};
+    if (!auth.starts_with("Bearer ")) fail(http::status::unauthorized, "Authorization must be \"Bearer <token>\"");
+    const auto token = auth.substr(7);
+    for (const auto& t : tokens_)
+        if (t.token == token) return {t.user, t.role == "admin" ? 3 : t.role == "editor" ? 2 : 1};
+    fail(http::status::unauthorized, "unknown or revoked token");
+}
+
+void AnnotationApi::require_tileset(const std::string& name) const {
+    if (resolve_under(tilesets_root_, {name, "tileset.json"}).status != PathStatus::ok)
+        fail(http::status::not_found, "no such tileset: " + name);
+}
+
+ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s, std::string_view query_text) {
+    const auto caller = authenticate(req);
+    const bool write = req.method() != http::verb::get && req.method() != http::verb::head;
+    if (write && caller.level == 0) {
+        ApiError e(http::status::unauthorized, "writing needs a token: Authorization: Bearer <token>");
+        throw e;
+    }
+    if (write && caller.level < 2) fail(http::status::forbidden, "writing needs the editor or admin role; " + caller.user + " is a reader");
+    const auto query = parse_query(query_text);
+    const auto base = base_url(req);
+    auto json_reply = [](http::status st, const json& j, const char* type = "application/json") {
+        return ApiReply{st, j.dump(), type, {}};
+    };
+
+    if (s[1] == "vocabulary") return json_reply(http::status::ok, vocabulary_.to_json());
+
+    // Builds the record of a new version from a client document, keeping server-managed fields.
+    auto rebuild = [&](const json& doc, const AnnotationRecord& current) {
+        AnnotationRecord next;
+        next.tileset = current.tileset;
+        try {
+            read_annotation(doc, vocabulary_, next);
+        } catch (const ValidationError& e) {
+            fail(http::status::bad_request, e.what());
+        }
+        next.id = current.id;
+        next.tileset = current.tileset;
+        next.creator = current.creator;
+        next.created = current.created;
+        next.modified = now_iso();
+        next.revision = current.revision;
+        return next;
+    };
+    auto check_continues = [&](const AnnotationRecord& rec) {
+        if (rec.continues.empty()) return;
+        if (rec.continues == rec.id) fail(http::status::bad_request, "continues: an annotation cannot continue itself");
+        auto earlier = store_->get(rec.continues);
+        if (!earlier || earlier->tileset != rec.tileset)
+            fail(http::status::bad_request, "continues: no annotation " + rec.continues + " in tileset " + rec.tileset);
+    };
+    auto reply_for = [&](http::status st, const AnnotationRecord& rec) {
+        ApiReply r{st, present_annotation(rec, base).dump(), kJsonLd, {}};
+        r.headers.emplace_back(http::field::etag, etag_of(rec));
+        return r;
+    };
+    auto snapshot = [&](const AnnotationRecord& rec) {
+        auto j = present_annotation(rec, "");
+        j["revision"] = rec.revision + 1;  // the revision this snapshot becomes
+        if (rec.deleted) j["deleted"] = true;
+        return j.dump();
+    };
+
+    if (s[1] == "tilesets") {
+        const auto& tileset = s[2];
+        require_tileset(tileset);
+        if (s[3] == "annotations" && req.method() == http::verb::post) {
+            AnnotationRecord rec;
+            rec.tileset = tileset;
+            rec.id = new_id();
+            rec.creator = caller.user;
+            rec = rebuild(parse_body(req), rec);
+            rec.created = rec.modified;
+            rec.revision = 0;
+            check_continues(rec);
+            store_->create(rec, caller.user, snapshot(rec));
+            rec.revision = 1;
+            auto r = reply_for(http::status::created, rec);
+            r.headers.emplace_back(http::field::location, "/api/annotations/" + rec.id);
+            return r;
+        }
+        // Listing, statistics and export share the filters.
+        AnnotationFilter f;
+        f.tileset = tileset;
+        std::string filter_query;
+        for (const auto& [key, value] : query) {
+            if (key == "page" || key == "limit" || key == "format" || key == "from" || key == "to") continue;
+            filter_query += (filter_query.empty() ? "" : "&") + encode(key) + "=" + encode(value);
+            if (key == "bbox") {
+                double v[6];
+                std::size_t n = 0, pos = 0;
+                while (n < 6 && pos <= value.size()) {
+                    const auto comma = value.find(',', pos);
+                    const auto part = value.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+                    char* end = nullptr;
+                    v[n] = std::strtod(part.c_str(), &end);
+                    if (part.empty() || *end != '\0' || !std::isfinite(v[n])) break;
+                    ++n;
+                    if (comma == std::string::npos) {
+                        pos = value.size() + 1;
+                        break;
+                    }
+                    pos = comma + 1;
+                }
+                if (n != 6 || pos != value.size() + 1)
+                    fail(http::status::bad_request, "query parameter bbox: expected 6 finite numbers minx,miny,minz,maxx,maxy,maxz");
+                if (v[0] > v[3] || v[1] > v[4] || v[2] > v[5])
+                    fail(http::status::bad_request, "query parameter bbox: each min must be <= its max");
+                f.bbox = Box3{{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
+            } else if (key == "concept") {
+                if (!vocabulary_.find(value)) fail(http::status::bad_request, "query parameter concept: unknown concept \"" + value + "\"");
+                f.concepts = vocabulary_.with_narrower(value);
+            } else if (key == "family") {
+                if (!vocabulary_.is_family(value)) fail(http::status::bad_request, "query parameter family: unknown family \"" + value + "\"");
+                f.family = value;
+            } else if (key == "severity") {
+                const auto dash = value.find('-');
+                f.severity_min = static_cast<int>(parse_integer(value.substr(0, dash), "severity", 1, 5));
+                f.severity_max = dash == std::string::npos ? f.severity_min
+                                                           : static_cast<int>(parse_integer(value.substr(dash + 1), "severity", 1, 5));
+                if (f.severity_min > f.severity_max) fail(http::status::bad_request, "query parameter severity: empty range " + value);
+            } else if (key == "campaign") f.campaign = value;
+            else if (key == "creator") f.creator = value;
+            else if (key == "q") {
+                for (auto& c : f.text = value) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+            } else if (key == "since" || key == "until") {
+                if (!valid_date_prefix(value)) fail(http::status::bad_request, "query parameter " + key + ": expected an ISO 8601 date YYYY-MM-DD[Thh:mm:ss]");
+                (key == "since" ? f.created_from : f.created_to) = value;
+            } else {
+                fail(http::status::bad_request, "unknown query parameter " + key +
+                                                    " (filters: bbox, concept, family, severity, campaign, creator, since, until, q; page, limit)");
+            }
+        }
+        if (s[3] == "annotations") {
+            const auto limit = query.count("limit") ? static_cast<std::size_t>(parse_integer(query.at("limit"), "limit", 1, kMaxPageSize)) : kDefaultPageSize;
+            const auto page = query.count("page") ? static_cast<std::size_t>(parse_integer(query.at("page"), "page", 0, 1'000'000'000)) : 0;
+            std::size_t total = 0;
+            const auto records = store_->find(f, page * limit, limit, &total);
+            const std::string container = base + "/api/tilesets/" + encode(tileset) + "/annotations";
+            auto page_url = [&](std::size_t p) {
+                return container + "?" + (filter_query.empty() ? "" : filter_query + "&") + "limit=" + std::to_string(limit) + "&page=" + std::to_string(p);
+            };
+            const std::size_t last = total == 0 ? 0 : (total - 1) / limit;
+            json items = json::array();
+            for (const auto& r : records) items.push_back(present_annotation(r, base));
+            json out{{"@context", annotation_context()},
+                     {"id", page_url(page)},
+                     {"type", "AnnotationPage"},
+                     {"partOf", {{"id", container + (filter_query.empty() ? "" : "?" + filter_query)}, {"type", "AnnotationCollection"},
+                                 {"total", total}, {"first", page_url(0)}, {"last", page_url(last)}}},
+                     {"startIndex", page * limit},
+                     {"items", std::move(items)}};
+            if (page < last) out["next"] = page_url(page + 1);
+            if (page > 0) out["prev"] = page_url(std::min(page - 1, last));
+            return json_reply(http::status::ok, out, kJsonLd);
+        }
+        const auto all = store_->find(f, 0, static_cast<std::size_t>(-1) / 2, nullptr);
+        if (s[3] == "statistics") {
+            auto stats = atlas_statistics(all, vocabulary_);
+            stats["tileset"] = tileset;
+            return json_reply(http::status::ok, stats);
+        }
+        if (s[3] == "compare") {
+            if (!query.count("from") || !query.count("to") || query.at("from").empty() || query.at("to").empty())
+                fail(http::status::bad_request, "compare needs from=<campaign>&to=<campaign>");
+            std::vector<AnnotationRecord> from, to;
+            for (const auto& r : all) {
+                if (r.campaign == query.at("from")) from.push_back(r);
+                else if (r.campaign == query.at("to")) to.push_back(r);
+            }
+            auto out = compare_campaigns(from, to, base);
+            out["tileset"] = tileset;
+            out["from"] = query.at("from");
+            out["to"] = query.at("to");
+            return json_reply(http::status::ok, out);
+        }
+        // export
+        const auto format = query.count("format") ? query.at("format") : "jsonld";
+        ApiReply r;
+        if (format == "jsonld") {
+            json items = json::array();
+            for (const auto& a : all) items.push_back(present_annotation(a, base));
+            json out{{"@context", annotation_context()}, {"id", base + "/api/tilesets/" + encode(tileset) + "/annotations"},
+                     {"type", "AnnotationCollection"}, {"label", "Deterioration atlas of " + tileset}, {"total", all.size()},
+                     {"first", {{"type", "AnnotationPage"}, {"startIndex", 0}, {"items", std::move(items)}}}};
+            r = json_reply(http::status::ok, out, kJsonLd);
+        } else if (format == "geojson") {
+            r = json_reply(http::status::ok, export_features(all, vocabulary_, base), "application/geo+json");
+        } else if (format == "csv") {
+            r = ApiReply{http::status::ok, export_csv(all, vocabulary_), "text/csv; charset=utf-8", {}};
+        } else {
+            fail(http::status::bad_request, "query parameter format: expected jsonld, geojson or csv, not \"" + format + "\"");
+        }
+        const char* ext = format == "csv" ? "csv" : format == "geojson" ? "geojson" : "jsonld";
+        r.headers.emplace_back(http::field::content_disposition, "attachment; filename=\"" + tileset + "-annotations." + ext + "\"");
+        return r;
+    }
+
+    // /api/annotations/{id}[/revisions|/restore]
+    const auto& id = s[2];
+    auto current = store_->get(id);
+    if (!current) fail(http::status::not_found, "no such annotation: " + id);
+    if (s.size() == 4 && s[3] == "revisions") {
+        json items = json::array();
+        for (const auto& rev : store_->revisions(id))
+            items.push_back({{"revision", rev.revision}, {"action", rev.action}, {"author", rev.author}, {"at", rev.at},
+                             {"snapshot", json::parse(rev.snapshot)}});
+        return json_reply(http::status::ok, {{"annotation", base + "/api/annotations/" + id}, {"total", items.size()}, {"items", items}});
+    }
+    if (req.method() == http::verb::get || req.method() == http::verb::head) {
+        if (current->deleted)
+            fail(http::status::gone, "annotation " + id + " was deleted; POST /api/annotations/" + id + "/restore brings it back");
+        return reply_for(http::status::ok, *current);
+    }
+    // Writes: If-Match is required (428) and must name the current version (412).
+    const auto if_match = field(req, http::field::if_match);
+    const bool restore = s.size() == 4;
+    if (if_match.empty() && !restore)
+        fail(http::status::precondition_required, "If-Match with the annotation's current ETag is required");
+    if (!if_match.empty() && if_match != "*" && !if_none_match_matches(if_match, etag_of(*current))) {
+        ApiError e(http::status::precondition_failed, "annotation " + id + " changed since that ETag; current is " + etag_of(*current));
+        throw e;
+    }
+    AnnotationRecord next;
+    std::string action;
+    if (restore) {
+        // Body {"revision": n} brings back that revision's content; empty undeletes the current one.
+        json snap = present_annotation(*current, "");
+        if (!req.body().empty()) {
+            const auto body = parse_body(req);
+            if (!body.is_object() || (body.contains("revision") && !body["revision"].is_number_integer()))
+                fail(http::status::bad_request, "revision: must be an integer");
+            if (body.contains("revision")) {
+                const auto wanted = body["revision"].get<long>();
+                bool found = false;
+                for (const auto& rev : store_->revisions(id))
+                    if (rev.revision == wanted) {
+                        snap = json::parse(rev.snapshot);
+                        found = true;
+                    }
+                if (!found) fail(http::status::bad_request, "revision: annotation " + id + " has no revision " + std::to_string(wanted));
+            }
+        } else if (!current->deleted) {
+            fail(http::status::conflict, "annotation " + id + " is not deleted; give {\"revision\": n} to restore an earlier version");
+        }
+        next = rebuild(snap, *current);
+        action = "restore";
+    } else if (current->deleted) {
+        fail(http::status::gone, "annotation " + id + " was deleted; restore it first");
+    } else if (req.method() == http::verb::delete_) {
+        next = *current;
+        next.deleted = true;
+        next.modified = now_iso();
+        action = "delete";
+    } else if (req.method() == http::verb::put) {
+        next = rebuild(parse_body(req), *current);
+        action = "update";
+    } else {  // PATCH: JSON merge patch (RFC 7386) over the annotation as clients see it
+        const auto patch = parse_body(req);
+        if (!patch.is_object()) fail(http::status::bad_request, "a merge patch must be a JSON object");
+        auto doc = present_annotation(*current, "");
+        doc.merge_patch(patch);
+        next = rebuild(doc, *current);
+        action = "update";
+    }
+    check_continues(next);
+    switch (store_->replace(next, current->revision, action, caller.user, snapshot(next))) {
+        case WriteStatus::ok: break;
+        case WriteStatus::not_found: fail(http::status::not_found, "no such annotation: " + id);
+        case WriteStatus::conflict:
+            fail(http::status::precondition_failed, "annotation " + id + " changed concurrently; fetch it again");
+    }
+    next.revision = current->revision + 1;
+    if (next.deleted) {
+        ApiReply r{http::status::ok, json{{"id", base + "/api/annotations/" + id}, {"deleted", true}, {"revision", next.revision}}.dump(), "application/json", {}};
+        r.headers.emplace_back(http::field::etag, etag_of(next));
+        return r;
+    }
+    return reply_for(http::status::ok, next);
+}
+
+}  // namespace tessera::server

@@ -1,0 +1,146 @@
+#pragma once
+// Helpers of the server tests: tessera-serve started as a real process on --port 0, and a
+// synchronous Beast client that speaks HTTP/1.1 to it over loopback.
+#include <boost/asio/connect.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/read.hpp>
+#include <boost/asio/write.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+
+#include <poll.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace tessera::test {
+namespace fs = std::filesystem;
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace net = boost::asio;
+using tcp = net::ip::tcp;
+using Reply = http::response<http::string_body>;
+
+// A running tessera-serve; stopped with SIGTERM when destroyed.
+class ServerProcess {
+public:
+    explicit ServerProcess(const std::vector<std::string>& args) {
+        int fds[2];
+        if (pipe(fds) != 0) return;
+        pid_ = fork();
+        if (pid_ == 0) {
+            dup2(fds[1], STDOUT_FILENO);
+            close(fds[0]);
+            close(fds[1]);
+            std::vector<char*> argv;
+            std::string exe = TESSERA_SERVE_EXE;
+            argv.push_back(exe.data());
+            std::vector<std::string> copy = args;
+            for (auto& a : copy) argv.push_back(a.data());
+            argv.push_back(nullptr);
+            execv(exe.c_str(), argv.data());
+            _exit(127);
+        }
+        close(fds[1]);
+        out_ = fds[0];
+        std::string line;
+        while (line.find('\n') == std::string::npos) {
+            pollfd p{out_, POLLIN, 0};
+            if (poll(&p, 1, 10000) <= 0) break;
+            char buf[256];
+            const auto n = read(out_, buf, sizeof buf);
+            if (n <= 0) break;
+            line.append(buf, static_cast<std::size_t>(n));
+        }
+        line_ = line.substr(0, line.find('\n'));
+        const std::string prefix = "tessera-serve listening on http://127.0.0.1:";
+        if (line_.starts_with(prefix) && line_.ends_with("/"))
+            port_ = static_cast<unsigned short>(std::stoi(line_.substr(prefix.size())));
+    }
+    ~ServerProcess() { stop(); }
+
+    unsigned short port() const { return port_; }
+    const std::string& line() const { return line_; }
+
+    // SIGTERM, then the exit status (-1 if it did not exit normally).
+    int stop() {
+        if (pid_ <= 0) return exit_status_;
+        kill(pid_, SIGTERM);
+        int status = 0;
+        waitpid(pid_, &status, 0);
+        pid_ = -1;
+        close(out_);
+        exit_status_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+        return exit_status_;
+    }
+
+private:
+    pid_t pid_ = -1;
+    int out_ = -1;
+    unsigned short port_ = 0;
+    std::string line_;
+    int exit_status_ = -1;
+};
+
+class Connection {
+public:
+    explicit Connection(unsigned short port) : socket_(ioc_) { socket_.connect({net::ip::make_address("127.0.0.1"), port}); }
+
+    Reply send(http::verb method, const std::string& target, const std::vector<std::pair<std::string, std::string>>& headers = {},
+               const std::optional<std::string>& body = std::nullopt) {
+        http::request<http::string_body> req{method, target, 11};
+        req.set(http::field::host, "127.0.0.1");
+        for (const auto& [k, v] : headers) req.set(k, v);
+        if (body) {
+            req.body() = *body;
+            req.prepare_payload();
+        }
+        http::write(socket_, req);
+        http::response_parser<http::string_body> parser;
+        parser.body_limit(64 * 1024 * 1024);
+        if (method == http::verb::head) parser.skip(true);
+        http::read(socket_, buffer_, parser);
+        return parser.release();
+    }
+
+    void write_only(const std::string& bytes) { net::write(socket_, net::buffer(bytes)); }
+
+    // Raw bytes out; everything the server answers until it closes the connection.
+    std::string raw(const std::string& bytes) {
+        net::write(socket_, net::buffer(bytes));
+        std::string out;
+        beast::error_code ec;
+        char buf[4096];
+        for (;;) {
+            const auto n = socket_.read_some(net::buffer(buf), ec);
+            out.append(buf, n);
+            if (ec) break;
+        }
+        return out;
+    }
+
+private:
+    net::io_context ioc_;
+    tcp::socket socket_;
+    beast::flat_buffer buffer_;
+};
+
+inline Reply get(unsigned short port, const std::string& target, const std::vector<std::pair<std::string, std::string>>& headers = {}) {
+    return Connection(port).send(http::verb::get, target, headers);
+}
+
+inline std::string header(const Reply& r, http::field f) { return std::string(r[f]); }
+
+inline void write_file(const fs::path& p, const std::string& data) {
+    fs::create_directories(p.parent_path());
+    std::ofstream(p, std::ios::binary) << data;
+}
+
+}  // namespace tessera::test
