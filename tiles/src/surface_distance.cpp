@@ -1,55 +1,133 @@
 #include "tessera/surface_distance.hpp"
 
 #include <algorithm>
+#include <cfloat>
 #include <cmath>
 #include <stdexcept>
 
-#include <CGAL/AABB_traits.h>
-#include <CGAL/AABB_tree.h>
-#include <CGAL/AABB_triangle_primitive.h>
-#include <CGAL/Simple_cartesian.h>
+#include <Eigen/Geometry>
+#include <embree3/rtcore.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
 
 namespace tessera {
 
 namespace {
-using Kernel = CGAL::Simple_cartesian<double>;
-using Triangle = Kernel::Triangle_3;
-using Primitive = CGAL::AABB_triangle_primitive<Kernel, std::vector<Triangle>::const_iterator>;
-using Tree = CGAL::AABB_tree<CGAL::AABB_traits<Kernel, Primitive>>;
 
-Kernel::Point_3 point(std::span<const float> p, std::uint32_t v) {
-    return {p[3 * std::size_t(v)], p[3 * std::size_t(v) + 1], p[3 * std::size_t(v) + 2]};
+// Closest point of triangle abc to p, by the Voronoi regions of its vertices, edges and face.
+Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                                          const Eigen::Vector3d& c) {
+    const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+    const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+    if (d1 <= 0 && d2 <= 0) return a;
+    const Eigen::Vector3d bp = p - b;
+    const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+    if (d3 >= 0 && d4 <= d3) return b;
+    const double vc = d1 * d4 - d3 * d2;
+    if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + ab * (d1 / (d1 - d3));
+    const Eigen::Vector3d cp = p - c;
+    const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+    if (d6 >= 0 && d5 <= d6) return c;
+    const double vb = d5 * d2 - d1 * d6;
+    if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + ac * (d2 / (d2 - d6));
+    const double va = d3 * d6 - d5 * d4;
+    if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    const double denom = 1.0 / (va + vb + vc);
+    return a + ab * (vb * denom) + ac * (vc * denom);
 }
+
+// One Embree device for the process: creating one per query structure costs milliseconds.
+RTCDevice device() {
+    static RTCDevice d = [] {
+        RTCDevice created = rtcNewDevice(nullptr);
+        if (!created) throw std::runtime_error("Embree device creation failed");
+        return created;
+    }();
+    return d;
+}
+
+struct Query {
+    const float* vertices;
+    const std::uint32_t* triangles;
+    double best_squared;
+};
+
 }  // namespace
 
 struct SurfaceDistance::Impl {
-    std::vector<Triangle> triangles;
-    Tree tree;
+    RTCScene scene = nullptr;
+    const float* vertices = nullptr;          // Embree-owned buffers of the geometry
+    const std::uint32_t* triangles = nullptr;
+    std::size_t count = 0;
+    ~Impl() {
+        if (scene) rtcReleaseScene(scene);
+    }
 };
 
 SurfaceDistance::SurfaceDistance(std::span<const float> positions, std::span<const std::uint32_t> indices)
     : impl_(std::make_unique<Impl>()) {
-    impl_->triangles.reserve(indices.size() / 3);
+    auto vertex = [&](std::uint32_t v) {
+        return Eigen::Vector3d(positions[3 * std::size_t(v)], positions[3 * std::size_t(v) + 1], positions[3 * std::size_t(v) + 2]);
+    };
+    std::vector<std::uint32_t> kept;
+    kept.reserve(indices.size());
     for (std::size_t t = 0; t + 2 < indices.size(); t += 3) {
-        Triangle tri(point(positions, indices[t]), point(positions, indices[t + 1]), point(positions, indices[t + 2]));
-        if (!tri.is_degenerate()) impl_->triangles.push_back(tri);
+        const Eigen::Vector3d a = vertex(indices[t]), b = vertex(indices[t + 1]), c = vertex(indices[t + 2]);
+        if ((b - a).cross(c - a).squaredNorm() > 0) kept.insert(kept.end(), {indices[t], indices[t + 1], indices[t + 2]});
     }
-    if (impl_->triangles.empty()) return;
-    impl_->tree.insert(impl_->triangles.cbegin(), impl_->triangles.cend());
-    // Build eagerly: lazy construction inside a const query would race between threads.
-    impl_->tree.build();
-    impl_->tree.accelerate_distance_queries();
+    impl_->count = kept.size() / 3;
+    if (impl_->count == 0) return;
+    impl_->scene = rtcNewScene(device());
+    rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_MEDIUM);
+    RTCGeometry geometry = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
+    const std::size_t nv = positions.size() / 3;
+    // Embree-allocated buffers are padded for its 16-byte loads; the positions are copied once.
+    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, nv));
+    auto* t = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, impl_->count));
+    if (!v || !t) throw std::runtime_error("Embree could not allocate geometry buffers");
+    std::copy(positions.begin(), positions.begin() + std::ptrdiff_t(3 * nv), v);
+    std::copy(kept.begin(), kept.end(), t);
+    rtcCommitGeometry(geometry);
+    rtcAttachGeometry(impl_->scene, geometry);
+    rtcReleaseGeometry(geometry);
+    rtcCommitScene(impl_->scene);
+    impl_->vertices = v;
+    impl_->triangles = t;
 }
 
 SurfaceDistance::~SurfaceDistance() = default;
 
-bool SurfaceDistance::empty() const { return impl_->triangles.empty(); }
+bool SurfaceDistance::empty() const { return impl_->count == 0; }
 
-double SurfaceDistance::distance(const Eigen::Vector3d& p) const {
+double SurfaceDistance::distance(const Eigen::Vector3d& point) const {
     if (empty()) return INFINITY;
-    return std::sqrt(impl_->tree.squared_distance(Kernel::Point_3(p.x(), p.y(), p.z())));
+    RTCPointQuery query;
+    query.x = float(point.x()), query.y = float(point.y()), query.z = float(point.z());
+    query.time = 0.0f;
+    query.radius = INFINITY;
+    RTCPointQueryContext context;
+    rtcInitPointQueryContext(&context);
+    Query state{impl_->vertices, impl_->triangles, INFINITY};
+    // Distances are computed in double; Embree's float query point and bounds only prune the
+    // search, so the radius handed back carries a margin of a few float roundings.
+    auto callback = [](RTCPointQueryFunctionArguments* args) -> bool {
+        auto* q = static_cast<std::pair<Query*, const Eigen::Vector3d*>*>(args->userPtr);
+        Query& s = *q->first;
+        const std::uint32_t* tri = s.triangles + 3 * std::size_t(args->primID);
+        auto at = [&](std::uint32_t i) {
+            return Eigen::Vector3d(s.vertices[3 * std::size_t(i)], s.vertices[3 * std::size_t(i) + 1], s.vertices[3 * std::size_t(i) + 2]);
+        };
+        const Eigen::Vector3d& p = *q->second;
+        const double d2 = (closest_point_on_triangle(p, at(tri[0]), at(tri[1]), at(tri[2])) - p).squaredNorm();
+        if (d2 >= s.best_squared) return false;
+        s.best_squared = d2;
+        const double margin = 4 * double(FLT_EPSILON) * (p.cwiseAbs().maxCoeff() + std::sqrt(d2));
+        args->query->radius = float(std::sqrt(d2) + margin);
+        return true;
+    };
+    std::pair<Query*, const Eigen::Vector3d*> user{&state, &point};
+    rtcPointQuery(impl_->scene, &query, &context, callback, &user);
+    return std::sqrt(state.best_squared);
 }
 
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,

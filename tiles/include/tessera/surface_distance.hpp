@@ -10,8 +10,8 @@
 
 namespace tessera {
 
-// Closest-point distance queries against a triangle soup (CGAL AABB tree). Queries are const and
-// safe to run from several threads once constructed.
+// Closest-point distance queries against a triangle soup (Embree BVH point queries, distances in
+// double). Queries are const and safe to run from several threads once constructed.
 class SurfaceDistance {
 public:
     SurfaceDistance(std::span<const float> positions, std::span<const std::uint32_t> indices);
