@@ -113,10 +113,11 @@ public:
     void write_only(const std::string& bytes) { net::write(socket_, net::buffer(bytes)); }
 
     // Raw bytes out; everything the server answers until it closes the connection.
+    // The server may answer and close before all bytes are sent (413): a failed write still reads.
     std::string raw(const std::string& bytes) {
-        net::write(socket_, net::buffer(bytes));
-        std::string out;
         beast::error_code ec;
+        net::write(socket_, net::buffer(bytes), ec);
+        std::string out;
         char buf[4096];
         for (;;) {
             const auto n = socket_.read_some(net::buffer(buf), ec);

@@ -1,0 +1,494 @@
+// The deterioration atlas over real HTTP: tessera-serve runs as a process with a temporary
+// SQLite file and a tokens file; each test uses its own tileset so the figures are its own.
+#include "server_process.hpp"
+
+#include <nlohmann/json.hpp>
+#include <gtest/gtest.h>
+
+#include <future>
+#include <set>
+#include <sstream>
+
+namespace {
+
+using namespace tessera::test;
+using nlohmann::json;
+using Headers = std::vector<std::pair<std::string, std::string>>;
+
+const Headers kEditor{{"Authorization", "Bearer editor-secret"}, {"Content-Type", "application/ld+json"}};
+const Headers kSecondEditor{{"Authorization", "Bearer editor2-secret"}};
+const Headers kReader{{"Authorization", "Bearer reader-secret"}};
+
+json annotation(const std::string& concept_id, const json& selector, const std::string& campaign, int severity = 0,
+                const std::string& description = "", const std::string& continues = "") {
+    json body = json::array({{{"type", "SpecificResource"}, {"purpose", "classifying"}, {"source", concept_id}}});
+    if (!description.empty())
+        body.push_back({{"type", "TextualBody"}, {"purpose", "describing"}, {"value", description}, {"language", "en"}});
+    if (severity) body.push_back({{"purpose", "assessing"}, {"severity", severity}, {"activity", "active"}, {"layer", "ground"}});
+    json a{{"@context", "http://www.w3.org/ns/anno.jsonld"},
+           {"type", "Annotation"},
+           {"motivation", "assessing"},
+           {"body", body},
+           {"target", {{"selector", selector}, {"state", {{"type", "TimeState"}, {"campaign", campaign}, {"sourceDate", campaign + "-05-01"}}}}}};
+    if (!continues.empty()) a["continues"] = continues;
+    return a;
+}
+
+json wkt(const std::string& value) { return {{"type", "WktSelector"}, {"value", value}}; }
+json point(double x, double y, double z) { return {{"type", "PointSelector"}, {"x", x}, {"y", y}, {"z", z}}; }
+// An axis-aligned square in the wall plane y = 0, side s, corner (x, 0, z).
+json square(double x, double z, double s) {
+    std::ostringstream o;
+    o << "POLYGON Z ((" << x << " 0 " << z << ", " << x + s << " 0 " << z << ", " << x + s << " 0 " << z + s << ", " << x
+      << " 0 " << z + s << ", " << x << " 0 " << z << "))";
+    return wkt(o.str());
+}
+
+class Atlas : public ::testing::Test {
+protected:
+    static void SetUpTestSuite() {
+        dir_ = fs::temp_directory_path() / ("tessera-atlas-test-" + std::to_string(getpid()));
+        fs::remove_all(dir_);
+        for (const char* t : {"crud", "race", "history", "filters", "paging", "stats", "compare", "export", "auth", "errors"})
+            write_file(dir_ / "tilesets" / t / "tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
+        write_file(dir_ / "tokens.json", json{{"tokens", {{{"token", "editor-secret"}, {"user", "alice"}, {"role", "editor"}},
+                                                          {{"token", "editor2-secret"}, {"user", "chen"}, {"role", "editor"}},
+                                                          {{"token", "reader-secret"}, {"user", "bob"}, {"role", "reader"}}}}}
+                                             .dump());
+        write_file(dir_ / "site-vocabulary.json", R"({"schemes": [{"id": "site"}], "concepts": [
+            {"id": "site:bat-guano", "inScheme": "site", "prefLabel": {"en": "Bat guano", "zh": "蝙蝠粪"},
+             "broader": ["wwt0001:surface"], "closeMatch": ["iscs:deposit"]}]})");
+        server_ = new ServerProcess(args("atlas.db"));
+    }
+    static std::vector<std::string> args(const std::string& db) {
+        return {"--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", (dir_ / db).string(), "--port", "0",
+                "--threads", "2", "--tokens", (dir_ / "tokens.json").string(), "--vocabulary",
+                (dir_ / "site-vocabulary.json").string(), "--cors-origin", "*"};
+    }
+    static void TearDownTestSuite() {
+        delete server_;
+        fs::remove_all(dir_);
+    }
+    void SetUp() override { ASSERT_NE(server_->port(), 0) << "no listening line, got: " << server_->line(); }
+    static unsigned short port() { return server_->port(); }
+
+    static Reply call(http::verb verb, const std::string& target, const Headers& headers = {},
+                      const std::optional<std::string>& body = std::nullopt, unsigned short p = 0) {
+        return Connection(p ? p : port()).send(verb, target, headers, body);
+    }
+    // POSTs and returns the new annotation's path (/api/annotations/<id>).
+    static std::string create(const std::string& tileset, const json& a, unsigned short p = 0) {
+        auto r = call(http::verb::post, "/api/tilesets/" + tileset + "/annotations", kEditor, a.dump(), p);
+        EXPECT_EQ(r.result_int(), 201) << r.body();
+        return header(r, http::field::location);
+    }
+    static json get_json(const std::string& target) {
+        auto r = get(port(), target);
+        EXPECT_EQ(r.result_int(), 200) << target << ": " << r.body();
+        return json::parse(r.body());
+    }
+    static std::set<std::string> concepts_in(const json& page) {
+        std::set<std::string> out;
+        for (const auto& item : page["items"]) out.insert(item["body"][0]["source"].get<std::string>());
+        return out;
+    }
+    static Headers with_if_match(Headers h, const std::string& etag) {
+        h.emplace_back("If-Match", etag);
+        return h;
+    }
+
+    static inline fs::path dir_;
+    static inline ServerProcess* server_ = nullptr;
+};
+
+TEST_F(Atlas, CreateReadUpdatePatchDelete) {
+    auto a = annotation("wwt0001:qijia", square(0, 0, 2), "2024", 3, "flaking near the Buddha's hand");
+    auto created = call(http::verb::post, "/api/tilesets/crud/annotations", kEditor, a.dump());
+    ASSERT_EQ(created.result_int(), 201) << created.body();
+    const auto location = header(created, http::field::location);
+    EXPECT_TRUE(location.starts_with("/api/annotations/"));
+    const auto etag1 = header(created, http::field::etag);
+    EXPECT_FALSE(etag1.empty());
+    auto j = json::parse(created.body());
+    EXPECT_EQ(j["id"], "http://127.0.0.1" + location);
+    EXPECT_EQ(j["type"], "Annotation");
+    EXPECT_EQ(j["motivation"], "assessing");
+    EXPECT_EQ(j["creator"]["name"], "alice");
+    EXPECT_EQ(j["created"], j["modified"]);
+    EXPECT_EQ(j["target"]["source"], "/tilesets/crud/tileset.json");
+    EXPECT_EQ(j["target"]["state"]["campaign"], "2024");
+    EXPECT_DOUBLE_EQ(j["measurement"]["area"].get<double>(), 4.0);
+    EXPECT_EQ(j["@context"][0], "http://www.w3.org/ns/anno.jsonld");
+
+    auto read = get(port(), location);
+    ASSERT_EQ(read.result_int(), 200);
+    EXPECT_EQ(header(read, http::field::etag), etag1);
+    EXPECT_EQ(json::parse(read.body()), j);
+
+    auto b = a;
+    b["body"][0]["source"] = "wwt0001:konggu";
+    auto put = call(http::verb::put, location, with_if_match(kEditor, etag1), b.dump());
+    ASSERT_EQ(put.result_int(), 200) << put.body();
+    const auto etag2 = header(put, http::field::etag);
+    EXPECT_NE(etag2, etag1);
+    EXPECT_EQ(json::parse(put.body())["body"][0]["source"], "wwt0001:konggu");
+    EXPECT_EQ(json::parse(put.body())["created"], j["created"]);
+
+    // Merge patch: replace the assessment array element list wholesale, change the campaign, drop nothing else.
+    json patch{{"target", {{"state", {{"campaign", "2025"}}}}}};
+    auto patched = call(http::verb::patch, location, with_if_match(kEditor, etag2), patch.dump());
+    ASSERT_EQ(patched.result_int(), 200) << patched.body();
+    auto pj = json::parse(patched.body());
+    EXPECT_EQ(pj["target"]["state"]["campaign"], "2025");
+    EXPECT_EQ(pj["target"]["state"]["sourceDate"], "2024-05-01");
+    EXPECT_EQ(pj["body"][0]["source"], "wwt0001:konggu");
+    const auto etag3 = header(patched, http::field::etag);
+
+    auto del = call(http::verb::delete_, location, with_if_match(kEditor, etag3));
+    ASSERT_EQ(del.result_int(), 200) << del.body();
+    EXPECT_EQ(get(port(), location).result_int(), 410);
+    EXPECT_EQ(get(port(), "/api/annotations/doesnotexist").result_int(), 404);
+}
+
+TEST_F(Atlas, StaleOrMissingIfMatchAndTwoRacingClients) {
+    const auto location = create("race", annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, 1 0 0)"), "2024"));
+    const auto etag = header(get(port(), location), http::field::etag);
+    auto changed = annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, 2 0 0)"), "2024");
+    EXPECT_EQ(call(http::verb::put, location, kEditor, changed.dump()).result_int(), 428);
+    EXPECT_EQ(call(http::verb::delete_, location, kEditor).result_int(), 428);
+
+    // Both clients read the same version and write at once: exactly one wins.
+    auto write = [&](const Headers& who, double length) {
+        auto body = annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, " + std::to_string(length) + " 0 0)"), "2024");
+        return call(http::verb::put, location, with_if_match(who, etag), body.dump()).result_int();
+    };
+    for (int round = 0; round < 3; ++round) {
+        const auto current = header(get(port(), location), http::field::etag);
+        auto w = [&](const Headers& who, double length) {
+            auto body = annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, " + std::to_string(length) + " 0 0)"), "2024");
+            return call(http::verb::put, location, with_if_match(who, current), body.dump()).result_int();
+        };
+        auto first = std::async(std::launch::async, w, kEditor, 3.0 + round);
+        auto second = std::async(std::launch::async, w, kSecondEditor, 5.0 + round);
+        std::multiset<unsigned> codes{first.get(), second.get()};
+        EXPECT_EQ(codes, (std::multiset<unsigned>{200, 412})) << "round " << round;
+    }
+    EXPECT_EQ(write(kEditor, 9.0), 412);  // the first ETag is long stale
+    auto stale = call(http::verb::patch, location, with_if_match(kEditor, etag), R"({"continues": null})");
+    EXPECT_EQ(stale.result_int(), 412);
+    EXPECT_NE(json::parse(stale.body())["error"].get<std::string>().find("changed"), std::string::npos);
+    auto revisions = get_json(location + "/revisions");
+    EXPECT_EQ(revisions["total"], 4);  // create + one winner per round
+}
+
+TEST_F(Atlas, RevisionLogSoftDeleteAndRestore) {
+    const auto location = create("history", annotation("wwt0001:yanshuang", square(0, 0, 1), "2024", 2));
+    auto etag = header(get(port(), location), http::field::etag);
+    auto bigger = annotation("wwt0001:yanshuang", square(0, 0, 3), "2024", 4);
+    auto put = call(http::verb::put, location, with_if_match(kSecondEditor, etag), bigger.dump());
+    ASSERT_EQ(put.result_int(), 200);
+    etag = header(put, http::field::etag);
+    EXPECT_EQ(get_json("/api/tilesets/history/annotations")["items"].size(), 1u);
+
+    ASSERT_EQ(call(http::verb::delete_, location, with_if_match(kEditor, etag)).result_int(), 200);
+    EXPECT_EQ(get_json("/api/tilesets/history/annotations")["items"].size(), 0u);  // hidden from listings
+    EXPECT_EQ(get_json("/api/tilesets/history/statistics")["total"]["count"], 0);
+    EXPECT_EQ(call(http::verb::put, location, with_if_match(kEditor, "*"), bigger.dump()).result_int(), 410);
+
+    auto restored = call(http::verb::post, location + "/restore", kEditor);
+    ASSERT_EQ(restored.result_int(), 200) << restored.body();
+    EXPECT_DOUBLE_EQ(json::parse(restored.body())["measurement"]["area"].get<double>(), 9.0);
+    EXPECT_EQ(get_json("/api/tilesets/history/annotations")["items"].size(), 1u);
+    // Restoring an undeleted annotation needs a revision to go back to.
+    EXPECT_EQ(call(http::verb::post, location + "/restore", kEditor).result_int(), 409);
+    auto back = call(http::verb::post, location + "/restore", kEditor, R"({"revision": 1})");
+    ASSERT_EQ(back.result_int(), 200) << back.body();
+    auto bj = json::parse(back.body());
+    EXPECT_DOUBLE_EQ(bj["measurement"]["area"].get<double>(), 1.0);
+    EXPECT_EQ(bj["body"][1]["severity"], 2);
+    EXPECT_EQ(call(http::verb::post, location + "/restore", kEditor, R"({"revision": 99})").result_int(), 400);
+
+    auto log = get_json(location + "/revisions");
+    ASSERT_EQ(log["total"], 5);
+    const std::vector<std::string> actions{"create", "update", "delete", "restore", "restore"};
+    const std::vector<std::string> authors{"alice", "chen", "alice", "alice", "alice"};
+    for (std::size_t i = 0; i < actions.size(); ++i) {
+        EXPECT_EQ(log["items"][i]["revision"], i + 1);
+        EXPECT_EQ(log["items"][i]["action"], actions[i]);
+        EXPECT_EQ(log["items"][i]["author"], authors[i]);
+        EXPECT_TRUE(log["items"][i]["at"].is_string());
+        EXPECT_EQ(log["items"][i]["snapshot"]["revision"], i + 1);
+    }
+    EXPECT_EQ(log["items"][2]["snapshot"]["deleted"], true);
+    EXPECT_DOUBLE_EQ(log["items"][1]["snapshot"]["measurement"]["area"].get<double>(), 9.0);
+}
+
+TEST_F(Atlas, EveryFilter) {
+    create("filters", annotation("wwt0001:qijia", square(0, 0, 1), "2023", 2, "Flaking on the east wall"));
+    create("filters", annotation("wwt0001:paozhuang-qijia", square(10, 0, 1), "2023", 4, "blisters"));
+    create("filters", annotation("wwt0001:yanshuang", square(20, 0, 1), "2024", 5, "white salt bloom"));
+    create("filters", annotation("iscs:lichen", point(30, 0, 5), "2024"));
+    auto r = call(http::verb::post, "/api/tilesets/filters/annotations", kSecondEditor,
+                  annotation("site:bat-guano", point(40, 1, 1), "2024", 1).dump());
+    ASSERT_EQ(r.result_int(), 201) << r.body();  // a concept from the site's vocabulary extension
+
+    const std::string base = "/api/tilesets/filters/annotations?";
+    EXPECT_EQ(get_json(base)["partOf"]["total"], 5);
+    EXPECT_EQ(concepts_in(get_json(base + "bbox=-1,-1,-1,12,1,2")),
+              (std::set<std::string>{"wwt0001:qijia", "wwt0001:paozhuang-qijia"}));
+    EXPECT_EQ(concepts_in(get_json(base + "bbox=29.5,-0.5,4.5,30.5,0.5,5.5")), (std::set<std::string>{"iscs:lichen"}));
+    EXPECT_EQ(get_json(base + "bbox=100,100,100,101,101,101")["items"].size(), 0u);
+    // A concept filter includes its narrower terms.
+    EXPECT_EQ(concepts_in(get_json(base + "concept=wwt0001:qijia")),
+              (std::set<std::string>{"wwt0001:qijia", "wwt0001:paozhuang-qijia"}));
+    EXPECT_EQ(concepts_in(get_json(base + "concept=wwt0001:pigment-layer")),
+              (std::set<std::string>{"wwt0001:qijia", "wwt0001:paozhuang-qijia"}));
+    EXPECT_EQ(concepts_in(get_json(base + "concept=wwt0001:surface")),
+              (std::set<std::string>{"wwt0001:yanshuang", "site:bat-guano"}));
+    EXPECT_EQ(concepts_in(get_json(base + "family=iscs:biological-colonization")), (std::set<std::string>{"iscs:lichen"}));
+    EXPECT_EQ(concepts_in(get_json(base + "family=iscs:detachment")),
+              (std::set<std::string>{"wwt0001:qijia", "wwt0001:paozhuang-qijia"}));
+    EXPECT_EQ(concepts_in(get_json(base + "severity=4-5")),
+              (std::set<std::string>{"wwt0001:paozhuang-qijia", "wwt0001:yanshuang"}));
+    EXPECT_EQ(concepts_in(get_json(base + "severity=1")), (std::set<std::string>{"site:bat-guano"}));
+    EXPECT_EQ(get_json(base + "campaign=2023")["items"].size(), 2u);
+    EXPECT_EQ(concepts_in(get_json(base + "creator=chen")), (std::set<std::string>{"site:bat-guano"}));
+    EXPECT_EQ(concepts_in(get_json(base + "q=salt+BLOOM")), (std::set<std::string>{"wwt0001:yanshuang"}));
+    EXPECT_EQ(concepts_in(get_json(base + "q=%E7%9B%90%E9%9C%9C")), (std::set<std::string>{"wwt0001:yanshuang"}));  // 盐霜 label
+    EXPECT_EQ(get_json(base + "since=2000-01-01&until=2999-12-31")["items"].size(), 5u);
+    EXPECT_EQ(get_json(base + "since=2999-01-01")["items"].size(), 0u);
+    EXPECT_EQ(get_json(base + "until=2000-01-01")["items"].size(), 0u);
+    EXPECT_EQ(concepts_in(get_json(base + "campaign=2023&severity=4&concept=wwt0001:pigment-layer")),
+              (std::set<std::string>{"wwt0001:paozhuang-qijia"}));
+
+    for (const char* bad : {"bbox=1,2,3", "bbox=1,2,3,0,5,6", "bbox=a,0,0,1,1,1", "severity=0", "severity=4-2",
+                            "concept=nope:x", "family=wwt0001:qijia", "since=yesterday", "colour=red", "limit=0"}) {
+        auto reply = get(port(), base + bad);
+        EXPECT_EQ(reply.result_int(), 400) << bad;
+        EXPECT_TRUE(json::parse(reply.body())["error"].is_string()) << bad;
+    }
+    EXPECT_NE(get(port(), base + "concept=nope:x").body().find("nope:x"), std::string::npos);
+}
+
+TEST_F(Atlas, PagingFollowsNext) {
+    for (int i = 0; i < 7; ++i) create("paging", annotation("iscs:crack", point(i, 0, 0), "2024"));
+    std::string next = "/api/tilesets/paging/annotations?limit=3";
+    std::vector<double> xs;
+    int pages = 0;
+    while (!next.empty()) {
+        auto page = get_json(next);
+        EXPECT_EQ(page["type"], "AnnotationPage");
+        EXPECT_EQ(page["partOf"]["total"], 7);
+        EXPECT_EQ(page["startIndex"], pages * 3);
+        for (const auto& item : page["items"]) xs.push_back(item["target"]["selector"]["x"].get<double>());
+        ++pages;
+        next = page.contains("next") ? page["next"].get<std::string>().substr(std::string("http://127.0.0.1").size()) : "";
+    }
+    EXPECT_EQ(pages, 3);
+    EXPECT_EQ(xs, (std::vector<double>{0, 1, 2, 3, 4, 5, 6}));
+    auto filtered = get_json("/api/tilesets/paging/annotations?limit=2&bbox=1,-1,-1,4,1,1");
+    EXPECT_EQ(filtered["partOf"]["total"], 4);
+    EXPECT_NE(filtered["next"].get<std::string>().find("bbox="), std::string::npos);  // filters carry over
+}
+
+TEST_F(Atlas, StatisticsOnKnownFigures) {
+    create("stats", annotation("wwt0001:qijia", square(0, 0, 2), "2023", 3));            // 4 m2
+    create("stats", annotation("wwt0001:qijia", square(5, 0, 1), "2024", 3));            // 1 m2
+    create("stats", annotation("wwt0001:fenhua", square(9, 0, 3), "2024", 5));           // 9 m2
+    create("stats", annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, 3 0 4, 3 0 5)"), "2024", 2));  // 6 m
+    create("stats", annotation("iscs:moss", point(1, 2, 3), "2024"));
+    auto s = get_json("/api/tilesets/stats/statistics");
+    EXPECT_EQ(s["total"]["count"], 5);
+    EXPECT_NEAR(s["total"]["area"].get<double>(), 14.0, 1e-9);
+    auto row = [&](const char* group, const char* key, const json& value) {
+        for (const auto& r : s[group])
+            if (r[key] == value) return r;
+        return json();
+    };
+    auto qijia = row("byConcept", "concept", "wwt0001:qijia");
+    EXPECT_EQ(qijia["count"], 2);
+    EXPECT_NEAR(qijia["area"].get<double>(), 5.0, 1e-9);
+    EXPECT_EQ(qijia["prefLabel"]["zh"], "起甲");
+    EXPECT_NEAR(row("byConcept", "concept", "wwt0001:liexi")["length"].get<double>(), 6.0, 1e-9);
+    auto detachment = row("byFamily", "family", "iscs:detachment");
+    EXPECT_EQ(detachment["count"], 3);  // 起甲 x2 and 粉化
+    EXPECT_NEAR(detachment["area"].get<double>(), 14.0, 1e-9);
+    EXPECT_EQ(row("byFamily", "family", "iscs:crack-deformation")["count"], 1);
+    EXPECT_EQ(row("byFamily", "family", "iscs:biological-colonization")["count"], 1);
+    EXPECT_EQ(row("byCampaign", "campaign", "2024")["count"], 4);
+    EXPECT_NEAR(row("byCampaign", "campaign", "2023")["area"].get<double>(), 4.0, 1e-9);
+    EXPECT_EQ(row("bySeverity", "severity", 3)["count"], 2);
+    EXPECT_EQ(row("bySeverity", "severity", nullptr)["count"], 1);  // the moss point has no assessment
+    // Statistics take the listing's filters.
+    EXPECT_EQ(get_json("/api/tilesets/stats/statistics?campaign=2024&family=iscs:detachment")["total"]["count"], 2);
+}
+
+TEST_F(Atlas, CompareTwoCampaigns) {
+    const auto grown = create("compare", annotation("wwt0001:yanshuang", square(0, 0, 1), "2023", 2));
+    const auto same = create("compare", annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, 2 0 0)"), "2023"));
+    const auto gone = create("compare", annotation("wwt0001:meibian", point(5, 0, 5), "2023"));
+    const auto shrunk = create("compare", annotation("wwt0001:konggu", square(3, 0, 2), "2023"));
+    create("compare", annotation("wwt0001:yanshuang", square(0, 0, 2), "2024", 3, "", grown));
+    create("compare", annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, 2 0 0)"), "2024", 0, "", "http://elsewhere" + same));
+    create("compare", annotation("wwt0001:konggu", square(3, 0, 1), "2024", 0, "", shrunk));
+    create("compare", annotation("wwt0001:tuxie", point(9, 0, 1), "2024"));
+    auto c = get_json("/api/tilesets/compare/compare?from=2023&to=2024");
+    EXPECT_EQ(c["counts"]["new"], 1);
+    EXPECT_EQ(c["counts"]["continued"], 3);
+    EXPECT_EQ(c["counts"]["grown"], 1);
+    EXPECT_EQ(c["counts"]["shrunk"], 1);
+    EXPECT_EQ(c["counts"]["unchanged"], 1);
+    EXPECT_EQ(c["counts"]["resolved"], 1);
+    EXPECT_EQ(c["resolved"][0]["id"], "http://127.0.0.1" + gone);
+    EXPECT_EQ(c["new"][0]["concept"], "wwt0001:tuxie");
+    EXPECT_NEAR(c["areaChange"].get<double>(), (4.0 - 1.0) + (1.0 - 4.0), 1e-9);
+    for (const auto& k : c["continued"]) {
+        if (k["from"] == "http://127.0.0.1" + grown) {
+            EXPECT_NEAR(k["areaChange"].get<double>(), 3.0, 1e-9);
+        }
+    }
+    EXPECT_EQ(get(port(), "/api/tilesets/compare/compare?from=2023").result_int(), 400);
+    // continues must point at an annotation of the same tileset
+    auto bad = call(http::verb::post, "/api/tilesets/compare/annotations", kEditor,
+                    annotation("wwt0001:liexi", point(0, 0, 0), "2024", 0, "", "nosuchannotation").dump());
+    EXPECT_EQ(bad.result_int(), 400);
+    EXPECT_NE(bad.body().find("continues"), std::string::npos);
+}
+
+TEST_F(Atlas, ExportFormatsParse) {
+    create("export", annotation("wwt0001:qijia", square(0, 0, 1), "2024", 3, "flaking, \"severe\" near the niche"));
+    create("export", annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, 1 1 1)"), "2024"));
+    create("export", annotation("iscs:moss", point(1, 2, 3), "2024"));
+
+    auto ld = get(port(), "/api/tilesets/export/export?format=jsonld");
+    ASSERT_EQ(ld.result_int(), 200);
+    auto collection = json::parse(ld.body());
+    EXPECT_EQ(collection["type"], "AnnotationCollection");
+    EXPECT_EQ(collection["total"], 3);
+    EXPECT_EQ(collection["first"]["items"].size(), 3u);
+
+    auto gj = get(port(), "/api/tilesets/export/export?format=geojson");
+    ASSERT_EQ(gj.result_int(), 200);
+    EXPECT_EQ(header(gj, http::field::content_type), "application/geo+json");
+    auto fc = json::parse(gj.body());
+    EXPECT_EQ(fc["type"], "FeatureCollection");
+    ASSERT_EQ(fc["features"].size(), 3u);
+    std::set<std::string> types;
+    for (const auto& f : fc["features"]) {
+        EXPECT_EQ(f["type"], "Feature");
+        EXPECT_TRUE(f.contains("geometry"));
+        EXPECT_TRUE(f["properties"].is_object());
+        types.insert(f["place"]["type"].get<std::string>());
+        if (f["place"]["type"] == "Polygon") {
+            const auto& ring = f["place"]["coordinates"][0];
+            EXPECT_EQ(ring.front(), ring.back());
+            EXPECT_EQ(ring[0].size(), 3u);
+        }
+    }
+    EXPECT_EQ(types, (std::set<std::string>{"Point", "LineString", "Polygon"}));
+
+    auto csv = get(port(), "/api/tilesets/export/export?format=csv");
+    ASSERT_EQ(csv.result_int(), 200);
+    EXPECT_TRUE(header(csv, http::field::content_type).starts_with("text/csv"));
+    std::vector<std::string> lines;
+    std::istringstream in(csv.body());
+    for (std::string line; std::getline(in, line);) lines.push_back(line);
+    ASSERT_EQ(lines.size(), 4u);
+    EXPECT_TRUE(lines[0].starts_with("id,campaign,concept,label_en,label_zh,family,severity"));
+    EXPECT_NE(csv.body().find("\"en: flaking, \"\"severe\"\" near the niche\""), std::string::npos);  // RFC 4180 quoting
+    EXPECT_NE(csv.body().find("起甲"), std::string::npos);
+    EXPECT_EQ(get(port(), "/api/tilesets/export/export?format=shp").result_int(), 400);
+}
+
+TEST_F(Atlas, TokensAndRoles) {
+    const auto a = annotation("iscs:crack", point(0, 0, 0), "2024").dump();
+    const std::string container = "/api/tilesets/auth/annotations";
+    auto anonymous = call(http::verb::post, container, {}, a);
+    EXPECT_EQ(anonymous.result_int(), 401);
+    EXPECT_NE(header(anonymous, http::field::www_authenticate).find("Bearer"), std::string::npos);
+    EXPECT_EQ(call(http::verb::post, container, kReader, a).result_int(), 403);
+    EXPECT_EQ(call(http::verb::post, container, {{"Authorization", "Bearer wrong"}}, a).result_int(), 401);
+    EXPECT_EQ(call(http::verb::post, container, {{"Authorization", "Basic abc"}}, a).result_int(), 401);
+    const auto location = create("auth", annotation("iscs:crack", point(0, 0, 0), "2024"));
+    EXPECT_EQ(get(port(), location).result_int(), 200);             // reading needs no token
+    EXPECT_EQ(get(port(), container, kReader).result_int(), 200);   // nor is a reader refused
+    const auto etag = header(get(port(), location), http::field::etag);
+    EXPECT_EQ(call(http::verb::delete_, location, with_if_match({}, etag)).result_int(), 401);
+    EXPECT_EQ(call(http::verb::delete_, location, with_if_match(kReader, etag)).result_int(), 403);
+    EXPECT_EQ(call(http::verb::post, location + "/restore", kReader).result_int(), 403);
+    EXPECT_EQ(call(http::verb::delete_, location, with_if_match(kSecondEditor, etag)).result_int(), 200);
+}
+
+TEST_F(Atlas, BadInputGetsClearErrors) {
+    const std::string container = "/api/tilesets/errors/annotations";
+    auto message = [&](const std::string& body) {
+        auto r = call(http::verb::post, container, kEditor, body);
+        EXPECT_EQ(r.result_int(), 400) << body;
+        return json::parse(r.body())["error"].get<std::string>();
+    };
+    EXPECT_NE(message("{\"body\": [").find("malformed JSON"), std::string::npos);
+    EXPECT_NE(message(annotation("wwt0001:nope", point(0, 0, 0), "2024").dump()).find("unknown concept \"wwt0001:nope\""),
+              std::string::npos);
+    EXPECT_NE(message(annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0)"), "2024").dump()).find("target.selector.value"),
+              std::string::npos);
+    EXPECT_NE(message(annotation("wwt0001:liexi", wkt("POLYGON Z ((0 0 0, 1 0 0, 1 1 0, 0 1 0))"), "2024").dump()).find("not closed"),
+              std::string::npos);
+    EXPECT_NE(message(annotation("wwt0001:liexi", wkt("LINESTRING Z (0 0 0, 1 0 inf)"), "2024").dump()).find("target.selector.value"),
+              std::string::npos);
+    EXPECT_NE(message(annotation("wwt0001:liexi", point(0, 0, 0), "2024", 9).dump()).find("body[1].severity"), std::string::npos);
+    auto no_campaign = annotation("wwt0001:liexi", point(0, 0, 0), "2024");
+    no_campaign["target"]["state"].erase("campaign");
+    EXPECT_NE(message(no_campaign.dump()).find("target.state.campaign"), std::string::npos);
+    EXPECT_NE(message("[1, 2]").find("annotation"), std::string::npos);
+
+    EXPECT_EQ(call(http::verb::post, "/api/tilesets/nosuch/annotations", kEditor, annotation("iscs:crack", point(0, 0, 0), "1").dump())
+                  .result_int(), 404);
+    EXPECT_EQ(get(port(), "/api/tilesets/nosuch/statistics").result_int(), 404);
+    EXPECT_EQ(call(http::verb::delete_, "/api/tilesets/errors/annotations", kEditor).result_int(), 405);
+
+    // Larger than the 1 MiB body limit: 413 before any parsing.
+    const std::string huge = "{\"pad\": \"" + std::string(2 * 1024 * 1024, 'x') + "\"}";
+    auto raw = Connection(port()).raw("POST " + container + " HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer editor-secret\r\n"
+                                      "Content-Type: application/json\r\nContent-Length: " + std::to_string(huge.size()) +
+                                      "\r\n\r\n" + huge);
+    EXPECT_TRUE(raw.starts_with("HTTP/1.1 413")) << raw.substr(0, 40);
+    EXPECT_EQ(get(port(), "/api/health").result_int(), 200);
+}
+
+TEST_F(Atlas, VocabularyAndPreflight) {
+    auto v = get_json("/api/vocabulary");
+    EXPECT_EQ(v["families"].size(), 5u);
+    bool found = false;
+    for (const auto& c : v["concepts"])
+        if (c["id"] == "site:bat-guano") found = c["family"] == "iscs:discoloration-deposit";
+    EXPECT_TRUE(found);
+    auto p = call(http::verb::options, "/api/annotations/abc",
+                  {{"Origin", "https://viewer.example"}, {"Access-Control-Request-Method", "PATCH"}});
+    EXPECT_EQ(p.result_int(), 204);
+    for (const char* m : {"PUT", "PATCH", "DELETE"})
+        EXPECT_NE(header(p, http::field::access_control_allow_methods).find(m), std::string::npos) << m;
+}
+
+TEST_F(Atlas, ReopeningTheDatabaseKeepsEverything) {
+    std::string location, etag;
+    {
+        ServerProcess first(args("reopen.db"));
+        ASSERT_NE(first.port(), 0) << first.line();
+        location = create("crud", annotation("wwt0001:sujian", square(0, 0, 1), "2022", 4), first.port());
+        auto r = Connection(first.port()).send(http::verb::get, location);
+        etag = header(r, http::field::etag);
+        EXPECT_EQ(first.stop(), 0);
+    }
+    ServerProcess second(args("reopen.db"));
+    ASSERT_NE(second.port(), 0) << second.line();
+    auto r = Connection(second.port()).send(http::verb::get, location);
+    ASSERT_EQ(r.result_int(), 200);
+    EXPECT_EQ(header(r, http::field::etag), etag);
+    EXPECT_EQ(json::parse(r.body())["body"][0]["source"], "wwt0001:sujian");
+    auto health = json::parse(Connection(second.port()).send(http::verb::get, "/api/health").body());
+    EXPECT_EQ(health["db"], "ok");
+    auto revisions = json::parse(Connection(second.port()).send(http::verb::get, location + "/revisions").body());
+    EXPECT_EQ(revisions["total"], 1);
+}
+
+}  // namespace
