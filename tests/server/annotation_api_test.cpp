@@ -4,6 +4,7 @@
 
 #include <nlohmann/json.hpp>
 #include <gtest/gtest.h>
+#include <sqlite3.h>
 
 #include <future>
 #include <set>
@@ -489,6 +490,33 @@ TEST_F(Atlas, ReopeningTheDatabaseKeepsEverything) {
     EXPECT_EQ(health["db"], "ok");
     auto revisions = json::parse(Connection(second.port()).send(http::verb::get, location + "/revisions").body());
     EXPECT_EQ(revisions["total"], 1);
+}
+
+TEST_F(Atlas, VersionOneDatabaseIsMigratedInPlace) {
+    // A file written by tessera-serve v1: only meta(schema_version = 1), no migrations table.
+    const auto file = dir_ / "v1.db";
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(file.c_str(), &db), SQLITE_OK);
+    ASSERT_EQ(sqlite3_exec(db, "PRAGMA journal_mode=WAL; CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT);"
+                               "INSERT INTO meta VALUES('schema_version', '1'); INSERT INTO meta VALUES('site', 'kept');",
+                           nullptr, nullptr, nullptr), SQLITE_OK);
+    sqlite3_close(db);
+    {
+        ServerProcess s(args("v1.db"));
+        ASSERT_NE(s.port(), 0) << s.line();
+        EXPECT_EQ(json::parse(Connection(s.port()).send(http::verb::get, "/api/health").body())["db"], "ok");
+        create("crud", annotation("iscs:crack", point(0, 0, 0), "2024"), s.port());
+    }
+    ASSERT_EQ(sqlite3_open(file.c_str(), &db), SQLITE_OK);
+    std::vector<std::string> rows;
+    sqlite3_exec(db, "SELECT version || ':' || name FROM schema_migrations ORDER BY version; SELECT value FROM meta WHERE key IN ('site', 'schema_version') ORDER BY key",
+                 [](void* out, int, char** values, char**) {
+                     static_cast<std::vector<std::string>*>(out)->push_back(values[0]);
+                     return 0;
+                 },
+                 &rows, nullptr);
+    sqlite3_close(db);
+    EXPECT_EQ(rows, (std::vector<std::string>{"1:meta table", "2:annotation store", "2", "kept"}));
 }
 
 }  // namespace
