@@ -9,6 +9,7 @@
 
 #include "tessera/builder/cave_generator.hpp"
 #include "tessera/builder/pipeline.hpp"
+#include "tessera/georeference.hpp"
 #include "tessera/mesh.hpp"
 #include "tessera/tileset.hpp"
 
@@ -108,13 +109,17 @@ int run_check(int argc, char** argv) {
 
 int run_build(int argc, char** argv) {
     tessera::BuildOptions options;
-    std::string output, origin_lla, config;
+    std::string output, origin_lla, config, origin, control_points;
     std::vector<std::string> inputs;
     po::options_description desc("options");
     desc.add_options()("help,h", "show this help")
         ("output,o", po::value<std::string>(&output), "output tileset folder (served as /tilesets/<name>/ when inside the server's --tilesets DIR)")
         ("tile-triangles", po::value<std::size_t>(&options.tile_triangles)->default_value(options.tile_triangles), "maximum triangles of a leaf tile")
-        ("origin-lla", po::value<std::string>(&origin_lla), "the input frame is east-north-up at lat,lon[,height] (WGS84 degrees, metres): the root gets the ENU→ECEF transform")
+        ("srs", po::value<std::string>(&options.srs), "coordinate system of the input: EPSG:n (also EPSG:n+m for a vertical datum), ENU:lat,lon[,h], WKT, or LOCAL; default: metadata.xml's <SRS>, else LOCAL. Every vertex is reprojected")
+        ("origin", po::value<std::string>(&origin), "x,y,z added to every input coordinate, in the --srs units (metadata.xml's <SRSOrigin>, Metashape's export shift, RealityCapture's export offset); default: <SRSOrigin>, else 0")
+        ("origin-lla", po::value<std::string>(&origin_lla), "shorthand for --srs ENU:lat,lon[,height]: the input frame is east-north-up there (WGS84 degrees, ellipsoidal metres)")
+        ("control-points", po::value<std::string>(&control_points), "CSV name,x,y,z,X,Y,Z with a header row: model coordinates (input + --origin) and surveyed ones in --srs; fits a 7-parameter similarity applied to every vertex")
+        ("control-threshold", po::value<double>(&options.control_threshold)->default_value(options.control_threshold), "control points whose residual exceeds this many metres are flagged")
         ("no-draco", "write plain glTF buffers instead of Draco compression")
         ("position-step", po::value<double>(&options.glb.position_step)->default_value(options.glb.position_step), "Draco position quantisation step, metres")
         ("jpeg-quality", po::value<int>(&options.jpeg_quality)->default_value(options.jpeg_quality), "JPEG quality of tile textures (1-100)")
@@ -147,7 +152,13 @@ int run_build(int argc, char** argv) {
     options.output = output;
     options.glb.draco = !vm.count("no-draco");
     options.quiet = vm.count("quiet") > 0;
-    if (!origin_lla.empty()) options.origin_lla = parse_lla(origin_lla);
+    if (!origin_lla.empty()) {
+        if (!options.srs.empty()) throw tessera::InputError("give either --srs or --origin-lla, not both");
+        options.origin_lla = parse_lla(origin_lla);
+    }
+    if (!origin.empty()) options.origin = tessera::parse_xyz(origin, "--origin");
+    if (!control_points.empty()) options.control_points = control_points;
+    if (!(options.control_threshold > 0)) throw tessera::InputError("--control-threshold must be positive");
     nlohmann::json report = tessera::build_tileset(options);
     std::printf("built %s: %zu tiles, %zu levels, %zu input triangles, %.1f s, peak %.0f MB\n",
                 (fs::path(output) / "tileset.json").string().c_str(), report["tile_count"].get<std::size_t>(),

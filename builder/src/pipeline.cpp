@@ -107,22 +107,46 @@ nlohmann::json build_tileset(const BuildOptions& options) {
                        {"origin", mesh.origin}};
     report["stages"].push_back(read_timer.finish());
 
-    // Georeference: --origin-lla, else an ENU SRS in the reconstruction's metadata.xml.
-    std::optional<std::array<double, 3>> origin_lla = options.origin_lla;
-    std::array<double, 3> srs_origin{0, 0, 0};
-    if (!origin_lla)
-        if (auto file = find_metadata_xml(options.inputs.front())) {
-            SrsMetadata meta = read_metadata_xml(*file);
-            report["georeference"] = {{"metadata", file->string()}, {"srs", meta.srs}, {"srs_origin", meta.origin}};
-            if ((origin_lla = parse_enu_srs(meta.srs))) {
-                srs_origin = meta.origin;
-            } else {
-                report["georeference"]["warning"] = "SRS not supported yet: the tileset stays in the model's local frame";
-                if (!options.quiet)
-                    std::fprintf(stderr, "tessera-build: warning: %s: SRS '%s' is not supported yet (only ENU:lat,lon); "
-                                 "the tileset stays in the model's local frame\n", file->c_str(), meta.srs.c_str());
-            }
-        }
+    // Stage: georeference — --srs (or --origin-lla), else the reconstruction's metadata.xml; --origin
+    // and control points on top. Every vertex moves into the tileset's frame before partitioning.
+    StageTimer georeference_timer("georeference");
+    Georeference georeference;
+    nlohmann::json geo;
+    if (!options.srs.empty()) {
+        georeference.srs = options.srs;
+    } else if (options.origin_lla) {
+        char enu[128];
+        std::snprintf(enu, sizeof enu, "ENU:%.17g,%.17g,%.17g", (*options.origin_lla)[0], (*options.origin_lla)[1],
+                      (*options.origin_lla)[2]);
+        georeference.srs = enu;
+    } else if (auto file = find_metadata_xml(options.inputs.front())) {
+        SrsMetadata meta = read_metadata_xml(*file);
+        georeference.srs = meta.srs;
+        georeference.offset = meta.origin;
+        geo["metadata"] = file->string();
+        geo["srs_origin"] = meta.origin;
+    }
+    if (options.origin) georeference.offset = *options.origin;
+    if (!options.control_points.empty()) {
+        auto points = read_control_points(options.control_points);
+        SimilarityFit fit = fit_similarity(points);
+        georeference.similarity = fit.transform;
+        geo["control_points"] = report_control_points(points, fit, options.control_threshold, options.quiet ? nullptr : stderr);
+        geo["control_points"]["file"] = options.control_points.string();
+    }
+    const GeoreferenceResult placed = georeference_mesh(mesh, georeference);
+    geo["srs"] = georeference.srs.empty() ? "LOCAL" : georeference.srs;
+    geo["crs_name"] = placed.crs_name;
+    geo["offset"] = georeference.offset;
+    geo["frame"] = placed.on_earth ? "ENU" : "LOCAL";
+    if (placed.on_earth)
+        geo["centre"] = {{"lat", placed.centre_lla[0]}, {"lon", placed.centre_lla[1]}, {"height", placed.centre_lla[2]},
+                         {"height_reference", "WGS84 ellipsoid"}};
+    if (!placed.operation.empty()) geo["operation"] = placed.operation;
+    geo["root_transform"] = placed.root_transform;
+    geo["vertices_per_second"] = placed.vertices_per_second;
+    report["georeference"] = geo;
+    report["stages"].push_back(georeference_timer.finish());
 
     // Stage: partition.
     StageTimer partition_timer("partition");
@@ -233,17 +257,9 @@ nlohmann::json build_tileset(const BuildOptions& options) {
         };
         Tileset tileset;
         tileset.root = make_tile(0);
-        // The tileset frame is the input frame: the root transform adds back the origin that the
-        // float positions were made relative to, then (if georeferenced) maps ENU to ECEF.
-        Eigen::Matrix4d frame = Eigen::Matrix4d::Identity();
-        frame.block<3, 1>(0, 3) = Eigen::Vector3d(mesh.origin[0] + srs_origin[0], mesh.origin[1] + srs_origin[1],
-                                                  mesh.origin[2] + srs_origin[2]);
-        if (origin_lla) {
-            auto enu = enu_to_ecef((*origin_lla)[0], (*origin_lla)[1], (*origin_lla)[2]);
-            frame = Eigen::Map<const Eigen::Matrix4d>(enu.data()) * frame;
-            report["georeference"]["origin_lla"] = *origin_lla;
-            report["georeference"]["frame"] = "ENU";
-        }
+        // The root transform maps the mesh's frame (floats relative to mesh.origin) to ECEF, or
+        // back to the model's frame when it is LOCAL; georeference_mesh decided it.
+        const Eigen::Matrix4d frame = Eigen::Map<const Eigen::Matrix4d>(placed.root_transform.data());
         std::array<double, 16> transform;
         Eigen::Map<Eigen::Matrix4d>(transform.data()) = frame;
         if (frame != Eigen::Matrix4d::Identity()) tileset.root.transform = transform;

@@ -86,4 +86,10 @@ std::optional<std::array<double, 3>> parse_enu_srs(const std::string& srs) {
     return std::array<double, 3>{v[0], v[1], v.size() > 2 ? v[2] : 0.0};
 }
 
+std::array<double, 3> parse_xyz(const std::string& text, const std::string& what) {
+    auto v = numbers(text, what);
+    if (v.size() < 2 || v.size() > 3) throw InputError(what + ": expected x,y[,z], got '" + text + "'");
+    return {v[0], v[1], v.size() > 2 ? v[2] : 0.0};
+}
+
 }  // namespace tessera

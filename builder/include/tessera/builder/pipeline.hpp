@@ -4,6 +4,7 @@
 #include <array>
 #include <filesystem>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -17,6 +18,10 @@ struct BuildOptions {
     std::filesystem::path output;                    // the tileset folder, e.g. tilesets/<name>
     std::size_t tile_triangles = 32768;              // leaf budget
     std::optional<std::array<double, 3>> origin_lla; // input frame is ENU at this lat, lon, height
+    std::string srs;                                 // EPSG:n, ENU:lat,lon[,h], WKT or LOCAL; empty: metadata.xml
+    std::optional<std::array<double, 3>> origin;     // added to every input coordinate (wins over SRSOrigin)
+    std::filesystem::path control_points;            // CSV name,x,y,z,X,Y,Z: model → srs similarity
+    double control_threshold = 0.05;                 // metres: residuals beyond are flagged
     GlbOptions glb;
     int jpeg_quality = 90;
     int max_texture_size = 4096;
