@@ -22,10 +22,12 @@ add_library(tessera_server STATIC
   src/sqlite_annotation_store.cpp
   src/atlas_reports.cpp
   src/annotation_api.cpp
+  src/surface_measure.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_vocabulary.cpp)
 target_include_directories(tessera_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(tessera_server
   PUBLIC Boost::boost Boost::program_options nlohmann_json::nlohmann_json SQLite::SQLite3 Threads::Threads
+         tessera_tiles
   PRIVATE ZLIB::ZLIB tessera_warnings)
 target_compile_definitions(tessera_server PRIVATE TESSERA_VERSION="${PROJECT_VERSION}")
 

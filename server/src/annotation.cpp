@@ -139,7 +139,10 @@ void read_annotation(const json& in, const Vocabulary& vocabulary, AnnotationRec
             rec.concept_id = c->id;
             rec.family = c->family;
             body_out.push_back({{"type", "SpecificResource"}, {"purpose", "classifying"}, {"source", c->id}});
-            for (const auto& [lang, label] : c->pref_label.items()) text += " " + label.get<std::string>();
+            for (const auto& [lang, label] : c->pref_label.items()) {
+                text += ' ';
+                text += label.get<std::string>();
+            }
         } else if (purpose == "describing") {
             if (b.contains("type") && b["type"] != "TextualBody") throw ValidationError(bp + ".type", "must be \"TextualBody\"");
             const auto value = string_member(b, "value", bp);
@@ -148,7 +151,8 @@ void read_annotation(const json& in, const Vocabulary& vocabulary, AnnotationRec
                 throw ValidationError(bp + ".language", "must be a BCP 47 language tag such as \"zh\" or \"en\"");
             body_out.push_back({{"type", "TextualBody"}, {"purpose", "describing"}, {"value", value},
                                 {"language", language}, {"format", "text/plain"}});
-            text += " " + value;
+            text += ' ';
+            text += value;
         } else if (purpose == "assessing") {
             if (assessed) throw ValidationError(bp, "a second assessing body; give at most one assessment");
             assessed = true;
@@ -186,7 +190,8 @@ void read_annotation(const json& in, const Vocabulary& vocabulary, AnnotationRec
     }
 
     rec.box = bounding_box(rec.geometry);
-    rec.length = vertex_length(rec.geometry);
+    // Totals add lengths of lines and areas of polygons; a polygon's perimeter is not a "length".
+    rec.length = rec.geometry.kind == Geometry::Kind::line ? vertex_length(rec.geometry) : 0.0;
     rec.area = vertex_area(rec.geometry);
     rec.search_text = lower(text + " " + rec.concept_id + " " + rec.campaign);
     out["measurement"] = {{"method", "vertices"}, {"length", rec.length}, {"area", rec.area}, {"unit", "m"}};

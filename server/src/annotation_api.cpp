@@ -3,6 +3,9 @@
 #include "tessera/server/atlas_reports.hpp"
 #include "tessera/server/database.hpp"
 #include "tessera/server/static_files.hpp"
+#include "tessera/server/surface_measure.hpp"
+
+#include <sys/stat.h>
 
 #include <nlohmann/json.hpp>
 
@@ -184,6 +187,35 @@ AnnotationApi::Caller AnnotationApi::authenticate(const Req& req) const {
     fail(http::status::unauthorized, "unknown or revoked token");
 }
 
+void AnnotationApi::measure(AnnotationRecord& rec) const {
+    if (rec.geometry.kind == Geometry::Kind::point) return;
+    const auto tileset_json = tilesets_root_ / rec.tileset / "tileset.json";
+    struct stat st {};
+    if (::stat(tileset_json.c_str(), &st) != 0) return;
+    const std::string version = make_etag(static_cast<std::uint64_t>(st.st_size),
+                                          static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec);
+    // Tiles a little beyond the annotation's box still carry surface inside the polygon's slab.
+    const auto& b = rec.box;
+    const double margin = 0.25 * std::hypot(b.max[0] - b.min[0], b.max[1] - b.min[1], b.max[2] - b.min[2]) + 1e-3;
+    std::optional<SurfaceMeasurement> m;
+    std::size_t tiles = 0;
+    try {
+        const auto surface = load_leaf_surface(tileset_json, rec.box, margin);
+        tiles = surface.tiles;
+        m = measure_on_surface(rec.geometry, surface);
+    } catch (const std::exception& e) {
+        // A broken tile must not block mapping: the vertex measure stays, and the log says why.
+        std::fprintf(stderr, "tessera-serve: measuring on %s: %s\n", rec.tileset.c_str(), e.what());
+    }
+    if (!m) return;
+    if (rec.geometry.kind == Geometry::Kind::polygon) rec.area = m->area;
+    else rec.length = m->length;
+    rec.json["measurement"] = {{"method", rec.geometry.kind == Geometry::Kind::polygon ? "surface-draped-area" : "surface-draped-length"},
+                               {"area", rec.area}, {"length", rec.length}, {"unit", "m"},
+                               {"vertexArea", vertex_area(rec.geometry)}, {"vertexLength", vertex_length(rec.geometry)},
+                               {"tiles", tiles}, {"triangles", m->triangles}, {"tilesetVersion", version}};
+}
+
 void AnnotationApi::require_tileset(const std::string& name) const {
     if (resolve_under(tilesets_root_, {name, "tileset.json"}).status != PathStatus::ok)
         fail(http::status::not_found, "no such tileset: " + name);
@@ -214,8 +246,8 @@ ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s
         } catch (const ValidationError& e) {
             fail(http::status::bad_request, e.what());
         }
+        measure(next);
         next.id = current.id;
-        next.tileset = current.tileset;
         next.creator = current.creator;
         next.created = current.created;
         next.modified = now_iso();

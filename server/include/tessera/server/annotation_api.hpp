@@ -52,6 +52,8 @@ private:
     };
     Caller authenticate(const boost::beast::http::request<boost::beast::http::string_body>& req) const;
     void require_tileset(const std::string& name) const;
+    // Replaces the vertex measures by ones on the leaf tiles' surface when tiles lie under it.
+    void measure(AnnotationRecord& rec) const;
 
     Vocabulary vocabulary_;
     std::vector<ApiToken> tokens_;

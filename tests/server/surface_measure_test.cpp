@@ -1,0 +1,183 @@
+// Measurements on the full-resolution surface against analytic surfaces (cylinder and sphere
+// patches: within 0.5 %), and the same over HTTP with a tileset of Draco glb leaf tiles.
+#include "server_process.hpp"
+
+#include "tessera/glb_writer.hpp"
+#include "tessera/server/surface_measure.hpp"
+
+#include <nlohmann/json.hpp>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+namespace {
+
+using namespace tessera::server;
+using nlohmann::json;
+constexpr double kPi = std::numbers::pi;
+
+// A cylinder around z of radius r, angles [t0, t1] (measured from +y towards +x), heights [0, h].
+SurfacePatch cylinder(double r, double t0, double t1, double h, int columns, int rows) {
+    SurfacePatch s;
+    for (int i = 0; i <= columns; ++i)
+        for (int j = 0; j <= rows; ++j) {
+            const double t = t0 + (t1 - t0) * i / columns;
+            s.positions.insert(s.positions.end(), {r * std::sin(t), r * std::cos(t), h * j / rows});
+        }
+    for (int i = 0; i < columns; ++i)
+        for (int j = 0; j < rows; ++j) {
+            const auto a = static_cast<std::uint32_t>(i * (rows + 1) + j), b = a + static_cast<std::uint32_t>(rows + 1);
+            s.indices.insert(s.indices.end(), {a, b, a + 1, a + 1, b, b + 1});
+        }
+    return s;
+}
+
+// The upper hemisphere of radius r around the origin.
+SurfacePatch hemisphere(double r, int rings, int sectors) {
+    SurfacePatch s;
+    for (int i = 0; i <= rings; ++i)
+        for (int j = 0; j <= sectors; ++j) {
+            const double polar = 0.5 * kPi * i / rings, az = 2 * kPi * j / sectors;
+            s.positions.insert(s.positions.end(), {r * std::sin(polar) * std::cos(az), r * std::sin(polar) * std::sin(az), r * std::cos(polar)});
+        }
+    for (int i = 0; i < rings; ++i)
+        for (int j = 0; j < sectors; ++j) {
+            const auto a = static_cast<std::uint32_t>(i * (sectors + 1) + j), b = a + static_cast<std::uint32_t>(sectors + 1);
+            s.indices.insert(s.indices.end(), {a, b, a + 1, a + 1, b, b + 1});
+        }
+    return s;
+}
+
+std::string coords(double x, double y, double z) {
+    std::ostringstream o;
+    o.precision(12);
+    o << x << " " << y << " " << z;
+    return o.str();
+}
+
+// A patch of the cylinder as the user draws it: points along the bottom arc, up, back along the top.
+std::string cylinder_patch_wkt(double r, double a, double z0, double z1, int n) {
+    std::string w = "POLYGON Z ((";
+    for (int i = 0; i <= n; ++i) {
+        const double t = -a + 2 * a * i / n;
+        w += coords(r * std::sin(t), r * std::cos(t), z0) + ", ";
+    }
+    for (int i = n; i >= 0; --i) {
+        const double t = -a + 2 * a * i / n;
+        w += coords(r * std::sin(t), r * std::cos(t), z1) + ", ";
+    }
+    return w + coords(r * std::sin(-a), r * std::cos(-a), z0) + "))";
+}
+
+TEST(SurfaceMeasure, CylinderPatchAreaWithinHalfAPercent) {
+    const double r = 5, a = 30 * kPi / 180, h = 2;
+    const auto surface = cylinder(r, -kPi / 2, kPi / 2, 3, 180, 6);
+    const auto m = measure_on_surface(parse_wkt(cylinder_patch_wkt(r, a, 0.5, 0.5 + h, 12)), surface);
+    ASSERT_TRUE(m);
+    const double exact = 2 * a * r * h;
+    EXPECT_NEAR(m->area / exact, 1.0, 0.005) << m->area << " vs " << exact;
+    // The same outline measured in its plane (the 2D way) is several percent short.
+    EXPECT_LT(vertex_area(parse_wkt(cylinder_patch_wkt(r, a, 0.5, 0.5 + h, 12))), 0.97 * exact);
+}
+
+TEST(SurfaceMeasure, SphericalCapAreaWithinHalfAPercent) {
+    const double r = 3, alpha = 40 * kPi / 180;
+    const auto surface = hemisphere(r, 90, 180);
+    std::string w = "POLYGON Z ((";
+    const int n = 256;
+    for (int i = 0; i <= n; ++i) {
+        const double az = 2 * kPi * (i % n) / n;
+        w += (i ? ", " : "") + coords(r * std::sin(alpha) * std::cos(az), r * std::sin(alpha) * std::sin(az), r * std::cos(alpha));
+    }
+    w += "))";
+    const auto m = measure_on_surface(parse_wkt(w), surface);
+    ASSERT_TRUE(m);
+    const double exact = 2 * kPi * r * r * (1 - std::cos(alpha));
+    EXPECT_NEAR(m->area / exact, 1.0, 0.005) << m->area << " vs " << exact;
+}
+
+TEST(SurfaceMeasure, PolylineLengthAlongACylinder) {
+    const double r = 5, a = 40 * kPi / 180;
+    const auto surface = cylinder(r, -kPi / 2, kPi / 2, 3, 180, 6);
+    // Three clicks along a horizontal arc: the chords are short by 2 %, the draped line is not.
+    const auto line = parse_wkt("LINESTRING Z (" + coords(r * std::sin(-a), r * std::cos(-a), 1) + ", " + coords(0, r, 1) + ", " +
+                                coords(r * std::sin(a), r * std::cos(a), 1) + ")");
+    const auto m = measure_on_surface(line, surface);
+    ASSERT_TRUE(m);
+    const double exact = 2 * a * r;
+    EXPECT_NEAR(m->length / exact, 1.0, 0.005) << m->length << " vs " << exact;
+    EXPECT_LT(vertex_length(line), 0.985 * exact);
+    // A sloping line (a helix) on the same wall.
+    const auto helix = parse_wkt("LINESTRING Z (" + coords(r * std::sin(-a), r * std::cos(-a), 0.5) + ", " + coords(0, r, 1.25) + ", " +
+                                 coords(r * std::sin(a), r * std::cos(a), 2) + ")");
+    const double helix_exact = std::hypot(2 * a * r, 1.5);
+    EXPECT_NEAR(measure_on_surface(helix, surface)->length / helix_exact, 1.0, 0.005);
+}
+
+TEST(SurfaceMeasure, NothingUnderTheGeometry) {
+    const auto surface = cylinder(5, -0.5, 0.5, 1, 10, 2);
+    EXPECT_FALSE(measure_on_surface(parse_wkt("POLYGON Z ((100 0 0, 101 0 0, 101 0 1, 100 0 1, 100 0 0))"), surface));
+}
+
+using namespace tessera::test;
+
+// A tileset of two Draco glb leaves (the two halves of a cylinder wall) under one root.
+void write_cylinder_tileset(const fs::path& dir, double r) {
+    json children = json::array();
+    for (int half = 0; half < 2; ++half) {
+        const auto part = cylinder(r, half == 0 ? -kPi / 2 : 0, half == 0 ? 0 : kPi / 2, 3, 90, 6);
+        tessera::TileContent content;
+        for (double v : part.positions) content.positions.push_back(static_cast<float>(v));
+        content.indices = part.indices;
+        const auto glb = tessera::write_glb(content);
+        const std::string name = "tiles/" + std::to_string(half) + ".glb";
+        write_file(dir / name, std::string(glb.begin(), glb.end()));
+        const double cx = half == 0 ? -r / 2 : r / 2;
+        children.push_back({{"boundingVolume", {{"box", {cx, r / 2, 1.5, r / 2, 0, 0, 0, r / 2, 0, 0, 0, 1.5}}}},
+                            {"geometricError", 0.0}, {"content", {{"uri", name}}}});
+    }
+    json tileset{{"asset", {{"version", "1.1"}}}, {"geometricError", 1.0},
+                 {"root", {{"boundingVolume", {{"box", {0, r / 2, 1.5, r, 0, 0, 0, r / 2, 0, 0, 0, 1.5}}}}, {"geometricError", 0.5},
+                           {"refine", "REPLACE"}, {"children", children}}}};
+    write_file(dir / "tileset.json", tileset.dump());
+}
+
+TEST(SurfaceMeasureHttp, AnnotationsAreMeasuredOnTheLeafTiles) {
+    const auto dir = fs::temp_directory_path() / ("tessera-measure-test-" + std::to_string(getpid()));
+    fs::remove_all(dir);
+    const double r = 5, a = 30 * kPi / 180;
+    write_cylinder_tileset(dir / "tilesets/wall", r);
+    write_file(dir / "tokens.json", R"([{"token": "t", "user": "surveyor", "role": "editor"}])");
+    ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", (dir / "m.db").string(), "--port", "0",
+                          "--tokens", (dir / "tokens.json").string()});
+    ASSERT_NE(server.port(), 0) << server.line();
+    auto post = [&](const std::string& concept_id, const std::string& value) {
+        json a{{"body", {{{"purpose", "classifying"}, {"source", concept_id}}}},
+               {"target", {{"selector", {{"type", "WktSelector"}, {"value", value}}}, {"state", {{"type", "TimeState"}, {"campaign", "2024"}}}}}};
+        auto reply = Connection(server.port()).send(http::verb::post, "/api/tilesets/wall/annotations", {{"Authorization", "Bearer t"}}, a.dump());
+        EXPECT_EQ(reply.result_int(), 201) << reply.body();
+        return json::parse(reply.body());
+    };
+    // The patch spans both leaf tiles (it straddles the angle 0).
+    const auto patch = post("wwt0001:qijia", cylinder_patch_wkt(r, a, 0.5, 2.5, 12));
+    const auto& m = patch["measurement"];
+    EXPECT_EQ(m["method"], "surface-draped-area");
+    EXPECT_EQ(m["tiles"], 2);
+    EXPECT_TRUE(m["tilesetVersion"].is_string());
+    EXPECT_NEAR(m["area"].get<double>() / (2 * a * r * 2), 1.0, 0.005);
+    EXPECT_LT(m["vertexArea"].get<double>(), m["area"].get<double>());
+    const auto crack = post("wwt0001:liexi", "LINESTRING Z (" + coords(r * std::sin(-a), r * std::cos(-a), 1) + ", " + coords(0, r, 1) +
+                                                 ", " + coords(r * std::sin(a), r * std::cos(a), 1) + ")");
+    EXPECT_EQ(crack["measurement"]["method"], "surface-draped-length");
+    EXPECT_NEAR(crack["measurement"]["length"].get<double>() / (2 * a * r), 1.0, 0.005);
+    // Statistics add up the surface figures, not the vertex ones.
+    auto stats = json::parse(Connection(server.port()).send(http::verb::get, "/api/tilesets/wall/statistics").body());
+    EXPECT_NEAR(stats["total"]["area"].get<double>(), m["area"].get<double>(), 1e-9);
+    EXPECT_NEAR(stats["total"]["length"].get<double>(), crack["measurement"]["length"].get<double>(), 1e-9);
+    server.stop();
+    fs::remove_all(dir);
+}
+
+}  // namespace
