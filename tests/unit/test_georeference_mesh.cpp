@@ -18,6 +18,7 @@
 #include "tessera/georeference.hpp"
 #include "tessera/mesh.hpp"
 #include "tessera/readers.hpp"
+#include "tessera/tileset.hpp"
 
 namespace fs = std::filesystem;
 using namespace tessera;
@@ -113,6 +114,17 @@ TEST_P(FarFromCentralMeridian, EveryVertexWithinOneMillimetreOfDirectProj) {
     EXPECT_NEAR(r.centre_lla[0], lat, 0.01);
     EXPECT_NEAR(r.centre_lla[1], lon, 0.01);
     const double err = max_error_mm(crs, r, mesh, absolute);
+    // What reprojecting only the origin would give: grid metres taken as ENU metres at the centre.
+    Direct direct(crs);
+    const Eigen::Vector3d centre = 0.5 * (absolute.front() + absolute.back());
+    const Eigen::Map<const Eigen::Matrix4d> root(r.root_transform.data());
+    double origin_only = 0;
+    for (const auto& a : absolute) {
+        const Eigen::Vector3d naive = root.topLeftCorner<3, 3>() * (a - centre) + direct(centre);
+        origin_only = std::max(origin_only, (naive - direct(a)).norm());
+    }
+    std::printf("[ measure  ] %s: origin-only reprojection would be %.1f mm off\n", crs, 1000 * origin_only);
+    EXPECT_GT(1000 * origin_only, 10 * err);
     std::printf("[ measure  ] %s: %zu vertices, max error %.4f mm vs direct PROJ, %.3g vertices/s\n", crs,
                 mesh.vertex_count(), err, r.vertices_per_second);
     EXPECT_LT(err, 1.0);
@@ -179,6 +191,8 @@ TEST(GeoreferenceMesh, UnknownOrUnplaceableSrsIsAnInputError) {
     EXPECT_THROW(georeference_mesh(mesh, g), InputError);
     g.srs = "not a crs";
     EXPECT_THROW(georeference_mesh(mesh, g), InputError);
+    g.srs = "EPSG:4326";  // UTM metres taken for degrees
+    EXPECT_THROW(georeference_mesh(mesh, g), InputError);
 }
 
 TEST(GeoreferenceMesh, LocalFrameKeepsCoordinatesAndAddsTheOffset) {
@@ -235,6 +249,7 @@ TEST(GeoreferenceMesh, BuiltTilesetLandsInputPointsAtTheirEcefPosition) {
     EXPECT_NEAR(geo["centre"]["lon"].get<double>(), 114.2, 0.1);
     nlohmann::json tileset = nlohmann::json::parse(std::ifstream(dir / "out" / "tileset.json"));
     EXPECT_EQ(tileset["root"]["transform"], geo["root_transform"]);
+    EXPECT_TRUE(check_tileset(dir / "out" / "tileset.json").empty());
 
     std::vector<Eigen::Vector3d> placed_vertices;
     std::function<void(const nlohmann::json&, Eigen::Matrix4d)> walk = [&](const nlohmann::json& tile, Eigen::Matrix4d m) {

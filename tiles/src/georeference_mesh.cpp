@@ -181,6 +181,15 @@ GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
 
     std::vector<double> p = source_coordinates(mesh, g);
     const auto c = box_centre(p);
+    if (type == PJ_TYPE_GEOGRAPHIC_2D_CRS || type == PJ_TYPE_GEOGRAPHIC_3D_CRS) {
+        // Metres read as degrees would span continents: catch the wrong SRS before building it.
+        double span = 0;
+        for (std::size_t i = 0; i < p.size(); i += 3)
+            span = std::max({span, std::abs(p[i] - c[0]), std::abs(p[i + 1] - c[1])});
+        if (span > 0.5)
+            throw InputError("SRS '" + g.srs + "' is geographic (x = longitude, y = latitude in degrees) but the model spans " +
+                             std::to_string(2 * span) + "°: are the coordinates metres in a projected CRS?");
+    }
     PJ_COORD centre = proj_trans(op.pj, PJ_FWD, proj_coord(c[0], c[1], c[2], 0));
     if (!std::isfinite(centre.xyz.x) || std::abs(centre.xyz.x) == HUGE_VAL)
         throw InputError("SRS '" + g.srs + "': the model's centre (" + std::to_string(c[0]) + ", " + std::to_string(c[1]) +
