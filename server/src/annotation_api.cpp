@@ -9,6 +9,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -167,7 +168,7 @@ const char* AnnotationApi::allow(const std::vector<std::string>& s) {
     if (s.size() == 2 && s[1] == "vocabulary") return "GET, HEAD, OPTIONS";
     if (s.size() == 4 && s[1] == "tilesets") {
         if (s[3] == "annotations") return "GET, HEAD, POST, OPTIONS";
-        if (s[3] == "statistics" || s[3] == "compare" || s[3] == "export") return "GET, HEAD, OPTIONS";
+        if (s[3] == "statistics" || s[3] == "compare" || s[3] == "export" || s[3] == "distance") return "GET, HEAD, OPTIONS";
     }
     if (s.size() == 3 && s[1] == "annotations") return "GET, HEAD, PUT, PATCH, DELETE, OPTIONS";
     if (s.size() == 4 && s[1] == "annotations") {
@@ -187,33 +188,41 @@ AnnotationApi::Caller AnnotationApi::authenticate(const Req& req) const {
     fail(http::status::unauthorized, "unknown or revoked token");
 }
 
-void AnnotationApi::measure(AnnotationRecord& rec) const {
-    if (rec.geometry.kind == Geometry::Kind::point) return;
-    const auto tileset_json = tilesets_root_ / rec.tileset / "tileset.json";
+std::optional<AnnotationApi::OnSurface> AnnotationApi::on_surface(const std::string& tileset, const Geometry& g) const {
+    const auto tileset_json = tilesets_root_ / tileset / "tileset.json";
     struct stat st {};
-    if (::stat(tileset_json.c_str(), &st) != 0) return;
-    const std::string version = make_etag(static_cast<std::uint64_t>(st.st_size),
-                                          static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec);
-    // Tiles a little beyond the annotation's box still carry surface inside the polygon's slab.
-    const auto& b = rec.box;
+    if (::stat(tileset_json.c_str(), &st) != 0) return std::nullopt;
+    OnSurface out;
+    out.tileset_version = make_etag(static_cast<std::uint64_t>(st.st_size),
+                                    static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec);
+    // Tiles a little beyond the geometry's box still carry surface inside the polygon's slab.
+    const auto b = bounding_box(g);
     const double margin = 0.25 * std::hypot(b.max[0] - b.min[0], b.max[1] - b.min[1], b.max[2] - b.min[2]) + 1e-3;
-    std::optional<SurfaceMeasurement> m;
-    std::size_t tiles = 0;
     try {
-        const auto surface = load_leaf_surface(tileset_json, rec.box, margin);
-        tiles = surface.tiles;
-        m = measure_on_surface(rec.geometry, surface);
+        const auto surface = load_leaf_surface(tileset_json, b, margin);
+        out.tiles = surface.tiles;
+        auto m = measure_on_surface(g, surface);
+        if (!m) return std::nullopt;
+        out.measurement = *m;
     } catch (const std::exception& e) {
         // A broken tile must not block mapping: the vertex measure stays, and the log says why.
-        std::fprintf(stderr, "tessera-serve: measuring on %s: %s\n", rec.tileset.c_str(), e.what());
+        std::fprintf(stderr, "tessera-serve: measuring on %s: %s\n", tileset.c_str(), e.what());
+        return std::nullopt;
     }
+    return out;
+}
+
+void AnnotationApi::measure(AnnotationRecord& rec) const {
+    if (rec.geometry.kind == Geometry::Kind::point) return;
+    const auto m = on_surface(rec.tileset, rec.geometry);
     if (!m) return;
-    if (rec.geometry.kind == Geometry::Kind::polygon) rec.area = m->area;
-    else rec.length = m->length;
-    rec.json["measurement"] = {{"method", rec.geometry.kind == Geometry::Kind::polygon ? "surface-draped-area" : "surface-draped-length"},
+    const bool polygon = rec.geometry.kind == Geometry::Kind::polygon;
+    if (polygon) rec.area = m->measurement.area;
+    else rec.length = m->measurement.length;
+    rec.json["measurement"] = {{"method", polygon ? "surface-draped-area" : "surface-draped-length"},
                                {"area", rec.area}, {"length", rec.length}, {"unit", "m"},
                                {"vertexArea", vertex_area(rec.geometry)}, {"vertexLength", vertex_length(rec.geometry)},
-                               {"tiles", tiles}, {"triangles", m->triangles}, {"tilesetVersion", version}};
+                               {"tiles", m->tiles}, {"triangles", m->measurement.triangles}, {"tilesetVersion", m->tileset_version}};
 }
 
 void AnnotationApi::require_tileset(const std::string& name) const {
@@ -290,6 +299,38 @@ ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s
             auto r = reply_for(http::status::created, rec);
             r.headers.emplace_back(http::field::location, "/api/annotations/" + rec.id);
             return r;
+        }
+        if (s[3] == "distance") {
+            // Point to point: the straight distance, and the one along the surface between them.
+            auto point_of = [&](const char* name) {
+                const auto it = query.find(name);
+                if (it == query.end()) fail(http::status::bad_request, std::string("distance needs ") + name + "=x,y,z");
+                std::array<double, 3> p{};
+                std::size_t n = 0, pos = 0;
+                const auto& text = it->second;
+                while (n < 3) {
+                    const auto comma = text.find(',', pos);
+                    const auto part = text.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+                    char* end = nullptr;
+                    p[n] = std::strtod(part.c_str(), &end);
+                    if (part.empty() || *end != '\0' || !std::isfinite(p[n])) break;
+                    ++n;
+                    if (comma == std::string::npos) break;
+                    pos = comma + 1;
+                }
+                if (n != 3 || std::count(text.begin(), text.end(), ',') != 2)
+                    fail(http::status::bad_request, std::string("query parameter ") + name + ": expected 3 finite numbers x,y,z");
+                return p;
+            };
+            const auto a = point_of("from"), b = point_of("to");
+            const Geometry line{Geometry::Kind::line, {{a, b}}};
+            json out{{"from", a}, {"to", b}, {"straight", vertex_length(line)}, {"unit", "m"}, {"alongSurface", nullptr}};
+            if (const auto m = on_surface(tileset, line)) {
+                out["alongSurface"] = m->measurement.length;
+                out["method"] = "surface-draped-length";
+                out["tilesetVersion"] = m->tileset_version;
+            }
+            return json_reply(http::status::ok, out);
         }
         // Listing, statistics and export share the filters.
         AnnotationFilter f;

@@ -176,6 +176,13 @@ TEST(SurfaceMeasureHttp, AnnotationsAreMeasuredOnTheLeafTiles) {
     auto stats = json::parse(Connection(server.port()).send(http::verb::get, "/api/tilesets/wall/statistics").body());
     EXPECT_NEAR(stats["total"]["area"].get<double>(), m["area"].get<double>(), 1e-9);
     EXPECT_NEAR(stats["total"]["length"].get<double>(), crack["measurement"]["length"].get<double>(), 1e-9);
+    // Point to point: straight, and along the wall between the two ends of the arc.
+    const std::string from = std::to_string(r * std::sin(-a)) + "," + std::to_string(r * std::cos(-a)) + ",1";
+    const std::string to = std::to_string(r * std::sin(a)) + "," + std::to_string(r * std::cos(a)) + ",1";
+    auto d = json::parse(Connection(server.port()).send(http::verb::get, "/api/tilesets/wall/distance?from=" + from + "&to=" + to).body());
+    EXPECT_NEAR(d["straight"].get<double>(), 2 * r * std::sin(a), 1e-4);
+    EXPECT_NEAR(d["alongSurface"].get<double>() / (2 * a * r), 1.0, 0.005);
+    EXPECT_EQ(Connection(server.port()).send(http::verb::get, "/api/tilesets/wall/distance?from=1,2&to=" + to).result_int(), 400);
     server.stop();
     fs::remove_all(dir);
 }

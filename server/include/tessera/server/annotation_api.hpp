@@ -4,6 +4,7 @@
 // campaign comparison, export and the vocabulary. Bearer tokens gate every write.
 #include "tessera/server/annotation_store.hpp"
 #include "tessera/server/options.hpp"
+#include "tessera/server/surface_measure.hpp"
 #include "tessera/server/vocabulary.hpp"
 
 #include <boost/beast/http.hpp>
@@ -52,6 +53,12 @@ private:
     };
     Caller authenticate(const boost::beast::http::request<boost::beast::http::string_body>& req) const;
     void require_tileset(const std::string& name) const;
+    struct OnSurface {
+        SurfaceMeasurement measurement;
+        std::size_t tiles = 0;
+        std::string tileset_version;  // ETag of tileset.json when measured
+    };
+    std::optional<OnSurface> on_surface(const std::string& tileset, const Geometry& g) const;
     // Replaces the vertex measures by ones on the leaf tiles' surface when tiles lie under it.
     void measure(AnnotationRecord& rec) const;
 
