@@ -6,7 +6,11 @@
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
+#include <atomic>
+#include <chrono>
 #include <future>
+#include <mutex>
+#include <thread>
 #include <set>
 #include <sstream>
 
@@ -517,6 +521,45 @@ TEST_F(Atlas, VersionOneDatabaseIsMigratedInPlace) {
                  &rows, nullptr);
     sqlite3_close(db);
     EXPECT_EQ(rows, (std::vector<std::string>{"1:meta table", "2:annotation store", "2", "kept"}));
+}
+
+TEST_F(Atlas, EveryAcknowledgedWriteSurvivesKillNine) {
+    auto server = std::make_unique<ServerProcess>(args("durable.db"));
+    ASSERT_NE(server->port(), 0) << server->line();
+    const auto p = server->port();
+    std::atomic<bool> stop{false};
+    std::mutex mutex;
+    std::vector<std::string> acknowledged;
+    std::vector<std::thread> clients;
+    for (int c = 0; c < 8; ++c)
+        clients.emplace_back([&, c] {
+            try {
+                Connection connection(p);
+                for (int i = 0; !stop; ++i) {
+                    auto r = connection.send(http::verb::post, "/api/tilesets/crud/annotations", kEditor,
+                                             annotation("iscs:crack", point(c, i, 0), "burst").dump());
+                    if (r.result_int() != 201) break;
+                    std::lock_guard lock(mutex);
+                    acknowledged.push_back(header(r, http::field::location));
+                }
+            } catch (const std::exception&) {
+                // the server died under us: expected
+            }
+        });
+    while (true) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        std::lock_guard lock(mutex);
+        if (acknowledged.size() >= 40) break;
+    }
+    server->kill_hard();
+    stop = true;
+    for (auto& t : clients) t.join();
+    ServerProcess restarted(args("durable.db"));
+    ASSERT_NE(restarted.port(), 0) << restarted.line();
+    for (const auto& location : acknowledged)
+        EXPECT_EQ(Connection(restarted.port()).send(http::verb::get, location).result_int(), 200) << location;
+    auto listing = json::parse(Connection(restarted.port()).send(http::verb::get, "/api/tilesets/crud/annotations?campaign=burst&limit=1").body());
+    EXPECT_GE(listing["partOf"]["total"].get<std::size_t>(), acknowledged.size());
 }
 
 }  // namespace

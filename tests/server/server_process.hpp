@@ -69,6 +69,16 @@ public:
     unsigned short port() const { return port_; }
     const std::string& line() const { return line_; }
 
+    // SIGKILL: no chance to finish anything (durability tests).
+    void kill_hard() {
+        if (pid_ <= 0) return;
+        kill(pid_, SIGKILL);
+        int status = 0;
+        waitpid(pid_, &status, 0);
+        pid_ = -1;
+        close(out_);
+    }
+
     // SIGTERM, then the exit status (-1 if it did not exit normally).
     int stop() {
         if (pid_ <= 0) return exit_status_;
