@@ -438,7 +438,15 @@ ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s
                      {"first", {{"type", "AnnotationPage"}, {"startIndex", 0}, {"items", std::move(items)}}}};
             r = json_reply(http::status::ok, out, kJsonLd);
         } else if (format == "geojson") {
-            r = json_reply(http::status::ok, export_features(all, vocabulary_, base), "application/geo+json");
+            json transform = nullptr;
+            try {
+                std::ifstream in(tilesets_root_ / tileset / "tileset.json");
+                const auto t = json::parse(in);
+                if (t.contains("root") && t["root"].contains("transform")) transform = t["root"]["transform"];
+            } catch (const std::exception&) {
+                // an unreadable tileset.json exports in the local frame only
+            }
+            r = json_reply(http::status::ok, export_features(all, vocabulary_, base, transform), "application/geo+json");
         } else if (format == "csv") {
             r = ApiReply{http::status::ok, export_csv(all, vocabulary_), "text/csv; charset=utf-8", {}};
         } else {

@@ -1,6 +1,7 @@
 #include "tessera/server/atlas_reports.hpp"
 
 #include <cmath>
+#include <functional>
 #include <map>
 #include <set>
 
@@ -44,6 +45,18 @@ json place_of(const AnnotationRecord& r) {
     json rings = json::array();
     for (const auto& ring : g.parts) rings.push_back(coords(ring));
     return {{"type", "Polygon"}, {"coordinates", rings}};
+}
+
+json map_coordinates(const json& g, const std::function<json(const json&)>& f) {
+    json out = g;
+    if (g["type"] == "Point") out["coordinates"] = f(g["coordinates"]);
+    else if (g["type"] == "LineString") {
+        for (auto& c : out["coordinates"]) c = f(c);
+    } else {
+        for (auto& ring : out["coordinates"])
+            for (auto& c : ring) c = f(c);
+    }
+    return out;
 }
 
 std::string csv_field(const std::string& s) {
@@ -138,14 +151,43 @@ json compare_campaigns(const std::vector<AnnotationRecord>& from, const std::vec
             {"new", added},           {"continued", continued},    {"resolved", resolved}};
 }
 
-json export_features(const std::vector<AnnotationRecord>& records, const Vocabulary& vocabulary, const std::string& base) {
+Point3 ecef_to_geodetic(const Point3& ecef) {
+    constexpr double a = 6378137.0, f = 1 / 298.257223563, e2 = f * (2 - f);
+    const double x = ecef[0], y = ecef[1], z = ecef[2];
+    const double p = std::hypot(x, y);
+    const double lon = std::atan2(y, x);
+    double lat = std::atan2(z, p * (1 - e2)), h = 0;
+    for (int i = 0; i < 6; ++i) {
+        const double n = a / std::sqrt(1 - e2 * std::sin(lat) * std::sin(lat));
+        h = p / std::cos(lat) - n;
+        lat = std::atan2(z, p * (1 - e2 * n / (n + h)));
+    }
+    constexpr double deg = 180.0 / 3.14159265358979323846;
+    return {lon * deg, lat * deg, h};
+}
+
+json export_features(const std::vector<AnnotationRecord>& records, const Vocabulary& vocabulary, const std::string& base,
+                     const json& root_transform) {
+    const bool georeferenced = root_transform.is_array() && root_transform.size() == 16;
+    auto to_wgs84 = [&](const json& c) {
+        const double l[3] = {c[0].get<double>(), c[1].get<double>(), c[2].get<double>()};
+        Point3 e{};
+        for (int row = 0; row < 3; ++row)  // column-major: element (row, col) at col * 4 + row
+            e[row] = root_transform[static_cast<std::size_t>(12 + row)].get<double>() +
+                     root_transform[static_cast<std::size_t>(row)].get<double>() * l[0] +
+                     root_transform[static_cast<std::size_t>(4 + row)].get<double>() * l[1] +
+                     root_transform[static_cast<std::size_t>(8 + row)].get<double>() * l[2];
+        const auto g = ecef_to_geodetic(e);
+        return json::array({g[0], g[1], g[2]});
+    };
     json features = json::array();
     for (const auto& r : records) {
+        const auto place = place_of(r);
         features.push_back(
             {{"type", "Feature"},
              {"id", base + "/api/annotations/" + r.id},
-             {"geometry", nullptr},
-             {"place", place_of(r)},
+             {"geometry", georeferenced ? map_coordinates(place, to_wgs84) : json(nullptr)},
+             {"place", place},
              {"properties",
               {{"concept", r.concept_id}, {"prefLabel", label_of(vocabulary, r.concept_id)}, {"family", r.family.empty() ? json(nullptr) : json(r.family)},
                {"campaign", r.campaign}, {"severity", r.severity ? json(r.severity) : json(nullptr)},
@@ -153,10 +195,12 @@ json export_features(const std::vector<AnnotationRecord>& records, const Vocabul
                {"area", r.area}, {"length", r.length}, {"creator", r.creator}, {"created", r.created},
                {"modified", r.modified}, {"continues", r.continues.empty() ? json(nullptr) : json(base + "/api/annotations/" + r.continues)}}}});
     }
-    return {{"type", "FeatureCollection"},
-            {"conformsTo", {"http://www.opengis.net/spec/json-fg-1/0.2/conf/core"}},
-            {"coordRefSys", "tileset local metric frame (x y z in metres, before the root transform)"},
-            {"features", features}};
+    json out{{"type", "FeatureCollection"},
+             {"conformsTo", {"http://www.opengis.net/spec/json-fg-1/0.2/conf/core"}},
+             {"coordRefSys", "tileset local metric frame (x y z in metres, before the root transform)"},
+             {"features", features}};
+    if (georeferenced) out["geometryCrs"] = "http://www.opengis.net/def/crs/OGC/0/CRS84h";
+    return out;
 }
 
 std::string export_csv(const std::vector<AnnotationRecord>& records, const Vocabulary& vocabulary) {

@@ -7,6 +7,7 @@
 #include <sqlite3.h>
 
 #include <atomic>
+#include <cmath>
 #include <chrono>
 #include <future>
 #include <mutex>
@@ -56,6 +57,15 @@ protected:
         fs::remove_all(dir_);
         for (const char* t : {"crud", "race", "history", "filters", "paging", "stats", "compare", "export", "auth", "errors"})
             write_file(dir_ / "tilesets" / t / "tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
+        // Georeferenced: local east-north-up at lon 116°, lat 40° on the ellipsoid (column-major ENU -> ECEF).
+        const double lon = 116 * M_PI / 180, lat = 40 * M_PI / 180, a = 6378137.0, e2 = 6.69437999014e-3;
+        const double n = a / std::sqrt(1 - e2 * std::sin(lat) * std::sin(lat));
+        const json transform{-std::sin(lon), std::cos(lon), 0, 0,
+                             -std::sin(lat) * std::cos(lon), -std::sin(lat) * std::sin(lon), std::cos(lat), 0,
+                             std::cos(lat) * std::cos(lon), std::cos(lat) * std::sin(lon), std::sin(lat), 0,
+                             n * std::cos(lat) * std::cos(lon), n * std::cos(lat) * std::sin(lon), n * (1 - e2) * std::sin(lat), 1};
+        write_file(dir_ / "tilesets/geo/tileset.json",
+                   json{{"asset", {{"version", "1.1"}}}, {"geometricError", 1}, {"root", {{"transform", transform}}}}.dump());
         write_file(dir_ / "tokens.json", json{{"tokens", {{{"token", "editor-secret"}, {"user", "alice"}, {"role", "editor"}},
                                                           {{"token", "editor2-secret"}, {"user", "chen"}, {"role", "editor"}},
                                                           {{"token", "reader-secret"}, {"user", "bob"}, {"role", "reader"}}}}}
@@ -560,6 +570,26 @@ TEST_F(Atlas, EveryAcknowledgedWriteSurvivesKillNine) {
         EXPECT_EQ(Connection(restarted.port()).send(http::verb::get, location).result_int(), 200) << location;
     auto listing = json::parse(Connection(restarted.port()).send(http::verb::get, "/api/tilesets/crud/annotations?campaign=burst&limit=1").body());
     EXPECT_GE(listing["partOf"]["total"].get<std::size_t>(), acknowledged.size());
+}
+
+TEST_F(Atlas, GeoJsonIsLonLatWhenTheTilesetIsGeoreferenced) {
+    create("geo", annotation("iscs:crack", point(0, 0, 0), "2024"));
+    create("geo", annotation("iscs:crack", wkt("LINESTRING Z (0 0 0, 0 1000 10)"), "2024"));
+    auto fc = json::parse(get(port(), "/api/tilesets/geo/export?format=geojson").body());
+    ASSERT_EQ(fc["features"].size(), 2u);
+    const auto& origin = fc["features"][0]["geometry"]["coordinates"];
+    EXPECT_NEAR(origin[0].get<double>(), 116.0, 1e-9);
+    EXPECT_NEAR(origin[1].get<double>(), 40.0, 1e-9);
+    EXPECT_NEAR(origin[2].get<double>(), 0.0, 1e-6);
+    const auto& north = fc["features"][1]["geometry"]["coordinates"][1];
+    EXPECT_NEAR(north[0].get<double>(), 116.0, 1e-6);
+    EXPECT_NEAR(north[1].get<double>(), 40.0 + 1000.0 / 111034.0, 2e-5);  // ~111.03 km per degree of latitude at 40°
+    EXPECT_NEAR(north[2].get<double>(), 10.0, 0.2);
+    EXPECT_EQ(fc["features"][1]["place"]["coordinates"][1][1], 1000.0);  // the local frame stays in place
+    // Without a root transform there is no RFC 7946 geometry, only the local place.
+    create("errors", annotation("iscs:crack", point(0, 0, 0), "geo-check"));
+    for (const auto& f : json::parse(get(port(), "/api/tilesets/errors/export?format=geojson").body())["features"])
+        EXPECT_TRUE(f["geometry"].is_null());
 }
 
 }  // namespace

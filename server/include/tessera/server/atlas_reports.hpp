@@ -18,10 +18,14 @@ nlohmann::json atlas_statistics(const std::vector<AnnotationRecord>& records, co
 nlohmann::json compare_campaigns(const std::vector<AnnotationRecord>& from, const std::vector<AnnotationRecord>& to,
                                  const std::string& base);
 
-// JSON-FG FeatureCollection in the tileset's local metric frame: `place` holds the 3D geometry,
-// `geometry` is null (RFC 7946 coordinates are WGS 84 only).
+// GeoJSON FeatureCollection. `place` (JSON-FG) always holds the 3D geometry in the tileset's local
+// metric frame; `geometry` holds RFC 7946 lon/lat/height (WGS 84) when the tileset is georeferenced
+// (a root transform to ECEF, column-major 4x4, given as `root_transform`), and is null otherwise.
 nlohmann::json export_features(const std::vector<AnnotationRecord>& records, const Vocabulary& vocabulary,
-                               const std::string& base);
+                               const std::string& base, const nlohmann::json& root_transform = nullptr);
+
+// WGS 84 longitude, latitude (degrees) and ellipsoidal height (m) of an ECEF point.
+Point3 ecef_to_geodetic(const Point3& ecef);
 // RFC 4180 CSV, one row per annotation, header first.
 std::string export_csv(const std::vector<AnnotationRecord>& records, const Vocabulary& vocabulary);
 
