@@ -100,3 +100,38 @@ TEST(Georeference, EnuMetadataGivesTheRootTransform) {
     EXPECT_LT((root * local - expected_frame * model).norm(), 1e-3);
     EXPECT_TRUE(check_tileset(dir / "out" / "tileset.json").empty());
 }
+
+// ContextCapture writes the three SRS forms; WKT may come with its quotes escaped.
+TEST(Georeference, MetadataWktSrsIsUnescapedAndPlacesTheModel) {
+    auto dir = temp_dir("wkt");
+    CaveOptions cave;
+    cave.triangles = 3000;
+    cave.atlases = 1;
+    cave.texture_size = 64;
+    generate_cave(cave, dir / "Data");
+    write(dir / "metadata.xml",
+          "<ModelMetadata><SRS>PROJCS[&quot;WGS 84 / UTM zone 50N&quot;,GEOGCS[&quot;WGS 84&quot;,DATUM[&quot;WGS_1984&quot;,"
+          "SPHEROID[&quot;WGS 84&quot;,6378137,298.257223563]],PRIMEM[&quot;Greenwich&quot;,0],UNIT[&quot;degree&quot;,"
+          "0.0174532925199433]],PROJECTION[&quot;Transverse_Mercator&quot;],PARAMETER[&quot;latitude_of_origin&quot;,0],"
+          "PARAMETER[&quot;central_meridian&quot;,117],PARAMETER[&quot;scale_factor&quot;,0.9996],"
+          "PARAMETER[&quot;false_easting&quot;,500000],PARAMETER[&quot;false_northing&quot;,0],UNIT[&quot;metre&quot;,1]]</SRS>"
+          "<SRSOrigin>245000,3876000,120</SRSOrigin></ModelMetadata>");
+    EXPECT_EQ(read_metadata_xml(dir / "metadata.xml").srs.substr(0, 30), "PROJCS[\"WGS 84 / UTM zone 50N\"");
+    BuildOptions options;
+    options.inputs = {dir / "Data" / "cave.obj"};
+    options.output = dir / "out";
+    options.quiet = true;
+    nlohmann::json report = build_tileset(options);
+    EXPECT_EQ(report["georeference"]["crs_name"], "WGS 84 / UTM zone 50N");
+    EXPECT_EQ(report["georeference"]["frame"], "ENU");
+    EXPECT_NEAR(report["georeference"]["centre"]["lat"].get<double>(), 35.0, 0.1);
+    EXPECT_NEAR(report["georeference"]["centre"]["lon"].get<double>(), 114.2, 0.1);
+    EXPECT_TRUE(check_tileset(dir / "out" / "tileset.json").empty());
+}
+
+TEST(Georeference, ParsesXyz) {
+    EXPECT_EQ(parse_xyz("1.5, -2,3", "--origin"), (std::array<double, 3>{1.5, -2, 3}));
+    EXPECT_EQ(parse_xyz("500000,4000000", "--origin"), (std::array<double, 3>{500000, 4000000, 0}));
+    EXPECT_THROW(parse_xyz("1,2,3,4", "--origin"), InputError);
+    EXPECT_THROW(parse_xyz("1,x", "--origin"), InputError);
+}

@@ -1,6 +1,7 @@
 #include "tessera/georeference.hpp"
 
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 #include <vector>
@@ -26,6 +27,15 @@ std::optional<std::string> element(const std::string& xml, const std::string& ta
     const auto close = xml.find("</" + tag + ">", start);
     if (close == std::string::npos) return std::nullopt;
     return trim(xml.substr(start, close - start));
+}
+
+// WKT inside <SRS> carries quotes, which writers may escape as entities.
+std::string unescape_xml(std::string s) {
+    static const std::pair<const char*, const char*> entities[] = {
+        {"&quot;", "\""}, {"&apos;", "'"}, {"&lt;", "<"}, {"&gt;", ">"}, {"&amp;", "&"}};
+    for (const auto& [from, to] : entities)
+        for (std::size_t at = s.find(from); at != std::string::npos; at = s.find(from, at + 1)) s.replace(at, std::strlen(from), to);
+    return s;
 }
 
 std::vector<double> numbers(const std::string& text, const std::string& where) {
@@ -60,7 +70,7 @@ SrsMetadata read_metadata_xml(const std::filesystem::path& file) {
     meta.file = file;
     auto srs = element(xml, "SRS");
     if (!srs || srs->empty()) throw InputError(file.string() + ": no <SRS> element");
-    meta.srs = *srs;
+    meta.srs = unescape_xml(*srs);
     if (auto origin = element(xml, "SRSOrigin"); origin && !origin->empty()) {
         auto v = numbers(*origin, file.string() + ": <SRSOrigin>");
         if (v.size() < 2 || v.size() > 3) throw InputError(file.string() + ": <SRSOrigin> must be x,y[,z]");

@@ -10,6 +10,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 
 #include "tessera/georeference.hpp"
 #include "tessera/mesh.hpp"
@@ -89,40 +90,48 @@ void require_vertical_grids(PJ_CONTEXT* ctx, PJ* source, PJ* target, const std::
                      "heights are not silently taken as ellipsoidal");
 }
 
-// The mesh's vertices in double, through offset and similarity: the coordinates in the source CRS.
-std::vector<double> source_coordinates(const Mesh& mesh, const Georeference& g) {
-    const std::size_t n = mesh.vertex_count();
-    std::vector<double> p(3 * n);
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1 << 15), [&](const auto& range) {
-        for (std::size_t i = range.begin(); i < range.end(); ++i) {
-            Eigen::Vector3d v;
-            for (int k = 0; k < 3; ++k)
-                v[k] = mesh.origin[std::size_t(k)] + double(mesh.positions[3 * i + std::size_t(k)]) + g.offset[std::size_t(k)];
-            if (g.similarity) v = g.similarity->apply(v);
-            for (int k = 0; k < 3; ++k) p[3 * i + std::size_t(k)] = v[k];
-        }
-    });
-    return p;
+// Vertex i in double, through offset and similarity: its coordinates in the source CRS. Computed
+// on the fly (never stored for the whole mesh) so memory stays that of the float mesh.
+Eigen::Vector3d source_point(const Mesh& mesh, const Georeference& g, std::size_t i) {
+    Eigen::Vector3d v;
+    for (std::size_t k = 0; k < 3; ++k) v[Eigen::Index(k)] = mesh.origin[k] + double(mesh.positions[3 * i + k]) + g.offset[k];
+    return g.similarity ? g.similarity->apply(v) : v;
 }
 
-std::array<double, 3> box_centre(const std::vector<double>& p) {
-    std::array<double, 3> lo, hi;
-    lo.fill(std::numeric_limits<double>::infinity());
-    hi.fill(-std::numeric_limits<double>::infinity());
-    for (std::size_t i = 0; i < p.size(); i += 3)
-        for (std::size_t k = 0; k < 3; ++k) {
-            lo[k] = std::min(lo[k], p[i + k]);
-            hi[k] = std::max(hi[k], p[i + k]);
-        }
-    return {0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])};
+struct Box {
+    Eigen::Vector3d lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+    Eigen::Vector3d hi = -lo;
+    Eigen::Vector3d centre() const { return 0.5 * (lo + hi); }
+};
+
+Box source_box(const Mesh& mesh, const Georeference& g) {
+    return tbb::parallel_reduce(
+        tbb::blocked_range<std::size_t>(0, mesh.vertex_count(), 1 << 15), Box{},
+        [&](const auto& range, Box box) {
+            for (std::size_t i = range.begin(); i < range.end(); ++i) {
+                const Eigen::Vector3d v = source_point(mesh, g, i);
+                box.lo = box.lo.cwiseMin(v);
+                box.hi = box.hi.cwiseMax(v);
+            }
+            return box;
+        },
+        [](Box a, const Box& b) {
+            a.lo = a.lo.cwiseMin(b.lo);
+            a.hi = a.hi.cwiseMax(b.hi);
+            return a;
+        });
 }
 
 // Keeps the frame the coordinates are in (LOCAL or a given ENU): floats relative to a new origin.
-void store_relative(Mesh& mesh, const std::vector<double>& p) {
-    auto c = box_centre(p);
-    for (auto& v : c) v = std::round(v);
-    mesh.origin = c;
-    for (std::size_t i = 0; i < p.size(); ++i) mesh.positions[i] = float(p[i] - c[i % 3]);
+void store_relative(Mesh& mesh, const Georeference& g) {
+    const Eigen::Vector3d c = source_box(mesh, g).centre().array().round();
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, mesh.vertex_count(), 1 << 15), [&](const auto& range) {
+        for (std::size_t i = range.begin(); i < range.end(); ++i) {
+            const Eigen::Vector3d v = source_point(mesh, g, i) - c;  // reads vertex i before overwriting it
+            for (std::size_t k = 0; k < 3; ++k) mesh.positions[3 * i + k] = float(v[Eigen::Index(k)]);
+        }
+    });
+    mesh.origin = {c[0], c[1], c[2]};
 }
 
 }  // namespace
@@ -138,7 +147,7 @@ GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
     const auto enu = parse_enu_srs(g.srs);
     if (enu || is_local(g.srs)) {
         if (g.similarity && mesh.vertex_count() > 0) {
-            store_relative(mesh, source_coordinates(mesh, g));
+            store_relative(mesh, g);
         } else {
             for (int k = 0; k < 3; ++k) mesh.origin[std::size_t(k)] += g.offset[std::size_t(k)];  // exact: no float touched
         }
@@ -179,16 +188,14 @@ GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
     result.operation = proj_get_name(op.pj) ? proj_get_name(op.pj) : "";
     result.on_earth = true;
 
-    std::vector<double> p = source_coordinates(mesh, g);
-    const auto c = box_centre(p);
+    const Box box = source_box(mesh, g);
+    const Eigen::Vector3d c = box.centre();
     if (type == PJ_TYPE_GEOGRAPHIC_2D_CRS || type == PJ_TYPE_GEOGRAPHIC_3D_CRS) {
         // Metres read as degrees would span continents: catch the wrong SRS before building it.
-        double span = 0;
-        for (std::size_t i = 0; i < p.size(); i += 3)
-            span = std::max({span, std::abs(p[i] - c[0]), std::abs(p[i + 1] - c[1])});
-        if (span > 0.5)
+        const double span = std::max(box.hi[0] - box.lo[0], box.hi[1] - box.lo[1]);
+        if (span > 1.0)
             throw InputError("SRS '" + g.srs + "' is geographic (x = longitude, y = latitude in degrees) but the model spans " +
-                             std::to_string(2 * span) + "°: are the coordinates metres in a projected CRS?");
+                             std::to_string(span) + "°: are the coordinates metres in a projected CRS?");
     }
     PJ_COORD centre = proj_trans(op.pj, PJ_FWD, proj_coord(c[0], c[1], c[2], 0));
     if (!std::isfinite(centre.xyz.x) || std::abs(centre.xyz.x) == HUGE_VAL)
@@ -226,9 +233,10 @@ GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
         w.y.resize(count);
         w.z.resize(count);
         for (std::size_t i = 0; i < count; ++i) {
-            w.x[i] = p[3 * (range.begin() + i)];
-            w.y[i] = p[3 * (range.begin() + i) + 1];
-            w.z[i] = p[3 * (range.begin() + i) + 2];
+            const Eigen::Vector3d v = source_point(mesh, g, range.begin() + i);
+            w.x[i] = v[0];
+            w.y[i] = v[1];
+            w.z[i] = v[2];
         }
         proj_trans_generic(w.op.pj, PJ_FWD, w.x.data(), sizeof(double), count, w.y.data(), sizeof(double), count,
                            w.z.data(), sizeof(double), count, nullptr, 0, 0);
@@ -246,8 +254,9 @@ GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
     });
     if (failed.load() != std::numeric_limits<std::size_t>::max()) {
         const std::size_t v = failed.load();
-        throw InputError("SRS '" + g.srs + "': vertex " + std::to_string(v) + " at (" + std::to_string(p[3 * v]) + ", " +
-                         std::to_string(p[3 * v + 1]) + ", " + std::to_string(p[3 * v + 2]) +
+        const Eigen::Vector3d p = source_point(mesh, g, v);  // its floats were left untouched
+        throw InputError("SRS '" + g.srs + "': vertex " + std::to_string(v) + " at (" + std::to_string(p[0]) + ", " +
+                         std::to_string(p[1]) + ", " + std::to_string(p[2]) +
                          ") cannot be transformed to ECEF (outside the CRS's area, or a grid it needs is missing)");
     }
     mesh.origin = {0, 0, 0};
