@@ -2,6 +2,7 @@
 
 #include "tessera/server/atlas_reports.hpp"
 #include "tessera/server/database.hpp"
+#include "tessera/server/sha256.hpp"
 #include "tessera/server/static_files.hpp"
 #include "tessera/server/surface_measure.hpp"
 
@@ -182,9 +183,10 @@ AnnotationApi::Caller AnnotationApi::authenticate(const Req& req) const {
     const auto auth = field(req, http::field::authorization);
     if (auth.empty()) return {};
     if (!auth.starts_with("Bearer ")) fail(http::status::unauthorized, "Authorization must be \"Bearer <token>\"");
-    const auto token = auth.substr(7);
+    // Only digests are kept; comparing digests leaks nothing useful about the token through timing.
+    const auto digest = sha256_hex(auth.substr(7));
     for (const auto& t : tokens_)
-        if (t.token == token) return {t.user, t.role == "admin" ? 3 : t.role == "editor" ? 2 : 1};
+        if (t.token_sha256 == digest) return {t.user, t.role == "admin" ? 3 : t.role == "editor" ? 2 : 1};
     fail(http::status::unauthorized, "unknown or revoked token");
 }
 

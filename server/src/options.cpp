@@ -1,8 +1,10 @@
 #include "tessera/server/options.hpp"
+#include "tessera/server/sha256.hpp"
 
 #include <boost/program_options.hpp>
 #include <nlohmann/json.hpp>
 
+#include <cctype>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -28,7 +30,7 @@ po::options_description make_description() {
         ("max-age", po::value<unsigned>(), "Cache-Control max-age in seconds for tiles and static assets (default 3600)")
         ("quiet", "do not log one line per request on stderr")
         ("vocabulary", po::value<std::vector<std::string>>(), "extra vocabulary JSON extending the built-in one (repeatable)")
-        ("tokens", po::value<std::string>(), "JSON file of API tokens: [{\"token\", \"user\", \"role\": reader|editor|admin}]");
+        ("tokens", po::value<std::string>(), "JSON file of API tokens: [{\"sha256\" (or \"token\"), \"user\", \"role\": reader|editor|admin}]");
     return desc;
 }
 
@@ -49,7 +51,16 @@ std::vector<ApiToken> parse_tokens(const nlohmann::json& j, const std::string& w
                 throw std::runtime_error(at + ": \"" + key + "\" must be a non-empty string");
             return t[key].get<std::string>();
         };
-        ApiToken tok{text("token"), text("user"), text("role")};
+        std::string digest;
+        if (t.is_object() && t.contains("sha256")) {
+            digest = text("sha256");
+            for (auto& c : digest) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+            if (digest.size() != 64 || digest.find_first_not_of("0123456789abcdef") != std::string::npos)
+                throw std::runtime_error(at + ": \"sha256\" must be 64 hex digits");
+        } else {
+            digest = sha256_hex(text("token"));
+        }
+        ApiToken tok{digest, text("user"), text("role")};
         if (tok.role != "reader" && tok.role != "editor" && tok.role != "admin")
             throw std::runtime_error(at + ": role must be reader, editor or admin, not \"" + tok.role + "\"");
         out.push_back(std::move(tok));

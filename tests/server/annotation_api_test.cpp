@@ -2,6 +2,8 @@
 // SQLite file and a tokens file; each test uses its own tileset so the figures are its own.
 #include "server_process.hpp"
 
+#include "tessera/server/sha256.hpp"
+
 #include <nlohmann/json.hpp>
 #include <gtest/gtest.h>
 #include <sqlite3.h>
@@ -68,7 +70,7 @@ protected:
                    json{{"asset", {{"version", "1.1"}}}, {"geometricError", 1}, {"root", {{"transform", transform}}}}.dump());
         write_file(dir_ / "tokens.json", json{{"tokens", {{{"token", "editor-secret"}, {"user", "alice"}, {"role", "editor"}},
                                                           {{"token", "editor2-secret"}, {"user", "chen"}, {"role", "editor"}},
-                                                          {{"token", "reader-secret"}, {"user", "bob"}, {"role", "reader"}}}}}
+                                                          {{"sha256", tessera::server::sha256_hex("reader-secret")}, {"user", "bob"}, {"role", "reader"}}}}}
                                              .dump());
         write_file(dir_ / "site-vocabulary.json", R"({"schemes": [{"id": "site"}], "concepts": [
             {"id": "site:bat-guano", "inScheme": "site", "prefLabel": {"en": "Bat guano", "zh": "蝙蝠粪"},

@@ -8,9 +8,10 @@
 
 namespace tessera::server {
 
-// An API token from the config file or --tokens: writes need role editor or admin.
+// An API token from the config file or --tokens: writes need role editor or admin. Files give
+// either "sha256" (hex digest of the token; preferred) or the plain "token".
 struct ApiToken {
-    std::string token;
+    std::string token_sha256;  // lower-case hex
     std::string user;
     std::string role;  // reader, editor or admin
 };
