@@ -1,21 +1,15 @@
 // The web viewer in headless Chromium, served by a real tessera-serve on a cave that tessera-build
 // generated and tiled: it must draw textured tiles, navigate, and say so clearly when it cannot load.
 import assert from 'node:assert/strict';
-import { execFileSync, spawn } from 'node:child_process';
 import { existsSync, mkdirSync, readdirSync, rmSync, statSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, describe, test } from 'node:test';
-import { colourStatistics, decodePng, launchBrowser } from './lib/browser.mjs';
+import {
+  colourStatistics, decodePng, ensureViewerBuilt, launchBrowser, requiredEnv, run, startServer, waitForIdle, waitForReady,
+} from './lib/browser.mjs';
 
 const TRIANGLES = 50000;
 const BACKGROUND = [0x1d, 0x1f, 0x22];   // the viewer's clear colour (web/src/main.js)
-const READY_TIMEOUT_MS = 240000;         // software WebGL on two cores is slow
-
-function requiredEnv(name) {
-  const value = process.env[name];
-  assert.ok(value, `${name} is not set: run this test through ctest (tests/CMakeLists.txt sets it)`);
-  return value;
-}
 
 function directoryBytes(dir) {
   let total = 0;
@@ -24,71 +18,6 @@ function directoryBytes(dir) {
     total += entry.isDirectory() ? directoryBytes(path) : statSync(path).size;
   }
   return total;
-}
-
-function newestMtime(paths) {
-  let newest = 0;
-  for (const path of paths) {
-    if (!existsSync(path)) continue;
-    const info = statSync(path);
-    newest = Math.max(newest, info.isDirectory()
-      ? newestMtime(readdirSync(path).map((name) => join(path, name))) : info.mtimeMs);
-  }
-  return newest;
-}
-
-// web/dist is a build product: (re)build it when it is missing or older than its sources.
-function ensureViewerBuilt(webDir) {
-  const built = join(webDir, 'dist', 'index.html');
-  const sources = ['src', 'index.html', 'vite.config.js', 'package-lock.json'].map((p) => join(webDir, p));
-  if (existsSync(built) && statSync(built).mtimeMs >= newestMtime(sources)) return;
-  if (!existsSync(join(webDir, 'node_modules'))) execFileSync('npm', ['ci', '--no-audit', '--no-fund'], { cwd: webDir, stdio: 'inherit' });
-  execFileSync('npm', ['run', 'build'], { cwd: webDir, stdio: 'inherit' });
-}
-
-function run(program, args) {
-  try {
-    execFileSync(program, args, { stdio: ['ignore', 'pipe', 'pipe'], timeout: 300000 });
-  } catch (error) {
-    throw new Error(`${program} ${args.join(' ')} failed:\n${error.stdout}\n${error.stderr}`);
-  }
-}
-
-// Starts tessera-serve on an ephemeral port; resolves with its base URL once it says it listens.
-function startServer(serve, args) {
-  const child = spawn(serve, args, { stdio: ['ignore', 'pipe', 'pipe'] });
-  let output = '';
-  const base = new Promise((resolve, reject) => {
-    const timer = setTimeout(() => reject(new Error(`tessera-serve did not start in 30 s:\n${output}`)), 30000);
-    const onData = (chunk) => {
-      output += chunk;
-      const match = output.match(/tessera-serve listening on (http:\/\/\S+?)\/?(\s|$)/);
-      if (match) {
-        clearTimeout(timer);
-        resolve(match[1].replace('0.0.0.0', '127.0.0.1'));
-      }
-    };
-    child.stdout.on('data', onData);
-    child.stderr.on('data', (chunk) => { output += chunk; });
-    child.on('exit', (code) => { clearTimeout(timer); reject(new Error(`tessera-serve exited (${code}):\n${output}`)); });
-  });
-  return { child, base };
-}
-
-async function waitForReady(page) {
-  return page.evaluate((timeout) => Promise.race([
-    window.tessera.ready,
-    new Promise((_, reject) => setTimeout(() => reject(new Error(`no textured frame in ${timeout} ms`)), timeout)),
-  ]), READY_TIMEOUT_MS);
-}
-
-// Waits until the renderer has nothing queued, downloading or parsing (the view has refined).
-async function waitForIdle(page, timeout = 120000) {
-  await page.waitForFunction(() => {
-    const s = window.tessera.tiles.stats;
-    return s.queued === 0 && s.downloading === 0 && s.parsing === 0;
-  }, null, { timeout, polling: 250 });
-  await page.waitForTimeout(500);   // a few more frames so the last tiles are drawn
 }
 
 describe('web viewer', () => {
@@ -145,7 +74,7 @@ describe('web viewer', () => {
     assert.ok(stats.bytesDownloaded <= directoryBytes(tilesetDir), 'downloaded more bytes than the tileset holds');
 
     // What a person would see, without the overlay panel in the way.
-    await page.evaluate(() => { document.getElementById('overlay').hidden = true; });
+    await page.evaluate(() => { for (const id of ['overlay', 'atlas']) document.getElementById(id).hidden = true; });
     await page.waitForTimeout(200);
     const png = await page.screenshot();
     writeFileSync(join(work, 'viewer-home.png'), png);
@@ -179,7 +108,7 @@ describe('web viewer', () => {
     // Inside, the walls fill the whole view with texture.
     await waitForIdle(page);
     t.diagnostic(`stats inside: ${JSON.stringify(await page.evaluate(() => window.tessera.stats()))}`);
-    await page.evaluate(() => { document.getElementById('overlay').hidden = true; });
+    await page.evaluate(() => { for (const id of ['overlay', 'atlas']) document.getElementById(id).hidden = true; });
     await page.waitForTimeout(200);
     const png = await page.screenshot();
     writeFileSync(join(work, 'viewer-walk.png'), png);

@@ -3,6 +3,11 @@ import { AmbientLight, DirectionalLight, PerspectiveCamera, Scene, WebGLRenderer
 import { createTiles, enterLocalFrame, isTextured, resolveTilesetUrl } from './tileset.js';
 import { Navigation } from './navigation.js';
 import { Overlay } from './overlay.js';
+import { AtlasClient, tilesetName } from './api.js';
+import { AnnotationLayer } from './annotation_layer.js';
+import { AtlasPanel } from './atlas_panel.js';
+import { SurfacePicker } from './picking.js';
+import { Vocabulary } from './vocabulary.js';
 
 const container = document.getElementById('viewport');
 const messageBox = document.getElementById('message');
@@ -51,6 +56,22 @@ async function start() {
 
   const navigation = new Navigation(camera, renderer.domElement, tiles.group);
   const overlay = new Overlay(document.getElementById('overlay'), { tiles, navigation });
+  const picker = new SurfacePicker(tiles, camera, renderer.domElement);
+  const layer = new AnnotationLayer(scene, camera, renderer);
+  window.tessera.pick = (clientX, clientY) => {
+    const hit = picker.pick(clientX, clientY);
+    return hit && { point: hit.point.toArray(), normal: hit.normal.toArray(), tileError: hit.tileError };
+  };
+  // The annotation atlas, for tilesets tessera-serve names (/tilesets/{name}/tileset.json), once the
+  // tileset has loaded: resolves with the panel, or null where there is none.
+  let settleAtlas;
+  window.tessera.atlasReady = new Promise((resolve) => { settleAtlas = resolve; });
+  tiles.addEventListener('load-root-tileset', () => {
+    openAtlas(url, { layer, picker, navigation, canvas: renderer.domElement }).then(settleAtlas, (error) => {
+      console.warn(`tessera: the annotation atlas failed to open (${error.message})`);
+      settleAtlas(null);
+    });
+  });
 
   tiles.addEventListener('load-root-tileset', () => navigation.setHome(enterLocalFrame(tiles)));
   tiles.addEventListener('load-error', ({ tile, error, url: failedUrl }) => {
@@ -99,6 +120,7 @@ async function start() {
     lastFrame = now;
     camera.updateMatrixWorld();
     tiles.update();
+    layer.update(tiles.errorTarget);
     renderer.render(scene, camera);
     triangles = renderer.info.render.triangles;
 
@@ -115,6 +137,30 @@ async function start() {
       settleReady.resolve({ firstTexturedFrameMs: now - startTime });
     }
   });
+}
+
+async function openAtlas(url, parts) {
+  const name = tilesetName(url);
+  if (!name) return null;
+  const client = new AtlasClient(name, url);
+  let vocabulary;
+  try {
+    vocabulary = new Vocabulary(await client.vocabulary());
+  } catch (error) {
+    if (error.status === 401) {
+      client.setToken('');   // a stale token from an earlier session
+      vocabulary = new Vocabulary(await client.vocabulary());
+    } else {
+      console.warn(`tessera: no annotation atlas (${error.message})`);
+      return null;
+    }
+  }
+  const element = document.getElementById('atlas');
+  element.hidden = false;
+  const panel = new AtlasPanel(element, { client, vocabulary, ...parts, tooltip: document.getElementById('tooltip') });
+  window.tessera.atlas = panel;
+  await panel.reload();
+  return panel;
 }
 
 start();

@@ -23,6 +23,8 @@ export class Navigation {
     this.walkSpeed = 1.4;     // m/s, rescaled to the site by setHome
     this.eyeHeight = EYE_HEIGHT;
     this.onModeChange = () => {};
+    this.capturePointer = true;   // false while a drawing tool wants the clicks
+    this.flight = null;
 
     camera.up.copy(UP);
     this.orbit = new OrbitControls(camera, canvas);
@@ -40,7 +42,8 @@ export class Navigation {
 
   listen() {
     addEventListener('keydown', (event) => {
-      if (event.target instanceof HTMLInputElement || event.target instanceof HTMLSelectElement) return;
+      if (event.target instanceof HTMLInputElement || event.target instanceof HTMLSelectElement
+        || event.target instanceof HTMLTextAreaElement) return;
       if (event.code === 'KeyF') this.setMode(this.mode === 'orbit' ? 'walk' : 'orbit');
       else if (event.code === 'KeyH') this.goHome();
       else if (this.mode === 'walk' && MOVE_KEYS[event.code]) {
@@ -59,7 +62,7 @@ export class Navigation {
     this.canvas.addEventListener('pointerdown', () => {
       if (this.mode !== 'walk') return;
       this.dragging = true;
-      if (document.pointerLockElement !== this.canvas && this.canvas.requestPointerLock) {
+      if (this.capturePointer && document.pointerLockElement !== this.canvas && this.canvas.requestPointerLock) {
         Promise.resolve(this.canvas.requestPointerLock()).catch(() => {});
       }
     });
@@ -100,6 +103,7 @@ export class Navigation {
 
   goHome() {
     if (!this.home) return;
+    this.flight = null;
     this.setMode('orbit');
     this.camera.position.copy(this.home.position);
     this.orbit.target.copy(this.home.target);
@@ -136,8 +140,26 @@ export class Navigation {
     this.pitch = Math.max(-1.5, Math.min(1.5, this.pitch - dy * LOOK_SPEED));
   }
 
+  // Flies in orbit mode to look at `target` from `position` (smoothly, over `seconds`).
+  flyTo(target, position, seconds = 0.8) {
+    this.setMode('orbit');
+    this.flight = {
+      fromTarget: this.orbit.target.clone(), fromPosition: this.camera.position.clone(),
+      target: target.clone(), position: position.clone(), elapsed: 0, seconds,
+    };
+  }
+
   // Advances by dt seconds; returns true while the view is changing.
   update(dt) {
+    if (this.flight) {
+      const f = this.flight;
+      f.elapsed += dt;
+      const t = Math.min(f.elapsed / f.seconds, 1);
+      const eased = t * t * (3 - 2 * t);
+      this.orbit.target.lerpVectors(f.fromTarget, f.target, eased);
+      this.camera.position.lerpVectors(f.fromPosition, f.position, eased);
+      if (t >= 1) this.flight = null;
+    }
     if (this.mode === 'orbit') return this.orbit.update();
 
     const forward = new Vector3(Math.cos(this.yaw), Math.sin(this.yaw), 0);

@@ -1,5 +1,9 @@
 // Headless Chromium for browser tests: Debian's /usr/bin/chromium driven by playwright-core (no browser
-// download), plus a dependency-free PNG decoder to look at what the page really drew.
+// download), a dependency-free PNG decoder to look at what the page really drew, and the tessera-build /
+// tessera-serve plumbing the viewer tests share.
+import assert from 'node:assert/strict';
+import { execFileSync, spawn } from 'node:child_process';
+import { existsSync, readdirSync, statSync } from 'node:fs';
 import { mkdtemp, rm } from 'node:fs/promises';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
@@ -114,4 +118,77 @@ export function colourStatistics({ width, height, channels, pixels }, background
     foregroundFraction: foreground / (width * height),
     luminanceStdDev: foreground ? Math.sqrt(Math.max(0, sumSquares / foreground - mean * mean)) : 0,
   };
+}
+
+export const READY_TIMEOUT_MS = 240000;   // software WebGL on two cores is slow
+
+export function requiredEnv(name) {
+  const value = process.env[name];
+  assert.ok(value, `${name} is not set: run this test through ctest (tests/CMakeLists.txt sets it)`);
+  return value;
+}
+
+export function newestMtime(paths) {
+  let newest = 0;
+  for (const path of paths) {
+    if (!existsSync(path)) continue;
+    const info = statSync(path);
+    newest = Math.max(newest, info.isDirectory()
+      ? newestMtime(readdirSync(path).map((name) => join(path, name))) : info.mtimeMs);
+  }
+  return newest;
+}
+
+// web/dist is a build product: (re)build it when it is missing or older than its sources.
+export function ensureViewerBuilt(webDir) {
+  const built = join(webDir, 'dist', 'index.html');
+  const sources = ['src', 'index.html', 'vite.config.js', 'package-lock.json'].map((p) => join(webDir, p));
+  if (existsSync(built) && statSync(built).mtimeMs >= newestMtime(sources)) return;
+  if (!existsSync(join(webDir, 'node_modules'))) execFileSync('npm', ['ci', '--no-audit', '--no-fund'], { cwd: webDir, stdio: 'inherit' });
+  execFileSync('npm', ['run', 'build'], { cwd: webDir, stdio: 'inherit' });
+}
+
+export function run(program, args) {
+  try {
+    execFileSync(program, args, { stdio: ['ignore', 'pipe', 'pipe'], timeout: 300000 });
+  } catch (error) {
+    throw new Error(`${program} ${args.join(' ')} failed:\n${error.stdout}\n${error.stderr}`);
+  }
+}
+
+// Starts tessera-serve on an ephemeral port; resolves with its base URL once it says it listens.
+export function startServer(serve, args) {
+  const child = spawn(serve, args, { stdio: ['ignore', 'pipe', 'pipe'] });
+  let output = '';
+  const base = new Promise((resolve, reject) => {
+    const timer = setTimeout(() => reject(new Error(`tessera-serve did not start in 30 s:\n${output}`)), 30000);
+    const onData = (chunk) => {
+      output += chunk;
+      const match = output.match(/tessera-serve listening on (http:\/\/\S+?)\/?(\s|$)/);
+      if (match) {
+        clearTimeout(timer);
+        resolve(match[1].replace('0.0.0.0', '127.0.0.1'));
+      }
+    };
+    child.stdout.on('data', onData);
+    child.stderr.on('data', (chunk) => { output += chunk; });
+    child.on('exit', (code) => { clearTimeout(timer); reject(new Error(`tessera-serve exited (${code}):\n${output}`)); });
+  });
+  return { child, base };
+}
+
+export async function waitForReady(page, timeout = READY_TIMEOUT_MS) {
+  return page.evaluate((ms) => Promise.race([
+    window.tessera.ready,
+    new Promise((_, reject) => setTimeout(() => reject(new Error(`no textured frame in ${ms} ms`)), ms)),
+  ]), timeout);
+}
+
+// Waits until the renderer has nothing queued, downloading or parsing (the view has refined).
+export async function waitForIdle(page, timeout = 120000) {
+  await page.waitForFunction(() => {
+    const s = window.tessera.tiles.stats;
+    return s.queued === 0 && s.downloading === 0 && s.parsing === 0;
+  }, null, { timeout, polling: 250 });
+  await page.waitForTimeout(500);   // a few more frames so the last tiles are drawn
 }

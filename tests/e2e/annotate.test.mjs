@@ -1,0 +1,226 @@
+// Mapping deterioration in the web viewer, in headless Chromium against a real tessera-serve with API
+// tokens: read-only without a token, sign in, draw an area on the cave wall by clicking, classify and
+// save it, then find it through the API (on the surface, measured by the server), in the list with
+// filters, and on screen in its family's colour; measure a distance between two picked points.
+import assert from 'node:assert/strict';
+import { mkdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
+import { join } from 'node:path';
+import { after, before, describe, test } from 'node:test';
+import {
+  decodePng, ensureViewerBuilt, launchBrowser, requiredEnv, run, startServer, waitForIdle, waitForReady,
+} from './lib/browser.mjs';
+
+const TRIANGLES = 20000;
+const EDITOR_TOKEN = 'editor-token-for-the-test';
+const CONCEPT = 'iscs:efflorescence';
+const FAMILY = 'iscs:discoloration-deposit';
+const FAMILY_COLOUR = [0xc0, 0x60, 0xff];   // web/src/annotation_layer.js: the fourth family's colour
+const CAMPAIGN = '2026-survey';
+
+// The root bounding box of tileset.json as an axis-aligned box, in the tileset's frame.
+function rootExtent(tilesetJson) {
+  const box = tilesetJson.root.boundingVolume.box;
+  assert.ok(box, 'the root has no box bounding volume');
+  const half = [0, 1, 2].map((axis) => Math.abs(box[3 + axis]) + Math.abs(box[6 + axis]) + Math.abs(box[9 + axis]));
+  return { min: half.map((h, axis) => box[axis] - h), max: half.map((h, axis) => box[axis] + h) };
+}
+
+function parsePolygon(wkt) {
+  const match = wkt.match(/^POLYGON Z \(\((.*)\)\)$/);
+  assert.ok(match, `not a POLYGON Z: ${wkt}`);
+  return match[1].split(',').map((xyz) => xyz.trim().split(/\s+/).map(Number));
+}
+
+function pixelsNear({ width, height, channels, pixels }, colour, tolerance = 45) {
+  let count = 0;
+  for (let i = 0; i < width * height; i++) {
+    const p = i * channels;
+    if (Math.abs(pixels[p] - colour[0]) + Math.abs(pixels[p + 1] - colour[1]) + Math.abs(pixels[p + 2] - colour[2]) <= tolerance) count++;
+  }
+  return count;
+}
+
+describe('annotating in the web viewer', () => {
+  let work, tilesetDir, server, base, browser;
+
+  before(async () => {
+    const build = requiredEnv('TESSERA_BUILD');
+    const serve = requiredEnv('TESSERA_SERVE');
+    const webDir = join(requiredEnv('TESSERA_SOURCE_DIR'), 'web');
+    work = join(requiredEnv('TESSERA_WORK_DIR'), 'annotate');
+    ensureViewerBuilt(webDir);
+    rmSync(work, { recursive: true, force: true });
+    mkdirSync(work, { recursive: true });
+    const cave = join(work, 'cave-source');
+    tilesetDir = join(work, 'tilesets', 'cave');
+    run(build, ['sample', '--triangles', String(TRIANGLES), '-o', cave]);
+    run(build, [join(cave, 'cave.obj'), '-o', tilesetDir]);
+    const tokens = join(work, 'tokens.json');
+    writeFileSync(tokens, JSON.stringify([{ token: EDITOR_TOKEN, user: 'conservator', role: 'editor' }]));
+    server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
+      '--port', '0', '--web', join(webDir, 'dist'), '--tokens', tokens]);
+    base = await server.base;
+    browser = await launchBrowser({ width: 800, height: 600 });
+  });
+
+  after(async () => {
+    if (browser) await browser.close();
+    if (server) server.child.kill('SIGTERM');
+  });
+
+  test('draws an area on the wall, saves it, finds it through the API, the list and on screen', async (t) => {
+    const started = Date.now();
+    const { page, errors } = await browser.openPage();
+    await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
+    const { firstTexturedFrameMs } = await waitForReady(page);
+    t.diagnostic(`first textured frame after ${firstTexturedFrameMs.toFixed(0)} ms`);
+    assert.ok(await page.evaluate(() => window.tessera.atlasReady), 'the annotation panel did not open');
+
+    // Without a token: read-only, and the panel says why.
+    assert.match(await page.locator('#access-status').textContent(), /Read-only/);
+    assert.ok(await page.locator('[data-tool=polygon]').isDisabled(), 'drawing is enabled without a token');
+
+    // Into the cave, looking at a wall.
+    await page.keyboard.press('KeyF');
+    await waitForIdle(page);
+
+    await page.fill('#token', EDITOR_TOKEN);
+    await page.click('#sign-in button[type=submit]');
+    await page.waitForFunction(() => /Signed in/.test(document.getElementById('access-status').textContent));
+    assert.ok(await page.locator('[data-tool=polygon]').isEnabled(), 'drawing still disabled after signing in');
+    assert.equal(await page.evaluate(() => sessionStorage.getItem('tessera.token')), EDITOR_TOKEN);
+
+    // Four corners around the middle of the free part of the view (panels sit on both sides).
+    const corners = [[330, 240], [450, 240], [450, 340], [330, 340]];
+    const picked = [];
+    for (const [x, y] of corners) {
+      const hit = await page.evaluate(([cx, cy]) => window.tessera.pick(cx, cy), [x, y]);
+      assert.ok(hit, `no surface under the canvas pixel ${x},${y}`);
+      picked.push(hit.point);
+    }
+    await page.click('[data-tool=polygon]');
+    for (const [x, y] of corners) {
+      await page.mouse.click(x, y);
+      await page.waitForTimeout(100);
+    }
+    assert.match(await page.locator('#tool-hint').textContent(), /4 vertices/);
+    await page.click('#finish');
+    await page.locator('#annotation-form').waitFor({ state: 'visible' });
+
+    // Classify: search the vocabulary, choose the concept, severity, campaign, note.
+    await page.fill('#concept-search', 'efflorescence');
+    assert.ok(await page.locator(`#concept option[value="${CONCEPT}"]`).count() === 1, 'search hides the concept');
+    assert.equal(await page.locator('#concept option').count() < 10, true, 'the search does not narrow the list');
+    await page.selectOption('#concept', CONCEPT);
+    await page.selectOption('#severity', '4');
+    await page.fill('#campaign', CAMPAIGN);
+    await page.fill('#description', 'salt crust on the wall');
+    await page.click('#save');
+    await page.waitForFunction(() => /Saved|Not saved/.test(document.getElementById('save-result').textContent), null, { timeout: 60000 });
+    const saved = await page.locator('#save-result').textContent();
+    assert.match(saved, /^Saved/, saved);
+
+    // Through the API: one annotation, a POLYGON Z on the cave's surface, measured by the server.
+    const listing = await (await fetch(`${base}/api/tilesets/cave/annotations`)).json();
+    assert.equal(listing.partOf.total, 1);
+    const [annotation] = listing.items;
+    const selector = annotation.target.selector;
+    assert.equal(selector.type, 'WktSelector');
+    const ring = parsePolygon(selector.value);
+    assert.equal(ring.length, 5, 'four corners and the closing vertex');
+    const extent = rootExtent(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
+    for (const [i, vertex] of ring.slice(0, 4).entries()) {
+      for (let axis = 0; axis < 3; axis++) {
+        assert.ok(vertex[axis] >= extent.min[axis] - 1e-3 && vertex[axis] <= extent.max[axis] + 1e-3,
+          `vertex ${vertex} outside the cave's extent ${JSON.stringify(extent)}`);
+        assert.ok(Math.abs(vertex[axis] - picked[i][axis]) < 1e-3, `vertex ${vertex} is not where the click hit ${picked[i]}`);
+      }
+    }
+    assert.equal(annotation.body.find((b) => b.purpose === 'classifying').source, CONCEPT);
+    assert.equal(annotation.body.find((b) => b.purpose === 'assessing').severity, 4);
+    assert.equal(annotation.target.state.campaign, CAMPAIGN);
+    t.diagnostic(`measurement: ${JSON.stringify(annotation.measurement)}`);
+    assert.equal(annotation.measurement.method, 'surface-draped-area', 'the server did not measure on the surface');
+    assert.ok(annotation.measurement.area > 0);
+    // The area the page shows is the server's.
+    assert.match(saved, /on the full-resolution surface/);
+    const shownArea = Number(saved.match(/area ([\d.]+) (m²|cm²)/)[1]) * (saved.includes('cm²') ? 1e-4 : 1);
+    assert.ok(Math.abs(shownArea - annotation.measurement.area) <= 1e-4 + annotation.measurement.area * 1e-3,
+      `UI shows ${shownArea} m², the server measured ${annotation.measurement.area} m²`);
+
+    // The list and its filters (server-side query parameters).
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(1)');
+    await page.fill('#filter-campaign', 'another-campaign');
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(0)');
+    await page.fill('#filter-campaign', CAMPAIGN);
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(1)');
+    await page.selectOption('#filter-family', 'iscs:biological-colonization');
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(0)');
+    await page.selectOption('#filter-family', FAMILY);
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(1)');
+    await page.selectOption('#filter-severity', '5-5');
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(0)');
+    await page.selectOption('#filter-severity', '4-5');
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(1)');
+    await page.fill('#filter-q', 'salt crust');
+    await page.waitForTimeout(400);
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(1)');
+
+    // Clicking the item flies to it; Escape drops the selection so it shows in its family's colour.
+    const before = await page.evaluate(() => window.tessera.camera.position.toArray());
+    await page.click('#annotation-list li[data-id]');
+    await page.waitForTimeout(1200);
+    const after = await page.evaluate(() => window.tessera.camera.position.toArray());
+    assert.ok(Math.hypot(after[0] - before[0], after[1] - before[1], after[2] - before[2]) > 1e-3, 'the camera did not fly');
+    await page.locator('#selection').waitFor({ state: 'visible' });
+    assert.match(await page.locator('#selection').textContent(), /盐霜/);
+    await waitForIdle(page);
+    await page.keyboard.press('Escape');
+    await page.evaluate(() => { for (const id of ['overlay', 'atlas']) document.getElementById(id).hidden = true; });
+    await page.waitForTimeout(300);
+    const png = await page.screenshot();
+    writeFileSync(join(work, 'annotated.png'), png);
+    const coloured = pixelsNear(decodePng(png), FAMILY_COLOUR);
+    t.diagnostic(`screenshot ${join(work, 'annotated.png')}: ${coloured} pixels in the family colour`);
+    assert.ok(coloured > 300, `only ${coloured} pixels in the annotation's colour`);
+
+    // Hovering the area names it.
+    const centre = await page.evaluate(() => {
+      const { camera } = window.tessera;
+      const entry = window.tessera.atlas.entries[0];
+      const c = entry.points.reduce((sum, p) => sum.add(p), entry.points[0].clone().multiplyScalar(0)).multiplyScalar(1 / entry.points.length);
+      const v = c.project(camera);
+      return [(v.x + 1) * innerWidth / 2, (1 - v.y) * innerHeight / 2];
+    });
+    await page.mouse.move(centre[0], centre[1]);
+    await page.locator('#tooltip').waitFor({ state: 'visible' });
+    assert.match(await page.locator('#tooltip').textContent(), /Efflorescence/);
+
+    assert.deepEqual(errors, [], 'console errors');
+    t.diagnostic(`test took ${Date.now() - started} ms`);
+    await page.close();
+  });
+
+  test('measures the distance between two picked points in metres', async () => {
+    const { page, errors } = await browser.openPage();
+    await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
+    await waitForReady(page);
+    await page.evaluate(() => window.tessera.atlasReady);
+    await page.keyboard.press('KeyF');
+    await waitForIdle(page);
+    // Measuring needs no token.
+    assert.ok(await page.locator('[data-tool=measure]').isEnabled());
+    const a = await page.evaluate(() => window.tessera.pick(320, 300));
+    const b = await page.evaluate(() => window.tessera.pick(470, 300));
+    assert.ok(a && b, 'no surface under the measuring clicks');
+    await page.click('[data-tool=measure]');
+    await page.mouse.click(320, 300);
+    await page.mouse.click(470, 300);
+    const shown = await page.locator('[data-measure=along]').textContent();
+    const expected = Math.hypot(a.point[0] - b.point[0], a.point[1] - b.point[1], a.point[2] - b.point[2]);
+    const value = Number(shown.match(/[\d.]+/)[0]) * (shown.endsWith('cm') ? 0.01 : 1);
+    assert.ok(Math.abs(value - expected) < 0.002, `shows ${shown}, the picked points are ${expected} m apart`);
+    assert.deepEqual(errors, [], 'console errors');
+    await page.close();
+  });
+});

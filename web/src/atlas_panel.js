@@ -1,0 +1,357 @@
+// The deterioration atlas panel: sign in with a token, draw and save annotations, the legend, the
+// filtered list of the tileset's annotations, the selection and the measuring tool.
+import { Vector3 } from 'three';
+import { ApiError } from './api.js';
+import {
+  centroid, formatMetres, formatSquareMetres, pointsFromSelector, polylineLength, ringNormal, selectorFromPoints,
+} from './annotation_geometry.js';
+import { DrawingTool, measureSummary } from './drawing.js';
+import { escapeHtml } from './vocabulary.js';
+
+const TOOL_NAMES = { point: 'Point', line: 'Crack (polyline)', polygon: 'Area (polygon)', measure: 'Measure' };
+const TOOL_HINTS = {
+  point: 'Click the surface to place the point.',
+  line: 'Click along the crack; Enter or double-click finishes, Backspace undoes, Esc cancels.',
+  polygon: 'Click the outline of the area; Enter or double-click finishes, Backspace undoes, Esc cancels.',
+  measure: 'Click two or more points on the surface; Enter finishes the polyline, Esc stops measuring.',
+};
+
+function bodyOf(annotation, purpose) {
+  const bodies = Array.isArray(annotation.body) ? annotation.body : [annotation.body];
+  return bodies.find((body) => body && body.purpose === purpose) || null;
+}
+
+export function describeMeasurement(annotation, kind) {
+  const m = annotation.measurement;
+  if (!m || kind === 'point') return '';
+  const onSurface = typeof m.method === 'string' && m.method.startsWith('surface');
+  const how = onSurface ? 'on the full-resolution surface' : 'from the vertices (not measured on the surface)';
+  return kind === 'polygon' ? `area ${formatSquareMetres(m.area)} ${how}` : `length ${formatMetres(m.length)} ${how}`;
+}
+
+export class AtlasPanel {
+  constructor(element, { client, vocabulary, layer, picker, navigation, canvas, tooltip }) {
+    Object.assign(this, { element, client, vocabulary, layer, picker, navigation, canvas, tooltip });
+    this.entries = [];
+    this.selected = null;
+    this.pending = null;       // finished drawing waiting for the form
+    layer.setFamilies(vocabulary.families);
+
+    element.innerHTML = `
+      <h2>Deterioration atlas</h2>
+      <section id="access">
+        <div id="access-status"></div>
+        <form id="sign-in"><input id="token" type="password" placeholder="API token" autocomplete="off">
+          <button type="submit">Sign in</button></form>
+        <button id="sign-out" type="button" hidden>Sign out</button>
+      </section>
+      <section id="tools">
+        <div class="buttons">${Object.entries(TOOL_NAMES).map(([tool, name]) => `<button type="button" data-tool="${tool}">${name}</button>`).join('')}</div>
+        <div class="buttons"><button type="button" id="undo">Undo</button><button type="button" id="cancel">Cancel</button>
+          <button type="button" id="finish">Finish</button></div>
+        <div id="tool-hint" class="help"></div>
+        <div id="measure-result"></div>
+      </section>
+      <form id="annotation-form" hidden>
+        <div id="form-geometry" class="help"></div>
+        <label for="concept-search">disease</label>
+        <input id="concept-search" type="search" placeholder="search 裂隙, crack, flaking …">
+        <select id="concept" size="6" required>${vocabulary.optionsHtml()}</select>
+        <label for="severity">severity</label>
+        <select id="severity">${[1, 2, 3, 4, 5].map((s) => `<option value="${s}"${s === 3 ? ' selected' : ''}>${s}</option>`).join('')}</select>
+        <label for="campaign">campaign</label>
+        <input id="campaign" type="text" required value="${new Date().getFullYear()}">
+        <label for="description">description</label>
+        <textarea id="description" rows="2"></textarea>
+        <div class="buttons"><button type="submit" id="save">Save</button><button type="button" id="discard">Discard</button></div>
+      </form>
+      <div id="save-result"></div>
+      <section id="selection" hidden></section>
+      <section id="legend"><h3>Legend</h3>${vocabulary.families.map((family) => `
+        <div class="legend-item"><span class="swatch" style="background:${layer.colourOf(family)}"></span>${escapeHtml(vocabulary.label(family))}</div>`).join('')}
+      </section>
+      <section id="list">
+        <h3>Annotations <span id="list-count"></span></h3>
+        <div class="filters">
+          <input id="filter-q" type="search" placeholder="text">
+          <select id="filter-family"><option value="">any family</option>${vocabulary.families.map((f) => `<option value="${escapeHtml(f)}">${escapeHtml(vocabulary.label(f))}</option>`).join('')}</select>
+          <select id="filter-concept"><option value="">any disease</option>${vocabulary.optionsHtml()}</select>
+          <select id="filter-severity"><option value="">any severity</option>${[1, 2, 3, 4, 5].map((s) => `<option value="${s}-5">≥ ${s}</option>`).join('')}</select>
+          <input id="filter-campaign" type="search" placeholder="campaign">
+          <input id="filter-creator" type="search" placeholder="creator">
+        </div>
+        <ul id="annotation-list"></ul>
+      </section>`;
+    this.$ = (selector) => element.querySelector(selector);
+
+    this.drawing = new DrawingTool(canvas, picker, {
+      onChange: (state) => this.drawingChanged(state),
+      onFinish: (drawing) => this.drawingFinished(drawing),
+      onClick: (x, y) => this.select(this.layer.hitTest(x, y, canvas)?.id ?? null),
+    });
+    for (const button of element.querySelectorAll('[data-tool]')) {
+      button.addEventListener('click', () => this.startTool(button.dataset.tool));
+    }
+    this.$('#undo').addEventListener('click', () => this.drawing.undo());
+    this.$('#cancel').addEventListener('click', () => this.drawing.cancel());
+    this.$('#finish').addEventListener('click', () => this.drawing.finish());
+
+    this.$('#sign-in').addEventListener('submit', (event) => { event.preventDefault(); this.signIn(this.$('#token').value.trim()); });
+    this.$('#sign-out').addEventListener('click', () => { this.client.setToken(''); this.showAccess(); });
+    this.$('#concept-search').addEventListener('input', () => this.filterConcepts());
+    this.$('#annotation-form').addEventListener('submit', (event) => { event.preventDefault(); this.save(); });
+    this.$('#discard').addEventListener('click', () => this.closeForm());
+
+    let debounce = 0;
+    const refilter = () => { clearTimeout(debounce); debounce = setTimeout(() => this.reload(), 250); };
+    for (const input of element.querySelectorAll('.filters input')) input.addEventListener('input', refilter);
+    for (const select of element.querySelectorAll('.filters select')) select.addEventListener('change', () => this.reload());
+
+    addEventListener('keydown', (event) => {
+      if (event.code === 'Escape' && !this.drawing.tool && !(event.target instanceof HTMLInputElement)) this.select(null);
+    });
+    canvas.addEventListener('pointermove', (event) => this.hover(event));
+    canvas.addEventListener('pointerleave', () => { this.tooltip.hidden = true; });
+
+    this.showAccess();
+    this.drawingChanged({ tool: null, points: [] });
+  }
+
+  // —— access ——
+  get canEdit() { return Boolean(this.client.token) && this.role !== 'reader'; }
+
+  async signIn(token) {
+    if (!token) return;
+    this.client.setToken(token);
+    try {
+      await this.client.verifyToken();
+      this.role = null;
+      this.showAccess();
+    } catch (error) {
+      this.client.setToken('');
+      this.showAccess(error.status === 401 ? 'That token is unknown to the server.' : error.message);
+    }
+  }
+
+  showAccess(problem = '') {
+    const signedIn = Boolean(this.client.token);
+    this.$('#sign-in').hidden = signedIn;
+    this.$('#sign-out').hidden = !signedIn;
+    let text;
+    if (!signedIn) text = 'Read-only: sign in with an editor token to draw and save annotations.';
+    else if (this.role === 'reader') text = 'Signed in with a reader token: read-only (saving needs the editor or admin role).';
+    else text = 'Signed in: you can draw and save annotations.';
+    this.$('#access-status').textContent = problem ? `${problem} ${text}` : text;
+    this.$('#access-status').className = this.canEdit ? 'ok' : 'readonly';
+    for (const button of this.element.querySelectorAll('[data-tool]')) {
+      const drawingTool = button.dataset.tool !== 'measure';
+      button.disabled = drawingTool && !this.canEdit;
+      button.title = button.disabled ? 'Sign in with an editor token to draw' : '';
+    }
+    if (!this.canEdit && this.drawing && this.drawing.tool && this.drawing.tool !== 'measure') this.drawing.cancel();
+  }
+
+  // —— drawing ——
+  startTool(tool) {
+    this.closeForm();
+    this.layer.setMeasure([]);
+    this.$('#measure-result').textContent = '';
+    this.drawing.start(tool);
+  }
+
+  drawingChanged({ tool, points }) {
+    this.navigation.capturePointer = !tool;   // clicks place vertices instead of locking the mouse
+    for (const button of this.element.querySelectorAll('[data-tool]')) button.classList.toggle('active', button.dataset.tool === tool);
+    this.$('#undo').disabled = !tool || points.length === 0;
+    this.$('#cancel').disabled = !tool;
+    this.$('#finish').disabled = !this.drawing.canFinish() || tool === 'point';
+    this.$('#tool-hint').textContent = tool ? `${TOOL_HINTS[tool]} ${points.length} vertices.` : '';
+    if (tool === 'measure') {
+      if (points.length) this.layer.setMeasure(points);
+      this.showMeasure(points);
+    } else {
+      this.layer.setDraft(tool, points);
+      if (!tool) this.layer.setMeasure([]);
+    }
+  }
+
+  showMeasure(points) {
+    const summary = measureSummary(points);
+    if (!summary) return;
+    this.$('#measure-result').innerHTML = `<dl>
+      <dt>last segment</dt><dd data-measure="segment">${formatMetres(summary.segment)}</dd>
+      <dt>along the polyline</dt><dd data-measure="along">${formatMetres(summary.along)}</dd>
+      <dt>first to last</dt><dd data-measure="straight">${formatMetres(summary.straight)}</dd></dl>
+      <div class="help">measured between picked points of the loaded surface</div>`;
+  }
+
+  drawingFinished({ kind, points }) {
+    if (kind === 'measure') {
+      this.showMeasure(points);
+      this.drawingChanged({ tool: 'measure', points: [] });
+      return;
+    }
+    this.pending = { kind, points: points.map((p) => p.clone()) };
+    this.layer.setDraft(kind, this.pending.points);
+    const length = polylineLength(points, kind === 'polygon');
+    this.$('#form-geometry').textContent = kind === 'point' ? 'point' : `${kind === 'polygon' ? 'area, perimeter' : 'crack, length'} ${formatMetres(length)} over ${points.length} vertices (picked)`;
+    this.$('#annotation-form').hidden = false;
+    this.$('#save-result').textContent = '';
+    this.$('#concept-search').focus();
+  }
+
+  filterConcepts() {
+    const select = this.$('#concept');
+    const chosen = select.value;
+    select.innerHTML = this.vocabulary.optionsHtml(this.$('#concept-search').value);
+    if ([...select.options].some((o) => o.value === chosen)) select.value = chosen;
+    else if (select.options.length) select.selectedIndex = 0;
+  }
+
+  closeForm() {
+    this.pending = null;
+    this.$('#annotation-form').hidden = true;
+    this.layer.setDraft(null, []);
+  }
+
+  async save() {
+    if (!this.pending) return;
+    const concept = this.$('#concept').value;
+    if (!concept) { this.$('#save-result').textContent = 'Choose a disease first.'; return; }
+    const description = this.$('#description').value.trim();
+    const body = [
+      { type: 'SpecificResource', purpose: 'classifying', source: concept },
+      { type: 'Assessment', purpose: 'assessing', severity: Number(this.$('#severity').value) },
+    ];
+    if (description) {
+      body.push({ type: 'TextualBody', purpose: 'describing', value: description, language: /[\u3400-\u9fff]/.test(description) ? 'zh' : 'en' });
+    }
+    const annotation = {
+      '@context': 'http://www.w3.org/ns/anno.jsonld',
+      type: 'Annotation',
+      motivation: 'assessing',
+      body,
+      target: {
+        source: this.client.tilesetUrl,
+        selector: selectorFromPoints(this.pending.kind, this.pending.points),
+        state: { type: 'TimeState', campaign: this.$('#campaign').value.trim() },
+      },
+    };
+    this.$('#save').disabled = true;
+    try {
+      const { json } = await this.client.create(annotation);
+      const kind = this.pending.kind;
+      this.closeForm();
+      this.$('#save-result').innerHTML = `Saved ${escapeHtml(this.vocabulary.label(concept))}<span data-measured>${
+        describeMeasurement(json, kind) ? `: ${escapeHtml(describeMeasurement(json, kind))}` : ''}</span>.`;
+      this.$('#save-result').className = 'ok';
+      await this.reload();
+      this.select(json.id);
+    } catch (error) {
+      if (error instanceof ApiError && error.status === 403) { this.role = 'reader'; this.showAccess(); }
+      this.$('#save-result').textContent = `Not saved: ${error.message}`;
+      this.$('#save-result').className = 'readonly';
+    } finally {
+      this.$('#save').disabled = false;
+    }
+  }
+
+  // —— list, selection, hover ——
+  filters() {
+    return {
+      q: this.$('#filter-q').value.trim(),
+      family: this.$('#filter-family').value,
+      concept: this.$('#filter-concept').value,
+      severity: this.$('#filter-severity').value,
+      campaign: this.$('#filter-campaign').value.trim(),
+      creator: this.$('#filter-creator').value.trim(),
+    };
+  }
+
+  async reload() {
+    let items;
+    try {
+      items = await this.client.list(this.filters());
+    } catch (error) {
+      this.$('#list-count').textContent = '';
+      this.$('#annotation-list').innerHTML = `<li class="readonly">${escapeHtml(error.message)}</li>`;
+      return;
+    }
+    this.entries = items.map((annotation) => {
+      const shape = pointsFromSelector(annotation.target && annotation.target.selector);
+      const concept = bodyOf(annotation, 'classifying')?.source ?? '';
+      return shape && {
+        id: annotation.id, annotation, concept, family: this.vocabulary.familyOf(concept),
+        severity: bodyOf(annotation, 'assessing')?.severity ?? null, ...shape,
+      };
+    }).filter(Boolean);
+    this.layer.setAnnotations(this.entries);
+    if (this.selected && !this.entries.some((e) => e.id === this.selected)) this.selected = null;
+    this.layer.setSelected(this.selected);
+    this.renderList();
+    this.renderSelection();
+  }
+
+  renderList() {
+    this.$('#list-count').textContent = `(${this.entries.length})`;
+    const list = this.$('#annotation-list');
+    list.innerHTML = this.entries.map((entry) => `
+      <li data-id="${escapeHtml(entry.id)}" class="${entry.id === this.selected ? 'selected' : ''}">
+        <span class="swatch" style="background:${this.layer.colourOf(entry.family)}"></span>
+        <span class="name">${escapeHtml(this.vocabulary.label(entry.concept))}</span>
+        <span class="meta">${entry.severity ? `S${entry.severity} · ` : ''}${escapeHtml(entry.annotation.target.state?.campaign ?? '')}</span>
+      </li>`).join('');
+    for (const item of list.querySelectorAll('li[data-id]')) {
+      item.addEventListener('click', () => { this.select(item.dataset.id); this.flyTo(item.dataset.id); });
+    }
+  }
+
+  select(id) {
+    this.selected = id;
+    this.layer.setSelected(id);
+    for (const item of this.element.querySelectorAll('#annotation-list li[data-id]')) item.classList.toggle('selected', item.dataset.id === id);
+    this.renderSelection();
+  }
+
+  renderSelection() {
+    const section = this.$('#selection');
+    const entry = this.entries.find((e) => e.id === this.selected);
+    section.hidden = !entry;
+    if (!entry) return;
+    const a = entry.annotation;
+    const description = bodyOf(a, 'describing')?.value;
+    section.innerHTML = `<h3>Selected</h3><dl>
+      <dt>disease</dt><dd>${escapeHtml(this.vocabulary.label(entry.concept))}</dd>
+      <dt>family</dt><dd>${escapeHtml(this.vocabulary.label(entry.family ?? ''))}</dd>
+      <dt>severity</dt><dd>${entry.severity ?? '–'}</dd>
+      <dt>campaign</dt><dd>${escapeHtml(a.target.state?.campaign ?? '')}</dd>
+      <dt>by</dt><dd>${escapeHtml(a.creator?.name ?? '')}, ${escapeHtml((a.created ?? '').slice(0, 10))}</dd>
+      ${entry.kind !== 'point' ? `<dt>measured</dt><dd data-measured>${escapeHtml(describeMeasurement(a, entry.kind))}</dd>` : ''}
+      ${description ? `<dt>note</dt><dd>${escapeHtml(description)}</dd>` : ''}</dl>`;
+  }
+
+  hover(event) {
+    if (event.buttons || this.drawing.tool) { this.tooltip.hidden = true; return; }
+    const entry = this.layer.hitTest(event.clientX, event.clientY, this.canvas);
+    this.tooltip.hidden = !entry;
+    if (!entry) return;
+    this.tooltip.textContent = `${this.vocabulary.label(entry.concept)}${entry.severity ? ` · severity ${entry.severity}` : ''} · ${entry.annotation.target.state?.campaign ?? ''}`;
+    this.tooltip.style.left = `${event.clientX + 14}px`;
+    this.tooltip.style.top = `${event.clientY + 10}px`;
+  }
+
+  // Frames the annotation from the side its surface faces (toward the middle of the site).
+  flyTo(id) {
+    const entry = this.entries.find((e) => e.id === id);
+    if (!entry) return;
+    const target = centroid(entry.points);
+    const size = Math.max(0.25, ...entry.points.map((p) => p.distanceTo(target)));
+    const inside = this.navigation.bounds ? this.navigation.bounds.getCenter(new Vector3()).sub(target) : new Vector3();
+    let direction = entry.kind === 'polygon' ? ringNormal(entry.points) : inside.clone();
+    if (direction.lengthSq() === 0) direction = this.navigation.camera.position.clone().sub(target);
+    direction.normalize();
+    if (inside.lengthSq() > 0 && direction.dot(inside) < 0) direction.negate();
+    const distance = Math.min(size * 3 + 0.5, inside.length() > 0.5 ? inside.length() * 0.9 : Infinity);
+    this.navigation.flyTo(target, target.clone().addScaledVector(direction, distance));
+  }
+}
