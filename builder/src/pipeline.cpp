@@ -142,7 +142,9 @@ nlohmann::json build_tileset(const BuildOptions& options) {
     if (placed.on_earth)
         geo["centre"] = {{"lat", placed.centre_lla[0]}, {"lon", placed.centre_lla[1]}, {"height", placed.centre_lla[2]},
                          {"height_reference", "WGS84 ellipsoid"}};
-    if (!placed.operation.empty()) geo["operation"] = placed.operation;
+    if (!placed.operation.empty())
+        geo["operation"] = {{"name", placed.operation}, {"accuracy_m", placed.operation_accuracy_m},
+                            {"ballpark", placed.ballpark}, {"input_heights", placed.input_heights}};
     geo["root_transform"] = placed.root_transform;
     geo["vertices_per_second"] = placed.vertices_per_second;
     report["georeference"] = geo;

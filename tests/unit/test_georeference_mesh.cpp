@@ -166,6 +166,8 @@ TEST(GeoreferenceMesh, GeoidHeightsUseTheInstalledGrid) {
     g.srs = "EPSG:4547";
     const GeoreferenceResult e = georeference_mesh(ellipsoidal, g);
     EXPECT_GT(std::abs(r.centre_lla[2] - e.centre_lla[2]), 5.0) << "geoid undulation not applied";
+    EXPECT_EQ(r.input_heights, "EGM96 height");
+    EXPECT_EQ(e.input_heights, "ellipsoidal");
     EXPECT_LT(max_error_mm("EPSG:4547+5773", r, mesh, absolute), 1.0);
 }
 

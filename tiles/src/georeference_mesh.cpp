@@ -187,6 +187,14 @@ GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
     result.crs_name = proj_get_name(source.pj) ? proj_get_name(source.pj) : g.srs;
     result.operation = proj_get_name(op.pj) ? proj_get_name(op.pj) : "";
     result.on_earth = true;
+    result.operation_accuracy_m = proj_coordoperation_get_accuracy(ctx, raw.pj);
+    result.ballpark = proj_coordoperation_has_ballpark_transformation(ctx, raw.pj) != 0;
+    if (type == PJ_TYPE_COMPOUND_CRS) {
+        ProjObject vertical(proj_crs_get_sub_crs(ctx, source.pj, 1));
+        if (vertical.pj && proj_get_name(vertical.pj)) result.input_heights = proj_get_name(vertical.pj);
+    } else if (type == PJ_TYPE_GEOCENTRIC_CRS) {
+        result.input_heights = "geocentric";
+    }
 
     const Box box = source_box(mesh, g);
     const Eigen::Vector3d c = box.centre();

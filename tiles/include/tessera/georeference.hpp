@@ -87,6 +87,9 @@ struct GeoreferenceResult {
     std::array<double, 3> centre_lla{0, 0, 0};  // WGS84 lat, lon (degrees), ellipsoidal height (m) of the frame origin
     std::array<double, 16> root_transform{};    // column-major: mesh frame → ECEF (or → model frame for LOCAL)
     std::string operation;                 // PROJ's description of the source → ECEF operation
+    double operation_accuracy_m = -1;      // PROJ's stated accuracy of it, -1 when unknown
+    bool ballpark = false;                 // a datum step PROJ has no parameters for was taken as null
+    std::string input_heights = "ellipsoidal";  // or the vertical CRS of a compound SRS
     double vertices_per_second = 0;
 };
 
