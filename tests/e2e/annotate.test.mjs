@@ -201,6 +201,74 @@ describe('annotating in the web viewer', () => {
     await page.close();
   });
 
+  test('edits and deletes the selected annotation with If-Match, and charts the statistics', async () => {
+    // Another editor's crack, saved straight through the API.
+    const extent = rootExtent(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
+    const c = [0, 1, 2].map((axis) => (extent.min[axis] + extent.max[axis]) / 2);
+    const auth = { Authorization: `Bearer ${EDITOR_TOKEN}`, 'Content-Type': 'application/ld+json' };
+    const created = await fetch(`${base}/api/tilesets/cave/annotations`, {
+      method: 'POST', headers: auth, body: JSON.stringify({
+        type: 'Annotation', motivation: 'assessing',
+        body: [{ purpose: 'classifying', source: 'iscs:crack' }, { purpose: 'assessing', severity: 2 }],
+        target: { selector: { type: 'WktSelector', value: `LINESTRING Z (${c[0] - 0.5} ${c[1]} ${c[2]}, ${c[0] + 0.5} ${c[1]} ${c[2]})` },
+          state: { type: 'TimeState', campaign: '2025-survey' } },
+      }),
+    });
+    assert.equal(created.status, 201, await created.text());
+    const url = `${base}${new URL(created.headers.get('location'), base).pathname}`;
+
+    const { page, errors } = await browser.openPage();
+    await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
+    await waitForReady(page);
+    await page.evaluate(() => window.tessera.atlasReady);
+    await page.fill('#token', EDITOR_TOKEN);
+    await page.click('#sign-in button[type=submit]');
+    await page.waitForFunction(() => /Signed in/.test(document.getElementById('access-status').textContent));
+
+    // Statistics: bars for the crack's family, in SVG.
+    await page.click('#statistics summary');
+    await page.locator('#charts svg').first().waitFor();
+    assert.match(await page.locator('#charts').textContent(), /Crack and deformation/);
+    assert.ok(await page.locator('#charts rect').count() >= 2, 'no bars');
+
+    await page.click('#annotation-list li[data-id]:has-text("Crack")');
+    await page.locator('#selection #edit').waitFor();
+    await page.click('#selection #edit');
+    await page.locator('#annotation-form').waitFor({ state: 'visible' });
+    assert.equal(await page.inputValue('#concept'), 'iscs:crack');
+    // Meanwhile someone else changes it: the viewer's save must not overwrite that.
+    const current = await fetch(url);
+    const other = await fetch(url, { method: 'PATCH', headers: { ...auth, 'If-Match': current.headers.get('etag') },
+      body: JSON.stringify({ target: { state: { campaign: '2025-survey-b' } } }) });
+    assert.equal(other.status, 200, await other.text());
+    await page.selectOption('#severity', '5');
+    await page.click('#save');
+    await page.waitForFunction(() => /Not saved|Updated/.test(document.getElementById('save-result').textContent));
+    assert.match(await page.locator('#save-result').textContent(), /someone changed/);
+
+    await page.click('#selection #edit');
+    await page.locator('#annotation-form').waitFor({ state: 'visible' });
+    assert.equal(await page.inputValue('#campaign'), '2025-survey-b', 'the form does not show the other editor\'s version');
+    await page.selectOption('#severity', '5');
+    await page.click('#save');
+    await page.waitForFunction(() => /^Updated/.test(document.getElementById('save-result').textContent));
+    const edited = await (await fetch(url)).json();
+    assert.equal(edited.body.find((b) => b.purpose === 'assessing').severity, 5);
+    assert.equal(edited.target.state.campaign, '2025-survey-b');
+
+    await page.click('#annotation-list li[data-id]:has-text("Crack")');
+    await page.click('#selection #delete');
+    await page.waitForFunction(() => document.querySelector('#selection #delete')?.textContent === 'Confirm delete');
+    await page.click('#selection #delete');
+    await page.waitForFunction(() => /^Deleted/.test(document.getElementById('save-result').textContent));
+    assert.equal((await fetch(url)).status, 410);
+    await page.waitForFunction(() => ![...document.querySelectorAll('#annotation-list li')].some((li) => /Crack/.test(li.textContent)));
+
+    // The refused save is the one expected error (Chromium logs the 412 response).
+    assert.deepEqual(errors.filter((e) => !/status of 412/.test(e)), [], 'console errors');
+    await page.close();
+  });
+
   test('measures the distance between two picked points in metres', async () => {
     const { page, errors } = await browser.openPage();
     await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);

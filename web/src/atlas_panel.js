@@ -6,6 +6,7 @@ import {
   centroid, formatMetres, formatSquareMetres, pointsFromSelector, polylineLength, ringNormal, selectorFromPoints,
 } from './annotation_geometry.js';
 import { DrawingTool, measureSummary } from './drawing.js';
+import { statisticsHtml } from './statistics.js';
 import { escapeHtml } from './vocabulary.js';
 
 const TOOL_NAMES = { point: 'Point', line: 'Crack (polyline)', polygon: 'Area (polygon)', measure: 'Measure' };
@@ -35,6 +36,7 @@ export class AtlasPanel {
     this.entries = [];
     this.selected = null;
     this.pending = null;       // finished drawing waiting for the form
+    this.editing = null;       // { id, etag } of the annotation the form edits
     layer.setFamilies(vocabulary.families);
 
     element.innerHTML = `
@@ -81,7 +83,8 @@ export class AtlasPanel {
           <input id="filter-creator" type="search" placeholder="creator">
         </div>
         <ul id="annotation-list"></ul>
-      </section>`;
+      </section>
+      <details id="statistics"><summary>Statistics</summary><div id="charts"></div></details>`;
     this.$ = (selector) => element.querySelector(selector);
 
     this.drawing = new DrawingTool(canvas, picker, {
@@ -149,6 +152,7 @@ export class AtlasPanel {
       button.title = button.disabled ? 'Sign in with an editor token to draw' : '';
     }
     if (!this.canEdit && this.drawing && this.drawing.tool && this.drawing.tool !== 'measure') this.drawing.cancel();
+    if (this.entries) this.renderSelection();
   }
 
   // —— drawing ——
@@ -210,22 +214,18 @@ export class AtlasPanel {
 
   closeForm() {
     this.pending = null;
+    this.editing = null;
+    this.$('#save').textContent = 'Save';
     this.$('#annotation-form').hidden = true;
     this.layer.setDraft(null, []);
   }
 
   async save() {
+    if (this.editing) { await this.saveEdit(); return; }
     if (!this.pending) return;
     const concept = this.$('#concept').value;
     if (!concept) { this.$('#save-result').textContent = 'Choose a disease first.'; return; }
-    const description = this.$('#description').value.trim();
-    const body = [
-      { type: 'SpecificResource', purpose: 'classifying', source: concept },
-      { type: 'Assessment', purpose: 'assessing', severity: Number(this.$('#severity').value) },
-    ];
-    if (description) {
-      body.push({ type: 'TextualBody', purpose: 'describing', value: description, language: /[\u3400-\u9fff]/.test(description) ? 'zh' : 'en' });
-    }
+    const body = this.formBodies(concept);
     const annotation = {
       '@context': 'http://www.w3.org/ns/anno.jsonld',
       type: 'Annotation',
@@ -253,6 +253,105 @@ export class AtlasPanel {
       this.$('#save-result').className = 'readonly';
     } finally {
       this.$('#save').disabled = false;
+    }
+  }
+
+  formBodies(concept) {
+    const description = this.$('#description').value.trim();
+    const body = [
+      { type: 'SpecificResource', purpose: 'classifying', source: concept },
+      { type: 'Assessment', purpose: 'assessing', severity: Number(this.$('#severity').value) },
+    ];
+    if (description) {
+      body.push({ type: 'TextualBody', purpose: 'describing', value: description, language: /[\u3400-\u9fff]/.test(description) ? 'zh' : 'en' });
+    }
+    return body;
+  }
+
+  // —— editing and deleting the selection (If-Match: the version the editor started from) ——
+  async startEdit() {
+    const entry = this.entries.find((e) => e.id === this.selected);
+    if (!entry) return;
+    let fresh;
+    try {
+      fresh = await this.client.get(entry.id);
+    } catch (error) {
+      this.$('#save-result').textContent = error.message;
+      return;
+    }
+    const a = fresh.json;
+    this.drawing.cancel();
+    this.closeForm();
+    this.editing = { id: entry.id, etag: fresh.etag, kind: entry.kind };
+    this.$('#concept-search').value = '';
+    this.filterConcepts();
+    this.$('#concept').value = bodyOf(a, 'classifying')?.source ?? '';
+    this.$('#severity').value = String(bodyOf(a, 'assessing')?.severity ?? 3);
+    this.$('#campaign').value = a.target.state?.campaign ?? '';
+    this.$('#description').value = bodyOf(a, 'describing')?.value ?? '';
+    this.$('#form-geometry').textContent = `editing ${this.vocabulary.label(entry.concept)}`;
+    this.$('#save').textContent = 'Save changes';
+    this.$('#annotation-form').hidden = false;
+    this.$('#save-result').textContent = '';
+  }
+
+  async saveEdit() {
+    const { id, etag, kind } = this.editing;
+    const concept = this.$('#concept').value;
+    if (!concept) { this.$('#save-result').textContent = 'Choose a disease first.'; return; }
+    const patch = { body: this.formBodies(concept), target: { state: { campaign: this.$('#campaign').value.trim() } } };
+    try {
+      const { json } = await this.client.patch(id, etag, patch);
+      this.closeForm();
+      const measured = describeMeasurement(json, kind);
+      this.$('#save-result').innerHTML = `Updated ${escapeHtml(this.vocabulary.label(concept))}${measured ? `: ${escapeHtml(measured)}` : ''}.`;
+      this.$('#save-result').className = 'ok';
+      await this.reload();
+      this.select(json.id);
+    } catch (error) {
+      this.$('#save-result').className = 'readonly';
+      this.$('#save-result').textContent = error.status === 412
+        ? 'Not saved: someone changed this annotation since you opened it. Open it again to see their version.'
+        : `Not saved: ${error.message}`;
+      if (error.status === 403) { this.role = 'reader'; this.showAccess(); }
+    }
+  }
+
+  async deleteSelected(button) {
+    const entry = this.entries.find((e) => e.id === this.selected);
+    if (!entry) return;
+    if (!button.dataset.etag) {
+      // First click asks for confirmation and remembers the version being deleted.
+      try {
+        button.dataset.etag = (await this.client.get(entry.id)).etag;
+      } catch (error) {
+        this.$('#save-result').textContent = error.message;
+        return;
+      }
+      button.textContent = 'Confirm delete';
+      return;
+    }
+    try {
+      await this.client.remove(entry.id, button.dataset.etag);
+      this.$('#save-result').textContent = `Deleted ${this.vocabulary.label(entry.concept)}.`;
+      this.$('#save-result').className = 'ok';
+      this.selected = null;
+      await this.reload();
+    } catch (error) {
+      this.$('#save-result').className = 'readonly';
+      this.$('#save-result').textContent = error.status === 412
+        ? 'Not deleted: someone changed this annotation meanwhile.' : `Not deleted: ${error.message}`;
+      delete button.dataset.etag;
+      button.textContent = 'Delete';
+    }
+  }
+
+  async showStatistics() {
+    try {
+      const stats = await this.client.statistics(this.filters());
+      this.$('#charts').innerHTML = statisticsHtml(stats, this.vocabulary, (family) => this.layer.colourOf(family));
+    } catch (error) {
+      this.$('#charts').textContent = error.message;
     }
   }
 
@@ -290,6 +389,7 @@ export class AtlasPanel {
     this.layer.setSelected(this.selected);
     this.renderList();
     this.renderSelection();
+    await this.showStatistics();
   }
 
   renderList() {
@@ -327,7 +427,10 @@ export class AtlasPanel {
       <dt>campaign</dt><dd>${escapeHtml(a.target.state?.campaign ?? '')}</dd>
       <dt>by</dt><dd>${escapeHtml(a.creator?.name ?? '')}, ${escapeHtml((a.created ?? '').slice(0, 10))}</dd>
       ${entry.kind !== 'point' ? `<dt>measured</dt><dd data-measured>${escapeHtml(describeMeasurement(a, entry.kind))}</dd>` : ''}
-      ${description ? `<dt>note</dt><dd>${escapeHtml(description)}</dd>` : ''}</dl>`;
+      ${description ? `<dt>note</dt><dd>${escapeHtml(description)}</dd>` : ''}</dl>
+      ${this.canEdit ? '<div class="buttons"><button type="button" id="edit">Edit</button><button type="button" id="delete">Delete</button></div>' : ''}`;
+    section.querySelector('#edit')?.addEventListener('click', () => this.startEdit());
+    section.querySelector('#delete')?.addEventListener('click', (event) => this.deleteSelected(event.currentTarget));
   }
 
   hover(event) {
