@@ -2,6 +2,7 @@
 // residuals are reported and flagged, bad CSVs name the line.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -93,6 +94,11 @@ TEST(ControlPoints, ReportFlagsPointsBeyondTheThreshold) {
     EXPECT_GE(report["flagged"].get<int>(), 1);
     EXPECT_NEAR(report["max"].get<double>(), fit.max, 1e-12);
     EXPECT_GT(fit.max, 0.3);
+    // Fitted without it, the others put it the full 0.5 m away; they themselves stay near the noise.
+    ASSERT_EQ(fit.leave_one_out.size(), points.size());
+    EXPECT_NEAR(fit.leave_one_out[4], 0.5, 0.05);
+    EXPECT_EQ(std::max_element(fit.leave_one_out.begin(), fit.leave_one_out.end()) - fit.leave_one_out.begin(), 4);
+    EXPECT_NEAR(report["points"][4]["leave_one_out"].get<double>(), fit.leave_one_out[4], 1e-12);
 }
 
 TEST(ControlPoints, ReadsCsvWithHeaderCommentsAndBlankLines) {

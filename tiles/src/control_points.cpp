@@ -71,15 +71,15 @@ std::vector<ControlPoint> read_control_points(const std::filesystem::path& file)
     return points;
 }
 
-SimilarityFit fit_similarity(const std::vector<ControlPoint>& points) {
-    if (points.size() < 3)
-        throw InputError("control points: need at least 3 points for a similarity transform, got " +
-                         std::to_string(points.size()));
-    const Eigen::Index n = Eigen::Index(points.size());
+namespace {
+
+Similarity umeyama_fit(const std::vector<ControlPoint>& points, std::size_t skip) {
+    const Eigen::Index n = Eigen::Index(points.size() - (skip < points.size() ? 1 : 0));
     Eigen::Matrix3Xd src(3, n), dst(3, n);
-    for (Eigen::Index i = 0; i < n; ++i) {
-        src.col(i) = points[std::size_t(i)].model;
-        dst.col(i) = points[std::size_t(i)].surveyed;
+    for (std::size_t i = 0, c = 0; i < points.size(); ++i) {
+        if (i == skip) continue;
+        src.col(Eigen::Index(c)) = points[i].model;
+        dst.col(Eigen::Index(c++)) = points[i].surveyed;
     }
     // Centre both sides first: surveyed coordinates are often millions of metres.
     const Eigen::Vector3d src_mean = src.rowwise().mean(), dst_mean = dst.rowwise().mean();
@@ -91,11 +91,22 @@ SimilarityFit fit_similarity(const std::vector<ControlPoint>& points) {
         throw InputError("control points: the model points all lie on one line (or coincide); "
                          "a similarity needs at least 3 points not on one line");
     const Eigen::Matrix4d m = Eigen::umeyama(src, dst, true);
-    SimilarityFit fit;
+    Similarity t;
     const Eigen::Matrix3d sr = m.topLeftCorner<3, 3>();
-    fit.transform.scale = std::cbrt(sr.determinant());
-    fit.transform.rotation = sr / fit.transform.scale;
-    fit.transform.translation = dst_mean + m.block<3, 1>(0, 3) - sr * src_mean;
+    t.scale = std::cbrt(sr.determinant());
+    t.rotation = sr / t.scale;
+    t.translation = dst_mean + m.block<3, 1>(0, 3) - sr * src_mean;
+    return t;
+}
+
+}  // namespace
+
+SimilarityFit fit_similarity(const std::vector<ControlPoint>& points) {
+    if (points.size() < 3)
+        throw InputError("control points: need at least 3 points for a similarity transform, got " +
+                         std::to_string(points.size()));
+    SimilarityFit fit;
+    fit.transform = umeyama_fit(points, points.size());
     double sum = 0;
     for (const auto& p : points) {
         Eigen::Vector3d r = p.surveyed - fit.transform.apply(p.model);
@@ -104,6 +115,14 @@ SimilarityFit fit_similarity(const std::vector<ControlPoint>& points) {
         fit.max = std::max(fit.max, r.norm());
     }
     fit.rmse = std::sqrt(sum / double(points.size()));
+    if (points.size() >= 4)
+        for (std::size_t i = 0; i < points.size(); ++i) {
+            try {
+                fit.leave_one_out.push_back((points[i].surveyed - umeyama_fit(points, i).apply(points[i].model)).norm());
+            } catch (const InputError&) {  // the others alone are on one line
+                fit.leave_one_out.push_back(-1);
+            }
+        }
     return fit;
 }
 
@@ -112,16 +131,19 @@ nlohmann::json report_control_points(const std::vector<ControlPoint>& points, co
     const auto& t = fit.transform;
     nlohmann::json rows = nlohmann::json::array();
     std::size_t flagged = 0;
-    if (log) std::fprintf(log, "control points: %-16s %10s %10s %10s %10s\n", "name", "dx", "dy", "dz", "|d| m");
+    if (log)
+        std::fprintf(log, "control points: %-16s %10s %10s %10s %10s %10s\n", "name", "dx", "dy", "dz", "|d| m", "others m");
     for (std::size_t i = 0; i < points.size(); ++i) {
         const Eigen::Vector3d& r = fit.residuals[i];
         const bool beyond = r.norm() > threshold;
         flagged += beyond;
         rows.push_back({{"name", points[i].name}, {"line", points[i].line},
                         {"residual", {r[0], r[1], r[2]}}, {"distance", r.norm()}, {"flagged", beyond}});
+        if (i < fit.leave_one_out.size()) rows.back()["leave_one_out"] = fit.leave_one_out[i];
         if (log)
-            std::fprintf(log, "control points: %-16s %10.4f %10.4f %10.4f %10.4f%s\n", points[i].name.c_str(), r[0], r[1],
-                         r[2], r.norm(), beyond ? "  BEYOND THRESHOLD" : "");
+            std::fprintf(log, "control points: %-16s %10.4f %10.4f %10.4f %10.4f %10.4f%s\n", points[i].name.c_str(), r[0],
+                         r[1], r[2], r.norm(), i < fit.leave_one_out.size() ? fit.leave_one_out[i] : -1.0,
+                         beyond ? "  BEYOND THRESHOLD" : "");
     }
     if (log)
         std::fprintf(log, "control points: %zu points, scale %.9f, RMSE %.4f m, max %.4f m, %zu beyond %.4f m\n",

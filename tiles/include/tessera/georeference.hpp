@@ -61,6 +61,9 @@ struct SimilarityFit {
     Similarity transform;                  // model → surveyed
     std::vector<Eigen::Vector3d> residuals;  // surveyed − transform(model), per point
     double rmse = 0, max = 0;              // of the residual lengths, metres
+    // Per point, its distance from the similarity fitted to the others (≥ 4 points): a
+    // mis-identified target stands out here even when the joint fit spreads its error.
+    std::vector<double> leave_one_out;
 };
 
 // Closed-form least-squares 7-parameter similarity (Umeyama). Needs ≥ 3 points not on one line;
