@@ -119,7 +119,7 @@ int run_build(int argc, char** argv) {
         ("origin", po::value<std::string>(&origin), "x,y,z added to every input coordinate, in the --srs units (metadata.xml's <SRSOrigin>, Metashape's export shift, RealityCapture's export offset); default: <SRSOrigin>, else 0")
         ("origin-lla", po::value<std::string>(&origin_lla), "shorthand for --srs ENU:lat,lon[,height]: the input frame is east-north-up there (WGS84 degrees, ellipsoidal metres)")
         ("control-points", po::value<std::string>(&control_points), "CSV name,x,y,z,X,Y,Z with a header row: model coordinates (input + --origin) and surveyed ones in --srs; fits a 7-parameter similarity applied to every vertex")
-        ("control-threshold", po::value<double>(&options.control_threshold)->default_value(options.control_threshold), "control points whose residual exceeds this many metres are flagged")
+        ("control-threshold", po::value<double>(&options.control_threshold)->default_value(options.control_threshold, "0.05"), "control points whose residual exceeds this many metres are flagged")
         ("no-draco", "write plain glTF buffers instead of Draco compression")
         ("position-step", po::value<double>(&options.glb.position_step)->default_value(options.glb.position_step), "Draco position quantisation step, metres")
         ("jpeg-quality", po::value<int>(&options.jpeg_quality)->default_value(options.jpeg_quality), "JPEG quality of tile textures (1-100)")
