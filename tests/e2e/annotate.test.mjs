@@ -165,6 +165,17 @@ describe('annotating in the web viewer', () => {
     await page.fill('#filter-q', 'salt crust');
     await page.waitForTimeout(400);
     await page.waitForFunction(() => document.getElementById('list-count').textContent === '(1)');
+    // "In view": the wall ahead holds it; looking the other way, it is out of view.
+    await page.check('#filter-in-view');
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(1)');
+    await page.evaluate(() => {
+      const { navigation } = window.tessera;
+      navigation.yaw += Math.PI;
+    });
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(0)', null, { timeout: 20000 });
+    await page.evaluate(() => { window.tessera.navigation.yaw -= Math.PI; });
+    await page.waitForFunction(() => document.getElementById('list-count').textContent === '(1)', null, { timeout: 20000 });
+    await page.uncheck('#filter-in-view');
 
     // Clicking the item flies to it; Escape drops the selection so it shows in its family's colour.
     const before = await page.evaluate(() => window.tessera.camera.position.toArray());
@@ -269,7 +280,7 @@ describe('annotating in the web viewer', () => {
     await page.close();
   });
 
-  test('measures the distance between two picked points in metres', async () => {
+  test('measures the distance between two picked points in metres', async (t) => {
     const { page, errors } = await browser.openPage();
     await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
     await waitForReady(page);
@@ -288,6 +299,13 @@ describe('annotating in the web viewer', () => {
     const expected = Math.hypot(a.point[0] - b.point[0], a.point[1] - b.point[1], a.point[2] - b.point[2]);
     const value = Number(shown.match(/[\d.]+/)[0]) * (shown.endsWith('cm') ? 0.01 : 1);
     assert.ok(Math.abs(value - expected) < 0.002, `shows ${shown}, the picked points are ${expected} m apart`);
+    // Finishing a two-point measure asks the server for the path along the full-resolution surface.
+    await page.keyboard.press('Enter');
+    await page.locator('[data-measure=surface]').waitFor({ timeout: 60000 });
+    const surface = await page.locator('[data-measure=surface]').textContent();
+    const along = Number(surface.match(/[\d.]+/)[0]) * (surface.endsWith('cm') ? 0.01 : 1);
+    t.diagnostic(`picked ${expected.toFixed(4)} m apart; ${along} m along the surface (server)`);
+    assert.ok(along >= expected - 0.002 && along < expected * 1.5, `along the surface ${surface}, straight ${expected} m`);
     assert.deepEqual(errors, [], 'console errors');
     await page.close();
   });

@@ -73,6 +73,12 @@ export class AtlasClient {
 
   async remove(id, etag) { return this.request('DELETE', annotationPath(id), { etag }); }
 
+  // The server's distance between two points: straight, and along the full-resolution surface.
+  async distance(a, b) {
+    const xyz = (p) => [p.x, p.y, p.z].map((v) => v.toFixed(4)).join(',');
+    return (await this.request('GET', `${this.collection('distance')}?from=${xyz(a)}&to=${xyz(b)}`)).json;
+  }
+
   async statistics(filters = {}) {
     const query = new URLSearchParams(Object.entries(filters).filter(([, v]) => v !== '' && v != null));
     return (await this.request('GET', `${this.collection('statistics')}?${query}`)).json;

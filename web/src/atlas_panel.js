@@ -1,6 +1,6 @@
 // The deterioration atlas panel: sign in with a token, draw and save annotations, the legend, the
 // filtered list of the tileset's annotations, the selection and the measuring tool.
-import { Vector3 } from 'three';
+import { Box3, Vector3 } from 'three';
 import { ApiError } from './api.js';
 import {
   centroid, formatMetres, formatSquareMetres, pointsFromSelector, polylineLength, ringNormal, selectorFromPoints,
@@ -37,6 +37,7 @@ export class AtlasPanel {
     this.selected = null;
     this.pending = null;       // finished drawing waiting for the form
     this.editing = null;       // { id, etag } of the annotation the form edits
+    this.queries = 0;
     layer.setFamilies(vocabulary.families);
 
     element.innerHTML = `
@@ -81,6 +82,7 @@ export class AtlasPanel {
           <select id="filter-severity"><option value="">any severity</option>${[1, 2, 3, 4, 5].map((s) => `<option value="${s}-5">≥ ${s}</option>`).join('')}</select>
           <input id="filter-campaign" type="search" placeholder="campaign">
           <input id="filter-creator" type="search" placeholder="creator">
+          <label class="check"><input id="filter-in-view" type="checkbox"> in view</label>
         </div>
         <ul id="annotation-list"></ul>
       </section>
@@ -93,7 +95,8 @@ export class AtlasPanel {
       onClick: (x, y) => this.select(this.layer.hitTest(x, y, canvas)?.id ?? null),
     });
     for (const button of element.querySelectorAll('[data-tool]')) {
-      button.addEventListener('click', () => this.startTool(button.dataset.tool));
+      // Blurred so that Enter (finish) does not press the tool button again.
+      button.addEventListener('click', () => { button.blur(); this.startTool(button.dataset.tool); });
     }
     this.$('#undo').addEventListener('click', () => this.drawing.undo());
     this.$('#cancel').addEventListener('click', () => this.drawing.cancel());
@@ -108,11 +111,20 @@ export class AtlasPanel {
     let debounce = 0;
     const refilter = () => { clearTimeout(debounce); debounce = setTimeout(() => this.reload(), 250); };
     for (const input of element.querySelectorAll('.filters input')) input.addEventListener('input', refilter);
-    for (const select of element.querySelectorAll('.filters select')) select.addEventListener('change', () => this.reload());
+    for (const select of element.querySelectorAll('.filters select, .filters input[type=checkbox]')) {
+      select.addEventListener('change', () => this.reload());
+    }
 
     addEventListener('keydown', (event) => {
       if (event.code === 'Escape' && !this.drawing.tool && !(event.target instanceof HTMLInputElement)) this.select(null);
     });
+    // "In view" follows the camera: a new query once the view has stood still for a moment.
+    let lastView = '';
+    setInterval(() => {
+      if (!this.$('#filter-in-view').checked) { lastView = ''; return; }
+      const view = [...this.navigation.camera.matrixWorld.elements].map((v) => v.toFixed(3)).join();
+      if (view !== lastView && !this.navigation.flight) { lastView = view; this.reload(); }
+    }, 600);
     canvas.addEventListener('pointermove', (event) => this.hover(event));
     canvas.addEventListener('pointerleave', () => { this.tooltip.hidden = true; });
 
@@ -189,10 +201,26 @@ export class AtlasPanel {
       <div class="help">measured between picked points of the loaded surface</div>`;
   }
 
+  // Two picked points: the server also measures the path along the full-resolution surface.
+  async showSurfaceDistance(a, b) {
+    const row = document.createElement('div');
+    row.className = 'help';
+    row.textContent = 'along the full-resolution surface: measuring …';
+    this.$('#measure-result').append(row);
+    try {
+      const d = await this.client.distance(a, b);
+      row.innerHTML = d.alongSurface == null ? 'the server could not follow the surface between these points'
+        : `along the full-resolution surface (server): <span data-measure="surface">${formatMetres(d.alongSurface)}</span>`;
+    } catch (error) {
+      row.textContent = error.message;
+    }
+  }
+
   drawingFinished({ kind, points }) {
     if (kind === 'measure') {
       this.showMeasure(points);
       this.drawingChanged({ tool: 'measure', points: [] });
+      if (points.length === 2) this.showSurfaceDistance(points[0], points[1]);
       return;
     }
     this.pending = { kind, points: points.map((p) => p.clone()) };
@@ -364,14 +392,43 @@ export class AtlasPanel {
       severity: this.$('#filter-severity').value,
       campaign: this.$('#filter-campaign').value.trim(),
       creator: this.$('#filter-creator').value.trim(),
+      bbox: this.$('#filter-in-view').checked ? this.viewBox() : '',
     };
   }
 
+  // The box around what the camera sees: the frustum cut at the farthest surface seen on a 5×5 grid
+  // of rays, within the site's bounds (a box, so it may hold a little more than the view).
+  viewBox() {
+    const camera = this.navigation.camera;
+    const rect = this.canvas.getBoundingClientRect();
+    let far = 0;
+    for (let i = 0; i < 5; i++) {
+      for (let j = 0; j < 5; j++) {
+        const hit = this.picker.pick(rect.left + ((i + 0.5) / 5) * rect.width, rect.top + ((j + 0.5) / 5) * rect.height);
+        if (hit) far = Math.max(far, hit.distance);
+      }
+    }
+    const box = new Box3().expandByPoint(camera.position);
+    if (far > 0) {
+      const forward = camera.getWorldDirection(new Vector3());
+      for (const [x, y] of [[-1, -1], [1, -1], [1, 1], [-1, 1]]) {
+        const corner = new Vector3(x, y, 0.5).unproject(camera).sub(camera.position);
+        box.expandByPoint(camera.position.clone().addScaledVector(corner, (far * 1.05) / corner.dot(forward)));
+      }
+    }
+    if (this.navigation.bounds) box.intersect(this.navigation.bounds);
+    if (box.isEmpty()) box.set(camera.position, camera.position);
+    return [...box.min.toArray(), ...box.max.toArray()].map((v) => v.toFixed(3)).join(',');
+  }
+
   async reload() {
+    const query = ++this.queries;   // only the latest query's answer is shown
     let items;
     try {
       items = await this.client.list(this.filters());
+      if (query !== this.queries) return;
     } catch (error) {
+      if (query !== this.queries) return;
       this.$('#list-count').textContent = '';
       this.$('#annotation-list').innerHTML = `<li class="readonly">${escapeHtml(error.message)}</li>`;
       return;
