@@ -13,11 +13,14 @@
 
 namespace {
 
+#include <unistd.h>
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 
 fs::path work_dir(const std::string& name) {
-    const fs::path dir = fs::path(TESSERA_BINARY_DIR) / "pipeline-tests" / name;
+    // Per process: ctest runs each test in its own process, several at once with -j.
+    const fs::path dir = fs::path(TESSERA_BINARY_DIR) / ("pipeline-tests-" + std::to_string(::getpid())) / name;
     fs::remove_all(dir);
     fs::create_directories(dir);
     return dir;
@@ -54,6 +57,7 @@ struct Pipeline : ::testing::Test {
         o.texture_size = 256;
         cave = tessera::generate_cave(o, cave_dir);
     }
+    static void TearDownTestSuite() { fs::remove_all(cave_dir.parent_path()); }
 
     static tessera::BuildOptions options(const fs::path& output) {
         tessera::BuildOptions b;
