@@ -280,6 +280,45 @@ describe('annotating in the web viewer', () => {
     await page.close();
   });
 
+  test('compares two campaigns: new, grown and resolved, coloured in 3D', async () => {
+    const extent = rootExtent(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
+    const [x, y, z] = [0, 1, 2].map((axis) => (extent.min[axis] + extent.max[axis]) / 2);
+    const auth = { Authorization: `Bearer ${EDITOR_TOKEN}`, 'Content-Type': 'application/ld+json' };
+    const square = (h) => `POLYGON Z ((${x} ${y} ${z}, ${x + h} ${y} ${z}, ${x + h} ${y} ${z + h}, ${x} ${y} ${z + h}, ${x} ${y} ${z}))`;
+    const post = async (campaign, side, continues) => {
+      const response = await fetch(`${base}/api/tilesets/cave/annotations`, {
+        method: 'POST', headers: auth, body: JSON.stringify({
+          type: 'Annotation', motivation: 'assessing', ...(continues ? { continues } : {}),
+          body: [{ purpose: 'classifying', source: 'iscs:flaking' }],
+          target: { selector: { type: 'WktSelector', value: square(side) }, state: { type: 'TimeState', campaign } },
+        }),
+      });
+      assert.equal(response.status, 201, await response.text());
+      return response.headers.get('location').split('/').pop();
+    };
+    const earlier = await post('c1', 0.2);
+    await post('c2', 0.4, earlier);   // grown
+    await post('c2', 0.1);            // new
+    await post('c1', 0.1);            // resolved
+
+    const { page, errors } = await browser.openPage();
+    await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
+    await waitForReady(page);
+    await page.evaluate(() => window.tessera.atlasReady);
+    await page.click('#statistics summary');
+    await page.selectOption('#compare-from', 'c1');
+    await page.selectOption('#compare-to', 'c2');
+    await page.click('#compare');
+    await page.locator('[data-change=new]').waitFor();
+    const counts = Object.fromEntries(await page.$$eval('[data-change]', (cells) => cells.map((c) => [c.dataset.change, Number(c.textContent)])));
+    assert.deepEqual(counts, { new: 1, grown: 1, shrunk: 0, unchanged: 0, resolved: 1 });
+    await page.check('#compare-colour');
+    const coloured = await page.evaluate(() => [...window.tessera.atlas.layer.colourOverride.values()].sort());
+    assert.deepEqual(coloured, ['#0a84ff', '#8e8e93', '#ff3b30', '#ff9500']);
+    assert.deepEqual(errors, [], 'console errors');
+    await page.close();
+  });
+
   test('measures the distance between two picked points in metres', async (t) => {
     const { page, errors } = await browser.openPage();
     await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);

@@ -51,6 +51,7 @@ export class AnnotationLayer {
     this.entries = [];           // { id, annotation, kind, points, family, object }
     this.selectedId = null;
     this.familyColours = new Map();
+    this.colourOverride = null;  // Map id → colour (the campaign comparison), or null: by family
     this.lineMaterials = new Set();
     this.draft = null;
     this.measure = null;
@@ -69,6 +70,11 @@ export class AnnotationLayer {
     for (const entry of entries) this.build(entry);
   }
 
+  setColourOverride(colours) {
+    this.colourOverride = colours;
+    this.setSelected(this.selectedId);
+  }
+
   setSelected(id) {
     this.selectedId = id;
     for (const entry of this.entries) {
@@ -79,7 +85,7 @@ export class AnnotationLayer {
 
   build(entry) {
     const selected = entry.id === this.selectedId;
-    const colour = selected ? SELECTED_COLOUR : this.colourOf(entry.family);
+    const colour = selected ? SELECTED_COLOUR : this.colourOverride?.get(entry.id) ?? (this.colourOverride ? UNKNOWN_COLOUR : this.colourOf(entry.family));
     entry.object = this.shape(entry.kind, entry.points, colour, selected ? 5 : 3, selected ? 0.5 : 0.35);
     entry.object.userData.annotationId = entry.id;
     this.group.add(entry.object);

@@ -79,6 +79,10 @@ export class AtlasClient {
     return (await this.request('GET', `${this.collection('distance')}?from=${xyz(a)}&to=${xyz(b)}`)).json;
   }
 
+  async compare(from, to) {
+    return (await this.request('GET', `${this.collection('compare')}?${new URLSearchParams({ from, to })}`)).json;
+  }
+
   async statistics(filters = {}) {
     const query = new URLSearchParams(Object.entries(filters).filter(([, v]) => v !== '' && v != null));
     return (await this.request('GET', `${this.collection('statistics')}?${query}`)).json;

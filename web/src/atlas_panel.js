@@ -9,6 +9,8 @@ import { DrawingTool, measureSummary } from './drawing.js';
 import { statisticsHtml } from './statistics.js';
 import { escapeHtml } from './vocabulary.js';
 
+// Campaign comparison classes (the annotation of the later campaign; earlier ones grey).
+const CHANGE_COLOURS = { new: '#ff3b30', grown: '#ff9500', shrunk: '#34c759', unchanged: '#8e8e93', resolved: '#0a84ff' };
 const TOOL_NAMES = { point: 'Point', line: 'Crack (polyline)', polygon: 'Area (polygon)', measure: 'Measure' };
 const TOOL_HINTS = {
   point: 'Click the surface to place the point.',
@@ -86,7 +88,13 @@ export class AtlasPanel {
         </div>
         <ul id="annotation-list"></ul>
       </section>
-      <details id="statistics"><summary>Statistics</summary><div id="charts"></div></details>`;
+      <details id="statistics"><summary>Statistics</summary><div id="charts"></div>
+        <h3>Compare campaigns</h3>
+        <div class="filters"><select id="compare-from"></select><select id="compare-to"></select></div>
+        <div class="buttons"><button type="button" id="compare">Compare</button></div>
+        <label class="check"><input id="compare-colour" type="checkbox"> colour the annotations by change</label>
+        <div id="comparison"></div>
+      </details>`;
     this.$ = (selector) => element.querySelector(selector);
 
     this.drawing = new DrawingTool(canvas, picker, {
@@ -125,6 +133,8 @@ export class AtlasPanel {
       const view = [...this.navigation.camera.matrixWorld.elements].map((v) => v.toFixed(3)).join();
       if (view !== lastView && !this.navigation.flight) { lastView = view; this.reload(); }
     }, 600);
+    this.$('#compare').addEventListener('click', () => this.compare());
+    this.$('#compare-colour').addEventListener('change', () => this.colourByChange());
     canvas.addEventListener('pointermove', (event) => this.hover(event));
     canvas.addEventListener('pointerleave', () => { this.tooltip.hidden = true; });
 
@@ -374,9 +384,47 @@ export class AtlasPanel {
     }
   }
 
+  // —— campaign comparison: new / grown / shrunk / unchanged / resolved, optionally coloured in 3D ——
+  async compare() {
+    const from = this.$('#compare-from').value, to = this.$('#compare-to').value;
+    const out = this.$('#comparison');
+    if (!from || !to || from === to) { out.textContent = 'Choose two different campaigns.'; return; }
+    try {
+      this.comparison = await this.client.compare(from, to);
+    } catch (error) {
+      out.textContent = error.message;
+      return;
+    }
+    const c = this.comparison.counts;
+    out.innerHTML = `<dl>${['new', 'grown', 'shrunk', 'unchanged', 'resolved'].map((k) => `
+      <dt><span class="swatch" style="background:${CHANGE_COLOURS[k]}"></span>${k}</dt><dd data-change="${k}">${c[k]}</dd>`).join('')}
+      <dt>area change</dt><dd>${formatSquareMetres(this.comparison.areaChange)}</dd>
+      <dt>length change</dt><dd>${formatMetres(this.comparison.lengthChange)}</dd></dl>`;
+    this.colourByChange();
+  }
+
+  colourByChange() {
+    if (!this.$('#compare-colour').checked || !this.comparison) { this.layer.setColourOverride(null); return; }
+    const colours = new Map();
+    for (const item of this.comparison.new) colours.set(item.id, CHANGE_COLOURS.new);
+    for (const item of this.comparison.resolved) colours.set(item.id, CHANGE_COLOURS.resolved);
+    for (const item of this.comparison.continued) {
+      colours.set(item.to, CHANGE_COLOURS[item.change]);
+      colours.set(item.from, CHANGE_COLOURS.unchanged);
+    }
+    this.layer.setColourOverride(colours);
+  }
+
   async showStatistics() {
     try {
       const stats = await this.client.statistics(this.filters());
+      const campaigns = stats.byCampaign.map((g) => g.campaign).filter(Boolean);
+      for (const [id, pick] of [['#compare-from', 0], ['#compare-to', campaigns.length - 1]]) {
+        const select = this.$(id);
+        const chosen = select.value;
+        select.innerHTML = campaigns.map((c) => `<option>${escapeHtml(c)}</option>`).join('');
+        select.value = campaigns.includes(chosen) ? chosen : campaigns[Math.max(pick, 0)] ?? '';
+      }
       this.$('#charts').innerHTML = statisticsHtml(stats, this.vocabulary, (family) => this.layer.colourOf(family));
     } catch (error) {
       this.$('#charts').textContent = error.message;
