@@ -207,6 +207,24 @@ describe('annotating in the web viewer', () => {
     await page.locator('#tooltip').waitFor({ state: 'visible' });
     assert.match(await page.locator('#tooltip').textContent(), /Efflorescence/);
 
+    // Redrawing the shape: a smaller triangle, saved with If-Match and measured again.
+    await page.evaluate(() => { for (const id of ['overlay', 'atlas']) document.getElementById(id).hidden = false; });
+    await page.click('#annotation-list li[data-id]');
+    await page.waitForTimeout(1200);
+    await page.click('#selection #redraw');
+    for (const [x, y] of [[350, 260], [430, 260], [390, 330]]) {
+      assert.ok(await page.evaluate(([cx, cy]) => window.tessera.pick(cx, cy), [x, y]), `no surface under ${x},${y}`);
+      await page.mouse.click(x, y);
+      await page.waitForTimeout(100);
+    }
+    await page.click('#finish');
+    await page.waitForFunction(() => /Shape saved|Shape not saved/.test(document.getElementById('save-result').textContent), null, { timeout: 60000 });
+    assert.match(await page.locator('#save-result').textContent(), /^Shape saved/);
+    const redrawn = await (await fetch(annotation.id)).json();
+    assert.equal(parsePolygon(redrawn.target.selector.value).length, 4, 'a closed triangle');
+    assert.ok(redrawn.measurement.area > 0 && redrawn.measurement.area < annotation.measurement.area,
+      `redrawn area ${redrawn.measurement.area} m², first ${annotation.measurement.area} m²`);
+
     assert.deepEqual(errors, [], 'console errors');
     t.diagnostic(`test took ${Date.now() - started} ms`);
     await page.close();

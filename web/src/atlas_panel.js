@@ -40,6 +40,7 @@ export class AtlasPanel {
     this.pending = null;       // finished drawing waiting for the form
     this.editing = null;       // { id, etag } of the annotation the form edits
     this.queries = 0;
+    this.redrawing = null;     // { id, etag, kind } of the annotation whose shape is being redrawn
     layer.setFamilies(vocabulary.families);
 
     element.innerHTML = `
@@ -179,6 +180,7 @@ export class AtlasPanel {
 
   // —— drawing ——
   startTool(tool) {
+    this.redrawing = null;
     this.closeForm();
     this.layer.setMeasure([]);
     this.$('#measure-result').textContent = '';
@@ -186,6 +188,7 @@ export class AtlasPanel {
   }
 
   drawingChanged({ tool, points }) {
+    if (!tool && this.redrawing && !this.drawing.finishing) this.redrawing = null;
     this.navigation.capturePointer = !tool;   // clicks place vertices instead of locking the mouse
     for (const button of this.element.querySelectorAll('[data-tool]')) button.classList.toggle('active', button.dataset.tool === tool);
     this.$('#undo').disabled = !tool || points.length === 0;
@@ -233,6 +236,7 @@ export class AtlasPanel {
       if (points.length === 2) this.showSurfaceDistance(points[0], points[1]);
       return;
     }
+    if (this.redrawing) { this.saveShape(points); return; }
     this.pending = { kind, points: points.map((p) => p.clone()) };
     this.layer.setDraft(kind, this.pending.points);
     const length = polylineLength(points, kind === 'polygon');
@@ -331,6 +335,40 @@ export class AtlasPanel {
     this.$('#save').textContent = 'Save changes';
     this.$('#annotation-form').hidden = false;
     this.$('#save-result').textContent = '';
+  }
+
+  // Redraws the selected annotation's shape with its own tool; saved with If-Match on finish.
+  async startRedraw() {
+    const entry = this.entries.find((e) => e.id === this.selected);
+    if (!entry) return;
+    let etag;
+    try {
+      ({ etag } = await this.client.get(entry.id));
+    } catch (error) {
+      this.$('#save-result').textContent = error.message;
+      return;
+    }
+    this.closeForm();
+    this.drawing.start(entry.kind);
+    this.redrawing = { id: entry.id, etag, kind: entry.kind };
+    this.$('#save-result').textContent = `Redrawing the ${entry.kind === 'polygon' ? 'area' : entry.kind === 'line' ? 'crack' : 'point'}: finish to save, Cancel keeps the old shape.`;
+  }
+
+  async saveShape(points) {
+    const { id, etag, kind } = this.redrawing;
+    this.redrawing = null;
+    try {
+      const { json } = await this.client.patch(id, etag, { target: { selector: selectorFromPoints(kind, points) } });
+      const measured = describeMeasurement(json, kind);
+      this.$('#save-result').innerHTML = `Shape saved${measured ? `: ${escapeHtml(measured)}` : ''}.`;
+      this.$('#save-result').className = 'ok';
+      await this.reload();
+      this.select(json.id);
+    } catch (error) {
+      this.$('#save-result').className = 'readonly';
+      this.$('#save-result').textContent = error.status === 412
+        ? 'Shape not saved: someone changed this annotation meanwhile.' : `Shape not saved: ${error.message}`;
+    }
   }
 
   async saveEdit() {
@@ -533,8 +571,9 @@ export class AtlasPanel {
       <dt>by</dt><dd>${escapeHtml(a.creator?.name ?? '')}, ${escapeHtml((a.created ?? '').slice(0, 10))}</dd>
       ${entry.kind !== 'point' ? `<dt>measured</dt><dd data-measured>${escapeHtml(describeMeasurement(a, entry.kind))}</dd>` : ''}
       ${description ? `<dt>note</dt><dd>${escapeHtml(description)}</dd>` : ''}</dl>
-      ${this.canEdit ? '<div class="buttons"><button type="button" id="edit">Edit</button><button type="button" id="delete">Delete</button></div>' : ''}`;
+      ${this.canEdit ? '<div class="buttons"><button type="button" id="edit">Edit</button><button type="button" id="redraw">Redraw shape</button><button type="button" id="delete">Delete</button></div>' : ''}`;
     section.querySelector('#edit')?.addEventListener('click', () => this.startEdit());
+    section.querySelector('#redraw')?.addEventListener('click', () => this.startRedraw());
     section.querySelector('#delete')?.addEventListener('click', (event) => this.deleteSelected(event.currentTarget));
   }
 

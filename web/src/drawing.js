@@ -79,7 +79,9 @@ export class DrawingTool {
     }
     this.tool = null;
     this.points = [];
+    this.finishing = true;   // the change below ends a drawing rather than cancelling it
     this.changed();
+    this.finishing = false;
     this.onFinish(drawing);
     return true;
   }
