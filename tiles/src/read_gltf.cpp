@@ -30,11 +30,8 @@
 #include <vector>
 
 #include "tessera/readers.hpp"
+#include "reader_detail.hpp"
 
-namespace tessera::detail {
-// Defined in read_mesh.cpp.
-std::array<double, 3> choose_origin(double x, double y, double z);
-}  // namespace tessera::detail
 
 namespace tessera {
 namespace {

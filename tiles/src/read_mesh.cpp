@@ -14,6 +14,7 @@
 #include <string_view>
 
 #include "tessera/readers.hpp"
+#include "reader_detail.hpp"
 
 namespace tessera::detail {
 
