@@ -24,8 +24,14 @@ fi
 if [ -f "$DEMO_DIR/serve.pid" ] && kill -0 "$(cat "$DEMO_DIR/serve.pid")" 2>/dev/null; then
   kill "$(cat "$DEMO_DIR/serve.pid")"; sleep 0.5
 fi
+# An editor token for this demo, so annotations can be drawn (the server keeps only its hash).
+if [ ! -f "$DEMO_DIR/tokens.json" ]; then
+  token=$(head -c 16 /dev/urandom | od -An -tx1 | tr -d ' \n')
+  echo "[{\"token\": \"$token\", \"user\": \"demo\", \"role\": \"editor\"}]" > "$DEMO_DIR/tokens.json"
+  chmod 600 "$DEMO_DIR/tokens.json"
+fi
 nohup "$SERVE" --tilesets "$DEMO_DIR/tilesets" --db "$DEMO_DIR/tessera.sqlite" --port "$PORT" --web web/dist \
-  --quiet > "$DEMO_DIR/serve.log" 2>&1 &
+  --tokens "$DEMO_DIR/tokens.json" --quiet > "$DEMO_DIR/serve.log" 2>&1 &
 echo $! > "$DEMO_DIR/serve.pid"
 for _ in $(seq 1 50); do
   grep -q "listening on" "$DEMO_DIR/serve.log" 2>/dev/null && break
@@ -36,3 +42,4 @@ url=$(grep -o "http://[^ ]*" "$DEMO_DIR/serve.log" | head -1)
 echo
 echo "Tessera is running (pid $(cat "$DEMO_DIR/serve.pid"), log $DEMO_DIR/serve.log; stop with: make stop)"
 echo "Viewer: ${url}?tileset=/tilesets/cave/tileset.json"
+echo "Editor token (sign in to draw annotations): $(grep -o '"token": "[0-9a-f]*"' "$DEMO_DIR/tokens.json" | cut -d'"' -f4)"
