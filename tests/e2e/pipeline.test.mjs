@@ -3,11 +3,11 @@
 // the tileset with the 3D Tiles structure checks.
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { spawn, spawnSync } from 'node:child_process';
+import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import path from 'node:path';
-import readline from 'node:readline';
 import validator from 'gltf-validator';
+import { startServer } from './lib/browser.mjs';
 
 const BUILD = process.env.TESSERA_BUILD;
 const SERVE = process.env.TESSERA_SERVE;
@@ -17,20 +17,6 @@ const SHARED = path.resolve(process.env.TESSERA_SOURCE_DIR ?? '..', '..', 'share
 function run(exe, args) {
   const r = spawnSync(exe, args, { encoding: 'utf8' });
   return { code: r.status, out: r.stdout, err: r.stderr };
-}
-
-export async function startServer(tilesets, db) {
-  const child = spawn(SERVE, ['--tilesets', tilesets, '--db', db, '--port', '0', '--quiet'], { stdio: ['ignore', 'pipe', 'inherit'] });
-  const lines = readline.createInterface({ input: child.stdout });
-  const url = await new Promise((resolve, reject) => {
-    const timer = setTimeout(() => reject(new Error('tessera-serve did not start')), 10000);
-    lines.on('line', (line) => {
-      const m = line.match(/listening on (http:\/\/\S+)/);
-      if (m) { clearTimeout(timer); resolve(m[1].replace(/\/$/, '')); }
-    });
-    child.on('exit', (code) => reject(new Error(`tessera-serve exited with ${code}`)));
-  });
-  return { child, url };
 }
 
 function contentUris(tile, out = []) {
@@ -85,8 +71,8 @@ test('a generated cave with several textures builds into a valid tileset of at l
 });
 
 test('the tileset streams through tessera-serve and every glb passes the Khronos validator', async () => {
-  server = await startServer(tilesets, path.join(WORK, 'tessera.sqlite'));
-  const base = `${server.url}/tilesets/cave`;
+  server = startServer(SERVE, ['--tilesets', tilesets, '--db', path.join(WORK, 'tessera.sqlite'), '--port', '0', '--quiet']);
+  const base = `${await server.base}/tilesets/cave`;
   let res = await fetch(`${base}/tileset.json`);
   assert.equal(res.status, 200);
   assert.match(res.headers.get('content-type'), /application\/json/);
