@@ -6,7 +6,6 @@
 #include <fstream>
 #include <functional>
 #include <map>
-#include <mutex>
 #include <unistd.h>
 
 #include <tbb/global_control.h>
@@ -162,24 +161,18 @@ nlohmann::json build_tileset(const BuildOptions& options) {
         // Stage: lod — bottom-up by height, all nodes of one height in parallel.
         StageTimer lod_timer("lod");
         std::vector<NodeResult> results(nodes.size());
-        std::vector<int> order(nodes.size());
         for (std::size_t i = nodes.size(); i-- > 0;) {
             for (int c : nodes[i].children) results[i].height = std::max(results[i].height, results[std::size_t(c)].height + 1);
         }
         int max_height = results.empty() ? 0 : results[0].height;
         std::vector<std::vector<int>> by_height(std::size_t(max_height) + 1);
         for (std::size_t i = 0; i < nodes.size(); ++i) by_height[std::size_t(results[i].height)].push_back(int(i));
-        for (std::size_t i = 0; i < nodes.size(); ++i)
-            for (int c : nodes[i].children) fs::create_directories((partial / tile_name(nodes[std::size_t(c)])).parent_path());
-        fs::create_directories((partial / tile_name(nodes[0])).parent_path());
+        for (const TileNode& node : nodes) fs::create_directories((partial / tile_name(node)).parent_path());
 
-        // One distance structure over the whole full-resolution surface, built when first needed.
-        std::once_flag full_once;
-        std::unique_ptr<SurfaceDistance> full;
-        auto full_surface = [&]() -> const SurfaceDistance& {
-            std::call_once(full_once, [&] { full = std::make_unique<SurfaceDistance>(mesh.positions, mesh.indices); });
-            return *full;
-        };
+        // One distance structure over the whole full-resolution surface, built before the parallel
+        // loop so that Embree's build has every thread (none is left waiting inside a task).
+        std::unique_ptr<SurfaceDistance> full_surface;
+        if (nodes.size() > 1) full_surface = std::make_unique<SurfaceDistance>(mesh.positions, mesh.indices);
         TextureCache texture_cache(mesh);
         const std::vector<std::uint32_t> vertex_material = vertex_materials(mesh);
         Progress progress("lod", nodes.size(), options.quiet);
@@ -208,7 +201,7 @@ nlohmann::json build_tileset(const BuildOptions& options) {
                     const SurfaceDistance tile_surface(mesh.positions, node.indices);
                     const double measured = std::max(
                         max_distance(sample_surface(mesh.positions, node.indices, options.error_samples, Sampling::interior),
-                                     full_surface()),
+                                     *full_surface),
                         max_distance(sample_surface(mesh.positions, r.full_resolution, options.error_samples, Sampling::all),
                                      tile_surface));
                     r.geometric_error = std::max(measured, child_error);
