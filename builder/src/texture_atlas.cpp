@@ -71,6 +71,7 @@ struct Chart {
     float umin = INFINITY, vmin = INFINITY, umax = -INFINITY, vmax = -INFINITY;
     int x0 = 0, y0 = 0, w = 0, h = 0;  // source rectangle (texels at the chosen shift)
     int ax = 0, ay = 0;                 // position in the atlas
+    const RgbImage* texture = nullptr;  // the source texture at the chosen shift
 };
 
 constexpr int solid_patch = 4;
@@ -207,7 +208,8 @@ TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> s
                 c.x0 = c.y0 = 0, c.w = c.h = solid_patch;
                 continue;
             }
-            const RgbImage& tex = textures.get(c.material, shift);
+            c.texture = &textures.get(c.material, shift);
+            const RgbImage& tex = *c.texture;
             c.x0 = int(std::floor(c.umin * tex.width)) - options.gutter;
             c.y0 = int(std::floor(c.vmin * tex.height)) - options.gutter;
             c.w = std::max(1, int(std::ceil(c.umax * tex.width)) + options.gutter - c.x0);
@@ -222,7 +224,7 @@ TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> s
     for (const auto& c : charts) {
         used += double(c.w) * c.h;
         std::uint8_t solid[3];
-        const RgbImage* tex = c.textured ? &textures.get(c.material, shift) : nullptr;
+        const RgbImage* tex = c.texture;
         if (!tex)
             for (int k = 0; k < 3; ++k)
                 solid[k] = std::uint8_t(std::clamp(std::pow(mesh.materials[c.material].color[k], 1 / 2.2f), 0.0f, 1.0f) * 255 + 0.5f);
@@ -249,7 +251,7 @@ TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> s
             content.uvs[2 * i + 1] = (c.ay + solid_patch * 0.5f) / float(height);
             continue;
         }
-        const RgbImage& tex = textures.get(c.material, shift);
+        const RgbImage& tex = *c.texture;
         const double u = mesh.uvs[2 * std::size_t(local.source_vertex[i])], v = mesh.uvs[2 * std::size_t(local.source_vertex[i]) + 1];
         content.uvs[2 * i] = float((u * tex.width - c.x0 + c.ax) / width);
         content.uvs[2 * i + 1] = float((v * tex.height - c.y0 + c.ay) / height);
