@@ -68,29 +68,27 @@ std::vector<ApiToken> parse_tokens(const nlohmann::json& j, const std::string& w
     return out;
 }
 
-std::vector<ApiToken> read_tokens_file(const std::filesystem::path& file) {
+// A JSON file, or an error naming what it is (`what`: "tokens file", "config file") and the file.
+nlohmann::json read_json_file(const std::filesystem::path& file, const std::string& what) {
     std::ifstream in(file);
-    if (!in) throw std::runtime_error("cannot read tokens file " + file.string());
+    if (!in) throw std::runtime_error("cannot read " + what + " " + file.string());
     nlohmann::json j;
     try {
         in >> j;
     } catch (const nlohmann::json::parse_error& e) {
-        throw std::runtime_error("tokens file " + file.string() + " is not valid JSON: " + e.what());
+        throw std::runtime_error(what + " " + file.string() + " is not valid JSON: " + e.what());
     }
-    return parse_tokens(j, "tokens file " + file.string());
+    return j;
+}
+
+std::vector<ApiToken> read_tokens_file(const std::filesystem::path& file) {
+    return parse_tokens(read_json_file(file, "tokens file"), "tokens file " + file.string());
 }
 
 // Config values are applied first; each must have the type its flag takes.
 void apply_config(const std::filesystem::path& file, ServerOptions& o, bool& have_tilesets,
                   bool& have_db, bool& have_port) {
-    std::ifstream in(file);
-    if (!in) throw std::runtime_error("cannot read config file " + file.string());
-    nlohmann::json j;
-    try {
-        in >> j;
-    } catch (const nlohmann::json::parse_error& e) {
-        throw std::runtime_error("config file " + file.string() + " is not valid JSON: " + e.what());
-    }
+    const nlohmann::json j = read_json_file(file, "config file");
     if (!j.is_object()) throw std::runtime_error("config file " + file.string() + ": expected a JSON object");
     for (const auto& [key, value] : j.items()) {
         const std::string where = "config file " + file.string() + ", key \"" + key + "\"";
