@@ -15,6 +15,7 @@
 #include "tessera/builder/progress.hpp"
 #include "tessera/builder/simplify.hpp"
 #include "tessera/builder/texture_atlas.hpp"
+#include "tessera/builder/tile_builder.hpp"
 #include "tessera/georeference.hpp"
 #include "tessera/readers.hpp"
 #include "tessera/surface_distance.hpp"
@@ -175,6 +176,12 @@ nlohmann::json build_tileset(const BuildOptions& options) {
         if (nodes.size() > 1) full_surface = std::make_unique<SurfaceDistance>(mesh.positions, mesh.indices);
         TextureCache texture_cache(mesh);
         const std::vector<std::uint32_t> vertex_material = vertex_materials(mesh);
+        const TileSource source{mesh, vertex_material, texture_cache};
+        TileOptions tile_options;
+        tile_options.glb = options.glb;
+        tile_options.jpeg_quality = options.jpeg_quality;
+        tile_options.max_texture_size = options.max_texture_size;
+        tile_options.error_samples = options.error_samples;
         Progress progress("lod", nodes.size(), options.quiet);
         nlohmann::json lod_timings = nlohmann::json::array();
         for (const auto& level : by_height) {
@@ -182,53 +189,43 @@ nlohmann::json build_tileset(const BuildOptions& options) {
             tbb::parallel_for_each(level.begin(), level.end(), [&](int id) {
                 TileNode& node = nodes[std::size_t(id)];
                 NodeResult& r = results[std::size_t(id)];
-                double child_error = 0;
-                std::vector<double> box_points;
+                TileResult tile;
                 if (!node.children.empty()) {
                     std::vector<std::uint32_t> merged;
+                    std::vector<double> box_points;
+                    InnerTileInput input;
                     for (int c : node.children) {
                         const TileNode& child = nodes[std::size_t(c)];
                         merged.insert(merged.end(), child.indices.begin(), child.indices.end());
                         auto& full = results[std::size_t(c)].full_resolution;
                         r.full_resolution.insert(r.full_resolution.end(), full.begin(), full.end());
-                        child_error = std::max(child_error, results[std::size_t(c)].geometric_error);
+                        input.child_error = std::max(input.child_error, results[std::size_t(c)].geometric_error);
                         for (const auto& corner : results[std::size_t(c)].box.corners())
                             box_points.insert(box_points.end(), {corner.x(), corner.y(), corner.z()});
                     }
-                    node.indices = simplify_tile(mesh, merged, std::max<std::size_t>(1, merged.size() / 12));
-                    // Two-sided: the tile's surface against the full resolution (its vertices lie on
-                    // it, so sample between them), and the full resolution against the tile.
-                    const SurfaceDistance tile_surface(mesh.positions, node.indices);
-                    const double measured = std::max(
-                        max_distance(sample_surface(mesh.positions, node.indices, options.error_samples, Sampling::interior),
-                                     *full_surface),
-                        max_distance(sample_surface(mesh.positions, r.full_resolution, options.error_samples, Sampling::all),
-                                     tile_surface));
-                    r.geometric_error = std::max(measured, child_error);
-                    r.measured_error = measured;
+                    input.merged = merged;
+                    input.target_triangles = std::max<std::size_t>(1, merged.size() / 12);
+                    input.reference = r.full_resolution;
+                    input.reference_surface = full_surface.get();
+                    input.child_box_points = box_points;
+                    input.height = r.height;
+                    tile = build_inner_tile(source, input, tile_options);
                     // Children keep only what their parent still needs.
                     for (int c : node.children)
                         if (!nodes[std::size_t(c)].children.empty()) std::vector<std::uint32_t>().swap(results[std::size_t(c)].full_resolution);
                 } else {
                     r.full_resolution = node.indices;
+                    tile = build_leaf_tile(source, node.indices, tile_options);
                 }
-                LocalMesh local = make_local(mesh, node.indices);
-                for (std::size_t i = 0; i < local.positions.size(); ++i) box_points.push_back(local.positions[i]);
-                r.box = OrientedBox::fit(box_points);
-                AtlasOptions atlas_options;
-                atlas_options.shift = r.height;
-                atlas_options.max_size = options.max_texture_size;
-                atlas_options.jpeg_quality = options.jpeg_quality;
-                TileContent content = make_tile_content(mesh, vertex_material, local, texture_cache, atlas_options, &r.atlas);
-                // A downsampled texture is an error too: half a texel of the tile's atlas on the
-                // surface, so that a flat mural (exact geometry) still refines to its full texture.
-                if (!node.children.empty() && r.atlas.shift > 0)
-                    r.geometric_error = std::max(r.geometric_error, 0.5 * r.atlas.texel_size);
-                std::vector<std::uint8_t> glb = write_glb(content, options.glb);
+                node.indices = std::move(tile.indices);
+                r.geometric_error = tile.geometric_error;
+                r.measured_error = tile.measured_error;
+                r.box = tile.box;
+                r.atlas = tile.atlas;
                 r.uri = tile_name(node);
-                write_file_atomic(partial / r.uri, glb);
+                write_file_atomic(partial / r.uri, tile.glb);
                 r.triangles = node.indices.size() / 3;
-                r.bytes = glb.size();
+                r.bytes = tile.glb.size();
                 progress.advance();
             });
             nlohmann::json timing = level_timer.finish();

@@ -1,0 +1,65 @@
+// One tile of the LOD tree: its triangles in, its content (glb), bounds and declared error out.
+// The orchestration (pipeline.cpp) decides which triangles a tile gets and what it is measured
+// against; these functions decide what the tile looks like.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "tessera/builder/texture_atlas.hpp"
+#include "tessera/glb_writer.hpp"
+#include "tessera/mesh.hpp"
+#include "tessera/surface_distance.hpp"
+#include "tessera/tileset.hpp"
+
+namespace tessera {
+
+// The mesh a tile's indices refer to and what its tiles share.
+struct TileSource {
+    const Mesh& mesh;
+    std::span<const std::uint32_t> vertex_material;  // vertex_materials(mesh)
+    TextureCache& textures;
+};
+
+struct TileOptions {
+    GlbOptions glb;
+    int jpeg_quality = 90;
+    int max_texture_size = 4096;
+    std::size_t error_samples = 200000;  // per tile and direction
+};
+
+struct TileResult {
+    std::vector<std::uint32_t> indices;  // the tile's triangles (indices into the source mesh)
+    double geometric_error = 0;          // declared: 0 for a leaf
+    double measured_error = 0;           // sampled two-sided distance to the reference surface
+    OrientedBox box;
+    AtlasStats atlas;
+    std::vector<std::uint8_t> glb;
+};
+
+// A leaf: the full-resolution triangles as they are.
+TileResult build_leaf_tile(const TileSource& source, std::vector<std::uint32_t> triangles, const TileOptions& options);
+
+// What an inner tile stands for.
+struct InnerTileInput {
+    std::span<const std::uint32_t> merged;      // its children's triangles, concatenated (shared vertices weld by index)
+    std::size_t target_triangles = 1;            // simplification target
+    // The surface its error is measured against: `reference` triangles of the source mesh and a
+    // distance structure containing them. When the reference is not the full resolution itself
+    // (e.g. the children's tiles), `reference_error` bounds its own distance to the full
+    // resolution, and the declared error adds it (triangle inequality).
+    std::span<const std::uint32_t> reference;
+    const SurfaceDistance* reference_surface = nullptr;
+    double reference_error = 0;
+    double child_error = 0;                      // largest declared error of the children
+    std::span<const double> child_box_points;    // corners of the children's boxes (xyz triples)
+    int height = 1;                              // above the leaves: the texture's downsampling shift
+};
+
+// An inner tile: the merged children simplified (border locked), measured two-sided against the
+// reference, textured at 2^-height of the source texel density. Its declared error is at least the
+// children's, the measured one (+ reference_error) and half a texel of a downsampled atlas.
+TileResult build_inner_tile(const TileSource& source, const InnerTileInput& input, const TileOptions& options);
+
+}  // namespace tessera
