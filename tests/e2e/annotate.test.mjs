@@ -225,6 +225,71 @@ describe('annotating in the web viewer', () => {
     assert.ok(redrawn.measurement.area > 0 && redrawn.measurement.area < annotation.measurement.area,
       `redrawn area ${redrawn.measurement.area} m², first ${annotation.measurement.area} m²`);
 
+    // Editing vertices: drag one along the surface, insert one at an edge's midpoint, remove it,
+    // undo, then save with If-Match; the panel shows the server's new area.
+    await page.locator('#selection #edit-vertices').waitFor();
+    await page.click('#selection #edit-vertices');
+    await page.locator('#vertex-edit').waitFor({ state: 'visible' });
+    const handles = () => page.evaluate(() => {
+      const editor = window.tessera.atlas.vertices;
+      return { screen: editor.points.map((p) => editor.toScreen(p).toArray()), points: editor.points.map((p) => p.toArray()) };
+    });
+    const start = await handles();
+    assert.equal(start.points.length, 3);
+    const cameraBefore = await page.evaluate(() => window.tessera.camera.position.toArray());
+    const [gx, gy] = start.screen[2];
+    const drop = [gx, gy + 45];
+    await page.mouse.move(gx, gy);
+    await page.mouse.down();
+    for (let step = 1; step <= 5; step++) await page.mouse.move(gx, gy + (45 * step) / 5);
+    await page.mouse.up();
+    const dragged = await handles();
+    const dropHit = await page.evaluate(([x, y]) => window.tessera.pick(x, y), drop);
+    assert.ok(dropHit, 'no surface under the drop point');
+    assert.ok(Math.hypot(...dragged.points[2].map((v, i) => v - dropHit.point[i])) < 1e-4, 'the vertex is not where it was dropped');
+    assert.ok(Math.hypot(...dragged.points[0].map((v, i) => v - start.points[0][i])) < 1e-9, 'another vertex moved');
+    assert.deepEqual(await page.evaluate(() => window.tessera.camera.position.toArray()), cameraBefore, 'dragging a vertex moved the view');
+    // Insert at the midpoint of the first edge, choose it, remove it with Delete.
+    const mid = [(dragged.screen[0][0] + dragged.screen[1][0]) / 2, (dragged.screen[0][1] + dragged.screen[1][1]) / 2];
+    await page.mouse.click(mid[0], mid[1]);
+    assert.equal((await handles()).points.length, 4, 'clicking a midpoint inserts a vertex');
+    assert.match(await page.locator('#vertex-info').textContent(), /^4 vertices.*; vertex 2 chosen/);
+    await page.keyboard.press('Delete');
+    assert.equal((await handles()).points.length, 3, 'Delete removes the chosen vertex');
+    assert.ok(await page.locator('#vertex-remove').isDisabled(), 'a triangle cannot lose a vertex');
+    await page.click('#vertex-undo');
+    assert.equal((await handles()).points.length, 4, 'undo brings the removed vertex back');
+    await page.click('#vertex-undo');
+    assert.deepEqual((await handles()).points, dragged.points, 'undo takes the inserted vertex out');
+    await page.click('#vertex-save');
+    await page.waitForFunction(() => /Vertices saved|Vertices not saved/.test(document.getElementById('save-result').textContent), null, { timeout: 60000 });
+    const savedVertices = await page.locator('#save-result').textContent();
+    assert.match(savedVertices, /^Vertices saved: area/, savedVertices);
+    const moved = await (await fetch(annotation.id)).json();
+    const movedRing = parsePolygon(moved.target.selector.value);
+    assert.equal(movedRing.length, 4);
+    assert.ok(Math.hypot(...movedRing[2].map((v, i) => v - dropHit.point[i])) < 1e-3, 'the API does not have the dragged vertex');
+    t.diagnostic(`area ${redrawn.measurement.area} m² → ${moved.measurement.area} m² after dragging a vertex`);
+    assert.ok(moved.measurement.area > redrawn.measurement.area * 1.1, `area ${moved.measurement.area} m², before ${redrawn.measurement.area} m²`);
+    const shownMoved = Number(savedVertices.match(/area ([\d.]+) (m²|cm²)/)[1]) * (savedVertices.includes('cm²') ? 1e-4 : 1);
+    assert.ok(Math.abs(shownMoved - moved.measurement.area) <= 1e-4 + moved.measurement.area * 1e-3,
+      `UI shows ${shownMoved} m², the server measured ${moved.measurement.area} m²`);
+    await page.waitForFunction((text) => document.querySelector('#selection [data-measured]')?.textContent.includes(text),
+      savedVertices.match(/area [\d.]+ (m²|cm²)/)[0]);
+    // Cancel: a dragged vertex goes back and nothing is sent.
+    await page.click('#selection #edit-vertices');
+    await page.locator('#vertex-edit').waitFor({ state: 'visible' });
+    const again = await handles();
+    await page.mouse.move(...again.screen[0]);
+    await page.mouse.down();
+    await page.mouse.move(again.screen[0][0] - 30, again.screen[0][1]);
+    await page.mouse.up();
+    await page.keyboard.press('Escape');
+    await page.locator('#vertex-edit').waitFor({ state: 'hidden' });
+    const unchanged = await (await fetch(annotation.id)).json();
+    assert.equal(unchanged.target.selector.value, moved.target.selector.value, 'cancelled edit reached the server');
+    assert.equal(unchanged.modified, moved.modified);
+
     assert.deepEqual(errors, [], 'console errors');
     t.diagnostic(`test took ${Date.now() - started} ms`);
     await page.close();

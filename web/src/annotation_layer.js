@@ -16,6 +16,7 @@ export const UNKNOWN_COLOUR = '#a0a0a0';
 export const SELECTED_COLOUR = '#ffffff';
 export const DRAFT_COLOUR = '#ffff00';
 export const MEASURE_COLOUR = '#00ffff';
+export const HANDLE_COLOUR = '#ff8c00';
 
 const pull = { value: 0.98 };
 
@@ -55,6 +56,8 @@ export class AnnotationLayer {
     this.lineMaterials = new Set();
     this.draft = null;
     this.measure = null;
+    this.handles = null;
+    this.hiddenId = null;        // the annotation whose vertices are being edited (drawn as handles instead)
   }
 
   setFamilies(families) {
@@ -84,6 +87,7 @@ export class AnnotationLayer {
   }
 
   build(entry) {
+    if (entry.id === this.hiddenId) { entry.object = null; return; }
     const selected = entry.id === this.selectedId;
     const colour = selected ? SELECTED_COLOUR : this.colourOverride?.get(entry.id) ?? (this.colourOverride ? UNKNOWN_COLOUR : this.colourOf(entry.family));
     entry.object = this.shape(entry.kind, entry.points, colour, selected ? 5 : 3, selected ? 0.5 : 0.35);
@@ -93,6 +97,30 @@ export class AnnotationLayer {
 
   // The drawing in progress (yellow) and the measuring polyline (cyan).
   setDraft(kind, points) { this.draft = this.replace(this.draft, kind && points.length ? this.shape(kind, points, DRAFT_COLOUR, 3, 0.3) : null); }
+
+  // Vertex editing: the shape being edited in the draft colour, its vertices as handles (the chosen
+  // one white) and its edges' midpoints as smaller handles; the saved shape is hidden meanwhile.
+  setEditing(id, kind, points, selected, midpoints) {
+    if (this.hiddenId !== id) {
+      this.hiddenId = id;
+      this.setSelected(this.selectedId);
+    }
+    let handles = null;
+    if (kind) {
+      handles = this.shape(kind, points, DRAFT_COLOUR, 3, 0.3);
+      const handle = (list, colour, size) => {
+        const geometry = new BufferGeometry();
+        geometry.setAttribute('position', new Float32BufferAttribute(list.flatMap((p) => [p.x, p.y, p.z]), 3));
+        const object = new Points(geometry, pullTowardCamera(new PointsMaterial({ color: colour, size, sizeAttenuation: false })));
+        object.renderOrder = 13;
+        handles.add(object);
+      };
+      handle(points, HANDLE_COLOUR, 11);
+      if (midpoints.length) handle(midpoints, HANDLE_COLOUR, 6);
+      if (selected >= 0 && points[selected]) handle([points[selected]], SELECTED_COLOUR, 13);
+    }
+    this.handles = this.replace(this.handles, handles);
+  }
 
   setMeasure(points) { this.measure = this.replace(this.measure, points.length ? this.shape('line', points, MEASURE_COLOUR, 3, 0) : null); }
 

@@ -6,6 +6,7 @@ import {
   centroid, formatMetres, formatSquareMetres, pointsFromSelector, polylineLength, ringNormal, selectorFromPoints,
 } from './annotation_geometry.js';
 import { DrawingTool, measureSummary } from './drawing.js';
+import { VertexEditor } from './vertex_editor.js';
 import { statisticsHtml } from './statistics.js';
 import { escapeHtml } from './vocabulary.js';
 
@@ -73,6 +74,14 @@ export class AtlasPanel {
       </form>
       <div id="save-result"></div>
       <section id="selection" hidden></section>
+      <section id="vertex-edit" hidden>
+        <h3>Editing vertices</h3>
+        <div class="help">Drag a vertex along the surface; drag or click an edge's midpoint to add one; click a vertex and
+          press Delete to remove it. Ctrl+Z undoes, Esc cancels, Enter saves.</div>
+        <div id="vertex-info"></div>
+        <div class="buttons"><button type="button" id="vertex-save">Save shape</button><button type="button" id="vertex-remove">Remove vertex</button>
+          <button type="button" id="vertex-undo">Undo</button><button type="button" id="vertex-cancel">Cancel</button></div>
+      </section>
       <section id="legend"><h3>Legend</h3>${vocabulary.families.map((family) => `
         <div class="legend-item"><span class="swatch" style="background:${layer.colourOf(family)}"></span>${escapeHtml(vocabulary.label(family))}</div>`).join('')}
       </section>
@@ -101,8 +110,18 @@ export class AtlasPanel {
     this.drawing = new DrawingTool(canvas, picker, {
       onChange: (state) => this.drawingChanged(state),
       onFinish: (drawing) => this.drawingFinished(drawing),
-      onClick: (x, y) => this.select(this.layer.hitTest(x, y, canvas)?.id ?? null),
+      onClick: (x, y) => { if (!this.vertices.active) this.select(this.layer.hitTest(x, y, canvas)?.id ?? null); },
     });
+    this.vertexEditing = null;   // { id, etag, kind } of the annotation whose vertices are being edited
+    this.vertices = new VertexEditor(canvas, picker, navigation.camera, {
+      onChange: (state) => this.verticesChanged(state),
+      onSave: () => this.saveVertices(),
+      onEnd: () => this.verticesEnded(),
+    });
+    this.$('#vertex-save').addEventListener('click', () => this.saveVertices());
+    this.$('#vertex-remove').addEventListener('click', () => this.vertices.removeSelected());
+    this.$('#vertex-undo').addEventListener('click', () => this.vertices.undo());
+    this.$('#vertex-cancel').addEventListener('click', () => this.vertices.cancel());
     for (const button of element.querySelectorAll('[data-tool]')) {
       // Blurred so that Enter (finish) does not press the tool button again.
       button.addEventListener('click', () => { button.blur(); this.startTool(button.dataset.tool); });
@@ -125,7 +144,7 @@ export class AtlasPanel {
     }
 
     addEventListener('keydown', (event) => {
-      if (event.code === 'Escape' && !this.drawing.tool && !(event.target instanceof HTMLInputElement)) this.select(null);
+      if (event.code === 'Escape' && !event.defaultPrevented && !this.drawing.tool && !(event.target instanceof HTMLInputElement)) this.select(null);
     });
     // "In view" follows the camera: a new query once the view has stood still for a moment.
     let lastView = '';
@@ -175,11 +194,13 @@ export class AtlasPanel {
       button.title = button.disabled ? 'Sign in with an editor token to draw' : '';
     }
     if (!this.canEdit && this.drawing && this.drawing.tool && this.drawing.tool !== 'measure') this.drawing.cancel();
+    if (!this.canEdit) this.vertices?.cancel();
     if (this.entries) this.renderSelection();
   }
 
   // —— drawing ——
   startTool(tool) {
+    this.vertices.cancel();
     this.redrawing = null;
     this.closeForm();
     this.layer.setMeasure([]);
@@ -368,6 +389,68 @@ export class AtlasPanel {
       this.$('#save-result').className = 'readonly';
       this.$('#save-result').textContent = error.status === 412
         ? 'Shape not saved: someone changed this annotation meanwhile.' : `Shape not saved: ${error.message}`;
+    }
+  }
+
+  // —— editing the vertices of the selection on the surface, saved with If-Match ——
+  async startVertexEdit() {
+    const entry = this.entries.find((e) => e.id === this.selected);
+    if (!entry) return;
+    let fresh;
+    try {
+      fresh = await this.client.get(entry.id);
+    } catch (error) {
+      this.$('#save-result').textContent = error.message;
+      return;
+    }
+    const shape = pointsFromSelector(fresh.json.target?.selector);
+    if (!shape) { this.$('#save-result').textContent = 'This annotation\'s shape cannot be edited here.'; return; }
+    this.drawing.cancel();
+    this.closeForm();
+    this.vertexEditing = { id: entry.id, etag: fresh.etag, kind: shape.kind };
+    this.$('#save-result').textContent = '';
+    this.vertices.start(shape.kind, shape.points);
+  }
+
+  verticesChanged({ kind, points, selected, changed }) {
+    const editing = Boolean(kind);
+    this.navigation.capturePointer = !editing && !this.drawing.tool;
+    this.$('#vertex-edit').hidden = !editing;
+    this.layer.setEditing(editing ? this.vertexEditing.id : null, kind, points, selected, editing ? this.vertices.midpoints().map((m) => m.point) : []);
+    if (!editing) return;
+    this.$('#vertex-save').disabled = !changed;
+    this.$('#vertex-remove').disabled = !this.vertices.canRemove();
+    this.$('#vertex-undo').disabled = this.vertices.history.length === 0;
+    const length = polylineLength(points, kind === 'polygon');
+    this.$('#vertex-info').textContent = `${points.length} vertices${kind === 'point' ? '' : `, ${kind === 'polygon' ? 'perimeter' : 'length'} ${formatMetres(length)} (picked)`}${
+      selected >= 0 ? `; vertex ${selected + 1} chosen` : ''}${changed ? ', changed' : ''}`;
+  }
+
+  verticesEnded() {
+    if (!this.vertexEditing) return;
+    this.vertexEditing = null;
+  }
+
+  async saveVertices() {
+    if (!this.vertexEditing || !this.vertices.changed) return;
+    const { id, etag, kind } = this.vertexEditing;
+    const selector = selectorFromPoints(kind, this.vertices.points);
+    this.$('#vertex-save').disabled = true;
+    try {
+      const { json } = await this.client.patch(id, etag, { target: { selector } });
+      this.vertices.stop();
+      const measured = describeMeasurement(json, kind);
+      this.$('#save-result').innerHTML = `Vertices saved<span data-measured>${measured ? `: ${escapeHtml(measured)}` : ''}</span>.`;
+      this.$('#save-result').className = 'ok';
+      await this.reload();
+      this.select(json.id);
+    } catch (error) {
+      this.$('#vertex-save').disabled = false;
+      this.$('#save-result').className = 'readonly';
+      this.$('#save-result').textContent = error.status === 412
+        ? 'Vertices not saved: someone changed this annotation since you started editing. Cancel and edit again to see their version.'
+        : `Vertices not saved: ${error.message}`;
+      if (error.status === 403) { this.role = 'reader'; this.showAccess(); }
     }
   }
 
@@ -571,14 +654,16 @@ export class AtlasPanel {
       <dt>by</dt><dd>${escapeHtml(a.creator?.name ?? '')}, ${escapeHtml((a.created ?? '').slice(0, 10))}</dd>
       ${entry.kind !== 'point' ? `<dt>measured</dt><dd data-measured>${escapeHtml(describeMeasurement(a, entry.kind))}</dd>` : ''}
       ${description ? `<dt>note</dt><dd>${escapeHtml(description)}</dd>` : ''}</dl>
-      ${this.canEdit ? '<div class="buttons"><button type="button" id="edit">Edit</button><button type="button" id="redraw">Redraw shape</button><button type="button" id="delete">Delete</button></div>' : ''}`;
+      ${this.canEdit ? `<div class="buttons"><button type="button" id="edit">Edit</button><button type="button" id="edit-vertices">Edit vertices</button>
+        <button type="button" id="redraw">Redraw shape</button><button type="button" id="delete">Delete</button></div>` : ''}`;
     section.querySelector('#edit')?.addEventListener('click', () => this.startEdit());
+    section.querySelector('#edit-vertices')?.addEventListener('click', () => this.startVertexEdit());
     section.querySelector('#redraw')?.addEventListener('click', () => this.startRedraw());
     section.querySelector('#delete')?.addEventListener('click', (event) => this.deleteSelected(event.currentTarget));
   }
 
   hover(event) {
-    if (event.buttons || this.drawing.tool) { this.tooltip.hidden = true; return; }
+    if (event.buttons || this.drawing.tool || this.vertices.active) { this.tooltip.hidden = true; return; }
     const entry = this.layer.hitTest(event.clientX, event.clientY, this.canvas);
     this.tooltip.hidden = !entry;
     if (!entry) return;

@@ -1,12 +1,13 @@
 // Tessera web viewer: streams a 3D Tiles tileset and lets you orbit or walk through the site.
 import { AmbientLight, DirectionalLight, PerspectiveCamera, Scene, WebGLRenderer } from 'three';
-import { createTiles, enterLocalFrame, isTextured, resolveTilesetUrl } from './tileset.js';
+import { createTiles, enterLocalFrame, isTextured, resolveTilesetUrl, tileMemory } from './tileset.js';
 import { Navigation } from './navigation.js';
 import { Overlay } from './overlay.js';
 import { AtlasClient, tilesetName } from './api.js';
 import { AnnotationLayer } from './annotation_layer.js';
 import { AtlasPanel } from './atlas_panel.js';
 import { SurfacePicker } from './picking.js';
+import { SurfaceBvh } from './surface_bvh.js';
 import { Vocabulary } from './vocabulary.js';
 
 const container = document.getElementById('viewport');
@@ -56,6 +57,7 @@ async function start() {
 
   const navigation = new Navigation(camera, renderer.domElement, tiles.group);
   const overlay = new Overlay(document.getElementById('overlay'), { tiles, navigation });
+  const bvh = new SurfaceBvh(tiles);
   const picker = new SurfacePicker(tiles, camera, renderer.domElement);
   const layer = new AnnotationLayer(scene, camera, renderer);
   window.tessera.pick = (clientX, clientY) => {
@@ -99,12 +101,15 @@ async function start() {
     bytesDownloaded: bytes.bytes,
     requests: bytes.requests,
     cachedBytes: tiles.lruCache.cachedBytes,
+    cacheLimit: tiles.lruCache.maxBytesSize,
+    gpuBytes: tileMemory(tiles).bytes,
+    bvhBuilt: bvh.built,
     fps,
     errorTarget: tiles.errorTarget,
     mode: navigation.mode,
     camera: camera.position.toArray(),
   });
-  Object.assign(window.tessera, { tiles, camera, navigation, stats });
+  Object.assign(window.tessera, { tiles, camera, navigation, stats, bvh, renderer });
 
   addEventListener('resize', () => {
     camera.aspect = container.clientWidth / container.clientHeight;

@@ -19,6 +19,7 @@ export class Overlay {
         <dt>triangles drawn</dt><dd data-stat="triangles">0</dd>
         <dt>downloaded</dt><dd data-stat="bytes">0 B</dd>
         <dt>cache</dt><dd data-stat="cached">0 B</dd>
+        <dt>GPU memory</dt><dd data-stat="gpu">0 B</dd>
         <dt>frames / s</dt><dd data-stat="fps">0</dd>
       </dl>
       <label for="error-target">screen-space error: <span data-value="error-target"></span> px</label>
@@ -63,6 +64,7 @@ export class Overlay {
     this.cells.triangles.textContent = stats.triangles.toLocaleString('en');
     this.cells.bytes.textContent = formatBytes(stats.bytesDownloaded);
     this.cells.cached.textContent = formatBytes(stats.cachedBytes);
+    this.cells.gpu.textContent = formatBytes(stats.gpuBytes);
     this.cells.fps.textContent = stats.fps.toFixed(0);
   }
 }

@@ -99,3 +99,32 @@ export function isTextured(scene) {
   });
   return textured;
 }
+
+// Bytes the loaded tiles hold for the GPU: vertex and index buffers and textures (RGBA8, with mip
+// levels), each counted once; tiles in the cache but not drawn count too.
+export function tileMemory(tiles) {
+  const seen = new Set();
+  let geometryBytes = 0, textureBytes = 0, meshes = 0;
+  for (const tile of tiles.lruCache.itemSet.keys()) {
+    const scene = tile.engineData?.scene;
+    if (!scene) continue;
+    scene.traverse((object) => {
+      const geometry = object.geometry;
+      if (geometry && !seen.has(geometry)) {
+        seen.add(geometry);
+        meshes++;
+        for (const attribute of [...Object.values(geometry.attributes), geometry.index]) {
+          const array = attribute?.array;
+          if (array && !seen.has(array)) { seen.add(array); geometryBytes += array.byteLength; }
+        }
+      }
+      const map = object.material?.map;
+      if (map && !seen.has(map) && map.image) {
+        seen.add(map);
+        const { width = 0, height = 0 } = map.image;
+        textureBytes += width * height * 4 * (map.generateMipmaps ? 4 / 3 : 1);
+      }
+    });
+  }
+  return { geometryBytes, textureBytes, bytes: geometryBytes + textureBytes, meshes };
+}
