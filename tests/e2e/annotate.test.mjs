@@ -3,6 +3,7 @@
 // save it, then find it through the API (on the surface, measured by the server), in the list with
 // filters, and on screen in its family's colour; measure a distance between two picked points.
 import assert from 'node:assert/strict';
+import { execFileSync } from 'node:child_process';
 import { mkdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, describe, test } from 'node:test';
@@ -12,6 +13,8 @@ import {
 
 const TRIANGLES = 20000;
 const EDITOR_TOKEN = 'editor-token-for-the-test';
+const OTHER_EDITOR_TOKEN = 'another-editor-token';
+const VIEWER_TOKEN = 'viewer-token-for-the-test';
 const CONCEPT = 'iscs:efflorescence';
 const FAMILY = 'iscs:discoloration-deposit';
 const FAMILY_COLOUR = [0xc0, 0x60, 0xff];   // web/src/annotation_layer.js: the fourth family's colour
@@ -56,7 +59,14 @@ describe('annotating in the web viewer', () => {
     run(build, ['sample', '--triangles', String(TRIANGLES), '-o', cave]);
     run(build, [join(cave, 'cave.obj'), '-o', tilesetDir]);
     const tokens = join(work, 'tokens.json');
-    writeFileSync(tokens, JSON.stringify([{ token: EDITOR_TOKEN, user: 'conservator', role: 'editor' }]));
+    // Role names: viewer < surveyor < reviewer < admin (older servers: reader < editor < admin).
+    const help = execFileSync(serve, ['--help'], { encoding: 'utf8' });
+    const [reader, editor] = /surveyor/.test(help) ? ['viewer', 'surveyor'] : ['reader', 'editor'];
+    writeFileSync(tokens, JSON.stringify([
+      { token: EDITOR_TOKEN, user: 'conservator', role: editor },
+      { token: OTHER_EDITOR_TOKEN, user: 'colleague', role: editor },
+      { token: VIEWER_TOKEN, user: 'visitor', role: reader },
+    ]));
     server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
       '--port', '0', '--web', join(webDir, 'dist'), '--tokens', tokens]);
     base = await server.base;
@@ -360,6 +370,78 @@ describe('annotating in the web viewer', () => {
 
     // The refused save is the one expected error (Chromium logs the 412 response).
     assert.deepEqual(errors.filter((e) => !/status of 412/.test(e)), [], 'console errors');
+    await page.close();
+  });
+
+  test('shows who is signed in and enables only what the role allows', async (t) => {
+    // A colleague's annotation: editable by conservator only where the role may edit anyone's.
+    const auth = { Authorization: `Bearer ${OTHER_EDITOR_TOKEN}`, 'Content-Type': 'application/ld+json' };
+    const extent = rootExtent(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
+    const [x, y, z] = [0, 1, 2].map((axis) => (extent.min[axis] + extent.max[axis]) / 2);
+    const created = await fetch(`${base}/api/tilesets/cave/annotations`, {
+      method: 'POST', headers: auth, body: JSON.stringify({
+        type: 'Annotation', motivation: 'assessing', body: [{ purpose: 'classifying', source: 'iscs:crack' }],
+        target: { selector: { type: 'PointSelector', x, y, z }, state: { type: 'TimeState', campaign: 'colleague-2026' } },
+      }),
+    });
+    assert.equal(created.status, 201, await created.text());
+    const me = async (token) => {
+      const response = await fetch(`${base}/api/me`, { headers: token ? { Authorization: `Bearer ${token}` } : {} });
+      return response.status === 404 ? null : response.json();
+    };
+    const editorMe = await me(EDITOR_TOKEN);
+    t.diagnostic(editorMe ? `GET /api/me: ${JSON.stringify(editorMe)}` : 'the server has no GET /api/me: the viewer guesses from the token');
+
+    const { page, errors } = await browser.openPage();
+    await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
+    await waitForReady(page);
+    await page.evaluate(() => window.tessera.atlasReady);
+    const signIn = async (token) => {
+      if (await page.locator('#sign-out').isVisible()) await page.click('#sign-out');
+      await page.waitForFunction(() => !document.getElementById('sign-in').hidden);
+      await page.fill('#token', token);
+      await page.click('#sign-in button[type=submit]');
+      await page.waitForFunction(() => /Signed in/.test(document.getElementById('access-status').textContent));
+      return page.locator('#access-status').textContent();
+    };
+    const editButtonsFor = async (campaign) => {
+      await page.click(`#annotation-list li[data-id]:has-text("${campaign}")`);
+      await page.locator('#selection').waitFor({ state: 'visible' });
+      return page.locator('#selection #edit-vertices').count();
+    };
+
+    // A viewer token reads only: no drawing tools, no edit buttons.
+    const viewerText = await signIn(VIEWER_TOKEN);
+    if (editorMe) {
+      const viewerMe = await me(VIEWER_TOKEN);
+      assert.equal(viewerMe.can.create, false, 'a viewer token may create');
+      assert.ok(viewerText.includes(`Signed in as visitor (${viewerMe.role})`), viewerText);
+      assert.match(viewerText, /read-only/);
+      assert.equal(await page.getAttribute('#access-status', 'data-role'), viewerMe.role);
+      assert.ok(await page.locator('[data-tool=polygon]').isDisabled(), 'drawing enabled for a viewer');
+      assert.equal(await editButtonsFor('colleague-2026'), 0, 'a viewer is offered editing');
+    }
+    assert.ok(await page.locator('[data-tool=measure]').isEnabled(), 'measuring needs no role');
+
+    // A surveyor draws, and edits its own annotations (anyone's where the role allows it).
+    const editorText = await signIn(EDITOR_TOKEN);
+    assert.ok(await page.locator('[data-tool=polygon]').isEnabled(), 'drawing disabled for an editor');
+    if (editorMe) {
+      assert.ok(editorText.includes(`Signed in as conservator (${editorMe.role})`), editorText);
+      assert.match(editorText, /draw and save annotations/);
+      const mayEditOthers = Boolean(editorMe.can.editAny);
+      assert.equal(await editButtonsFor('colleague-2026'), mayEditOthers ? 1 : 0,
+        `the colleague's annotation ${mayEditOthers ? 'is not' : 'is'} offered for editing`);
+    } else {
+      assert.match(editorText, /you can draw and save annotations/);
+      assert.equal(await editButtonsFor('colleague-2026'), 1);
+    }
+    await page.click('#sign-out');
+    await page.waitForFunction(() => /Read-only/.test(document.getElementById('access-status').textContent));
+    assert.ok(await page.locator('[data-tool=polygon]').isDisabled(), 'drawing still enabled after signing out');
+    assert.equal(await page.locator('#selection #edit').count(), 0, 'edit buttons stay after signing out');
+
+    assert.deepEqual(errors, [], 'console errors');
     await page.close();
   });
 

@@ -46,8 +46,19 @@ export class AtlasClient {
 
   collection(suffix) { return `/api/tilesets/${encodeURIComponent(this.tileset)}/${suffix}`; }
 
-  // Checks the token with a read (the API has no "who am I": editor vs reader shows on the first write).
+  // Checks the token with a read (for servers without GET /api/me: what it may write shows on the first write).
   async verifyToken() { await this.request('GET', '/api/vocabulary'); }
+
+  // Who the token is and what it may do: { authenticated, user, role, can: { read, create, editOwn,
+  // editAny, restore, admin } }; null from a server that has no GET /api/me.
+  async me() {
+    try {
+      return (await this.request('GET', '/api/me')).json;
+    } catch (error) {
+      if (error.status === 404) return null;
+      throw error;
+    }
+  }
 
   async vocabulary() { return (await this.request('GET', '/api/vocabulary')).json; }
 

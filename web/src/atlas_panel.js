@@ -93,6 +93,7 @@ export class AtlasPanel {
           <select id="filter-concept"><option value="">any disease</option>${vocabulary.optionsHtml()}</select>
           <select id="filter-severity"><option value="">any severity</option>${[1, 2, 3, 4, 5].map((s) => `<option value="${s}-5">≥ ${s}</option>`).join('')}</select>
           <input id="filter-campaign" type="search" placeholder="campaign">
+          <select id="filter-zone" hidden><option value="">any zone</option></select>
           <input id="filter-creator" type="search" placeholder="creator">
           <label class="check"><input id="filter-in-view" type="checkbox"> in view</label>
         </div>
@@ -131,7 +132,7 @@ export class AtlasPanel {
     this.$('#finish').addEventListener('click', () => this.drawing.finish());
 
     this.$('#sign-in').addEventListener('submit', (event) => { event.preventDefault(); this.signIn(this.$('#token').value.trim()); });
-    this.$('#sign-out').addEventListener('click', () => { this.client.setToken(''); this.showAccess(); });
+    this.$('#sign-out').addEventListener('click', () => this.signOut());
     this.$('#concept-search').addEventListener('input', () => this.filterConcepts());
     this.$('#annotation-form').addEventListener('submit', (event) => { event.preventDefault(); this.save(); });
     this.$('#discard').addEventListener('click', () => this.closeForm());
@@ -163,39 +164,90 @@ export class AtlasPanel {
   }
 
   // —— access ——
-  get canEdit() { return Boolean(this.client.token) && this.role !== 'reader'; }
+  // What the token may do: GET /api/me says; a server without it lets any token try, and a refused
+  // write (403) makes the panel read-only.
+  get can() {
+    if (this.me) return this.me.can ?? {};
+    const write = Boolean(this.client.token) && !this.refused;
+    return { read: true, create: write, editOwn: write, editAny: write, restore: false, admin: false };
+  }
+
+  get canEdit() { return Boolean(this.can.create); }
+
+  // Edit and delete: anyone's with editAny, one's own with editOwn.
+  mayChange(entry) {
+    const can = this.can;
+    return Boolean(can.editAny || (can.editOwn && (!this.me || entry.annotation.creator?.name === this.me.user)));
+  }
+
+  // Asks the server who the current token is (null me: a server without GET /api/me).
+  async identify() {
+    this.me = await this.client.me();
+    this.refused = false;
+    return this.me;
+  }
 
   async signIn(token) {
     if (!token) return;
     this.client.setToken(token);
     try {
-      await this.client.verifyToken();
-      this.role = null;
+      const me = await this.identify();
+      if (me && !me.authenticated) throw new ApiError(401, 'unknown token');
+      if (!me) await this.client.verifyToken();
       this.showAccess();
     } catch (error) {
       this.client.setToken('');
+      await this.identify().catch(() => { this.me = null; });
       this.showAccess(error.status === 401 ? 'That token is unknown to the server.' : error.message);
     }
   }
 
+  async signOut() {
+    this.client.setToken('');
+    await this.identify().catch(() => { this.me = null; });
+    this.showAccess();
+  }
+
   showAccess(problem = '') {
     const signedIn = Boolean(this.client.token);
+    const can = this.can;
     this.$('#sign-in').hidden = signedIn;
     this.$('#sign-out').hidden = !signedIn;
     let text;
-    if (!signedIn) text = 'Read-only: sign in with an editor token to draw and save annotations.';
-    else if (this.role === 'reader') text = 'Signed in with a reader token: read-only (saving needs the editor or admin role).';
-    else text = 'Signed in: you can draw and save annotations.';
-    this.$('#access-status').textContent = problem ? `${problem} ${text}` : text;
-    this.$('#access-status').className = this.canEdit ? 'ok' : 'readonly';
+    if (!signedIn) {
+      text = can.read === false ? 'Sign in to see the atlas.' : 'Read-only: sign in with a surveyor token to draw and save annotations.';
+    } else if (this.me) {
+      const allowed = [
+        can.create && 'draw and save annotations',
+        can.editAny ? 'edit and delete anyone\'s' : can.editOwn && 'edit and delete your own',
+        can.restore && 'restore deleted ones',
+        can.admin && 'administer the atlas',
+      ].filter(Boolean);
+      text = `Signed in as ${this.me.user} (${this.me.role}): ${allowed.length ? `you can ${allowed.join(', ')}` : 'read-only'}.`;
+    } else if (this.refused) {
+      text = 'Signed in, read-only: the server refused a write with this token.';
+    } else {
+      text = 'Signed in: you can draw and save annotations.';
+    }
+    const status = this.$('#access-status');
+    status.textContent = problem ? `${problem} ${text}` : text;
+    status.className = this.canEdit ? 'ok' : 'readonly';
+    status.dataset.role = (signedIn && this.me?.role) || '';
     for (const button of this.element.querySelectorAll('[data-tool]')) {
       const drawingTool = button.dataset.tool !== 'measure';
       button.disabled = drawingTool && !this.canEdit;
-      button.title = button.disabled ? 'Sign in with an editor token to draw' : '';
+      button.title = button.disabled ? 'Sign in with a surveyor token to draw' : '';
     }
     if (!this.canEdit && this.drawing && this.drawing.tool && this.drawing.tool !== 'measure') this.drawing.cancel();
-    if (!this.canEdit) this.vertices?.cancel();
+    if (this.vertices?.active && !this.mayChange(this.entries.find((e) => e.id === this.vertexEditing?.id) ?? { annotation: {} })) this.vertices.cancel();
     if (this.entries) this.renderSelection();
+  }
+
+  // A write came back 403: ask again what the token may do (the server without /api/me: nothing).
+  async refusedWrite() {
+    await this.identify().catch(() => {});
+    if (!this.me) this.refused = true;
+    this.showAccess();
   }
 
   // —— drawing ——
@@ -311,7 +363,7 @@ export class AtlasPanel {
       await this.reload();
       this.select(json.id);
     } catch (error) {
-      if (error instanceof ApiError && error.status === 403) { this.role = 'reader'; this.showAccess(); }
+      if (error instanceof ApiError && error.status === 403) this.refusedWrite();
       this.$('#save-result').textContent = `Not saved: ${error.message}`;
       this.$('#save-result').className = 'readonly';
     } finally {
@@ -450,7 +502,7 @@ export class AtlasPanel {
       this.$('#save-result').textContent = error.status === 412
         ? 'Vertices not saved: someone changed this annotation since you started editing. Cancel and edit again to see their version.'
         : `Vertices not saved: ${error.message}`;
-      if (error.status === 403) { this.role = 'reader'; this.showAccess(); }
+      if (error.status === 403) this.refusedWrite();
     }
   }
 
@@ -472,7 +524,7 @@ export class AtlasPanel {
       this.$('#save-result').textContent = error.status === 412
         ? 'Not saved: someone changed this annotation since you opened it. Open it again to see their version.'
         : `Not saved: ${error.message}`;
-      if (error.status === 403) { this.role = 'reader'; this.showAccess(); }
+      if (error.status === 403) this.refusedWrite();
     }
   }
 
@@ -546,6 +598,16 @@ export class AtlasPanel {
         select.innerHTML = campaigns.map((c) => `<option>${escapeHtml(c)}</option>`).join('');
         select.value = campaigns.includes(chosen) ? chosen : campaigns[Math.max(pick, 0)] ?? '';
       }
+      // The zones the server groups by become the zone filter's choices (shown once there are any).
+      this.zones ??= new Set();
+      for (const g of stats.byZone ?? []) if (g.zone) this.zones.add(g.zone);
+      const zoneFilter = this.$('#filter-zone');
+      if (this.zones.size > zoneFilter.options.length - 1) {
+        const chosen = zoneFilter.value;
+        zoneFilter.innerHTML = `<option value="">any zone</option>${[...this.zones].sort().map((z) => `<option>${escapeHtml(z)}</option>`).join('')}`;
+        zoneFilter.value = chosen;
+      }
+      zoneFilter.hidden = this.zones.size === 0;
       this.$('#charts').innerHTML = statisticsHtml(stats, this.vocabulary, (family) => this.layer.colourOf(family));
     } catch (error) {
       this.$('#charts').textContent = error.message;
@@ -560,6 +622,7 @@ export class AtlasPanel {
       concept: this.$('#filter-concept').value,
       severity: this.$('#filter-severity').value,
       campaign: this.$('#filter-campaign').value.trim(),
+      zone: this.$('#filter-zone').value,
       creator: this.$('#filter-creator').value.trim(),
       bbox: this.$('#filter-in-view').checked ? this.viewBox() : '',
     };
@@ -654,7 +717,7 @@ export class AtlasPanel {
       <dt>by</dt><dd>${escapeHtml(a.creator?.name ?? '')}, ${escapeHtml((a.created ?? '').slice(0, 10))}</dd>
       ${entry.kind !== 'point' ? `<dt>measured</dt><dd data-measured>${escapeHtml(describeMeasurement(a, entry.kind))}</dd>` : ''}
       ${description ? `<dt>note</dt><dd>${escapeHtml(description)}</dd>` : ''}</dl>
-      ${this.canEdit ? `<div class="buttons"><button type="button" id="edit">Edit</button><button type="button" id="edit-vertices">Edit vertices</button>
+      ${this.mayChange(entry) ? `<div class="buttons"><button type="button" id="edit">Edit</button><button type="button" id="edit-vertices">Edit vertices</button>
         <button type="button" id="redraw">Redraw shape</button><button type="button" id="delete">Delete</button></div>` : ''}`;
     section.querySelector('#edit')?.addEventListener('click', () => this.startEdit());
     section.querySelector('#edit-vertices')?.addEventListener('click', () => this.startVertexEdit());

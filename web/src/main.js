@@ -10,6 +10,7 @@ import { SurfacePicker } from './picking.js';
 import { SurfaceBvh } from './surface_bvh.js';
 import { Vocabulary } from './vocabulary.js';
 
+const startTime = performance.now();   // when this script began (the bundle is loaded and parsed)
 const container = document.getElementById('viewport');
 const messageBox = document.getElementById('message');
 
@@ -65,10 +66,12 @@ async function start() {
     return hit && { point: hit.point.toArray(), normal: hit.normal.toArray(), tileError: hit.tileError };
   };
   // The annotation atlas, for tilesets tessera-serve names (/tilesets/{name}/tileset.json), once the
-  // tileset has loaded: resolves with the panel, or null where there is none.
+  // first textured frame is drawn (its requests and DOM work would delay it), or 3 s after the tileset
+  // loaded if none comes: resolves with the panel, or null where there is none.
   let settleAtlas;
   window.tessera.atlasReady = new Promise((resolve) => { settleAtlas = resolve; });
-  tiles.addEventListener('load-root-tileset', () => {
+  tiles.addEventListener('load-root-tileset', async () => {
+    await Promise.race([ready.catch(() => {}), new Promise((resolve) => setTimeout(resolve, 3000))]);
     openAtlas(url, { layer, picker, navigation, canvas: renderer.domElement }).then(settleAtlas, (error) => {
       console.warn(`tessera: the annotation atlas failed to open (${error.message})`);
       settleAtlas(null);
@@ -76,6 +79,10 @@ async function start() {
   });
 
   tiles.addEventListener('load-root-tileset', () => navigation.setHome(enterLocalFrame(tiles)));
+  // Marks on the page's performance timeline: how the first frame comes about.
+  tiles.addEventListener('load-root-tileset', () => performance.mark('tessera:tileset'));
+  let firstModel = true;
+  tiles.addEventListener('load-model', () => { if (firstModel) performance.mark('tessera:first-tile'); firstModel = false; });
   tiles.addEventListener('load-error', ({ tile, error, url: failedUrl }) => {
     if (!tile) fail(`Could not load the tileset ${failedUrl}: ${error.message.replace(/^TilesRenderer: /, '')}`);
     else console.warn(`tessera: tile ${failedUrl} failed: ${error.message}`);
@@ -83,9 +90,9 @@ async function start() {
 
   const textured = new Set();   // tiles whose content carries a base colour texture
   tiles.addEventListener('load-model', ({ scene: model, tile }) => { if (isTextured(model)) textured.add(tile); });
-  tiles.addEventListener('dispose-model', ({ tile }) => textured.delete(tile));
+  let evicted = 0;   // tile contents unloaded (to keep the cache within its limit)
+  tiles.addEventListener('dispose-model', ({ tile }) => { textured.delete(tile); evicted++; });
 
-  const startTime = performance.now();
   let triangles = 0;
   let fps = 0;
   let framesInSecond = 0;
@@ -96,12 +103,15 @@ async function start() {
     tileset: url,
     tilesLoaded: tiles.stats.loaded,
     tilesVisible: tiles.visibleTiles.size,
+    tilesEvicted: evicted,
     texturedVisible: [...tiles.visibleTiles].filter((tile) => textured.has(tile)).length,
     triangles,
     bytesDownloaded: bytes.bytes,
     requests: bytes.requests,
     cachedBytes: tiles.lruCache.cachedBytes,
-    cacheLimit: tiles.lruCache.maxBytesSize,
+    memoryLimit: overlay.memoryLimit,
+    tileBudget: tiles.lruCache.maxBytesSize,
+    heapBytes: performance.memory?.usedJSHeapSize ?? null,
     gpuBytes: tileMemory(tiles).bytes,
     bvhBuilt: bvh.built,
     fps,
@@ -134,12 +144,16 @@ async function start() {
       fps = (framesInSecond * 1000) / (now - secondStart);
       framesInSecond = 0;
       secondStart = now;
+      overlay.budgetTiles(performance.memory?.usedJSHeapSize ?? 0);   // Chromium only; elsewhere the tiles get it all
       overlay.show(stats());
     }
     if (!readySettled && triangles > 0 && [...tiles.visibleTiles].some((tile) => textured.has(tile))) {
       readySettled = true;
+      // Once drawn: since navigation started (the page's time origin), and since this script began.
+      const drawn = performance.now();
+      performance.mark('tessera:first-textured-frame');
       overlay.show(stats());
-      settleReady.resolve({ firstTexturedFrameMs: now - startTime });
+      settleReady.resolve({ firstTexturedFrameMs: drawn - startTime, sinceNavigationMs: drawn, scriptStartMs: startTime });
     }
   });
 }
@@ -164,6 +178,12 @@ async function openAtlas(url, parts) {
   element.hidden = false;
   const panel = new AtlasPanel(element, { client, vocabulary, ...parts, tooltip: document.getElementById('tooltip') });
   window.tessera.atlas = panel;
+  try {
+    await panel.identify();
+  } catch (error) {
+    console.warn(`tessera: could not ask the server who the token is (${error.message})`);
+  }
+  panel.showAccess();
   await panel.reload();
   return panel;
 }

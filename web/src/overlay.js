@@ -41,9 +41,8 @@ export class Overlay {
     const cacheLimit = element.querySelector('#cache-limit');
     cacheLimit.value = '512';
     const applyCacheLimit = () => {
-      const bytes = Number(cacheLimit.value) * 1024 ** 2;
-      tiles.lruCache.maxBytesSize = bytes;
-      tiles.lruCache.minBytesSize = bytes * 0.75;
+      this.memoryLimit = Number(cacheLimit.value) * 1024 ** 2;
+      this.budgetTiles(this.heapBytes ?? 0);
     };
     cacheLimit.addEventListener('change', applyCacheLimit);
     applyCacheLimit();
@@ -56,6 +55,15 @@ export class Overlay {
     element.querySelector('#home').addEventListener('click', () => navigation.goHome());
 
     this.cells = Object.fromEntries([...element.querySelectorAll('[data-stat]')].map((cell) => [cell.dataset.stat, cell]));
+  }
+
+  // The memory limit bounds the tiles' GPU bytes plus the page's JavaScript heap: the tile cache gets
+  // what the heap leaves (at least a quarter of the limit), and evicts unused tiles beyond that.
+  budgetTiles(heapBytes) {
+    this.heapBytes = heapBytes;
+    const bytes = Math.max(this.memoryLimit - heapBytes, this.memoryLimit / 4);
+    this.tiles.lruCache.maxBytesSize = bytes;
+    this.tiles.lruCache.minBytesSize = bytes * 0.75;
   }
 
   show(stats) {

@@ -1,4 +1,5 @@
-// Bar charts (plain SVG) of the server's atlas statistics: counts and areas by concept, family, campaign.
+// Bar charts (plain SVG) of the server's atlas statistics: counts and areas by concept, family, zone
+// (where the server groups by zone) and campaign.
 import { formatSquareMetres } from './annotation_geometry.js';
 import { escapeHtml } from './vocabulary.js';
 
@@ -28,9 +29,11 @@ function truncate(text, n) { return text.length > n ? `${text.slice(0, n - 1)}â€
 // stats: GET /api/tilesets/{t}/statistics; vocabulary and colourOf(family) label and colour the bars.
 export function statisticsHtml(stats, vocabulary, colourOf) {
   const name = (id) => (id ? vocabulary.label(id) : '(none)');
-  const counts = (groups, key, colour) => groups.map((g) => ({ label: key === 'campaign' ? g.campaign ?? '(none)' : name(g[key]), value: g.count, text: String(g.count), colour: colour(g) }));
+  const labelOf = (g, key) => (key === 'campaign' || key === 'zone' ? g[key] ?? '(none)' : name(g[key]));
+  const counts = (groups, key, colour) => groups.map((g) => ({ label: labelOf(g, key), value: g.count, text: String(g.count), colour: colour(g) }));
   const areas = (groups, key, colour) => groups.filter((g) => g.area > 0)
-    .map((g) => ({ label: key === 'campaign' ? g.campaign ?? '(none)' : name(g[key]), value: g.area, text: formatSquareMetres(g.area), colour: colour(g) }));
+    .map((g) => ({ label: labelOf(g, key), value: g.area, text: formatSquareMetres(g.area), colour: colour(g) }));
+  const zones = Array.isArray(stats.byZone) ? stats.byZone : [];
   const byFamily = (g) => colourOf(g.family);
   const byConcept = (g) => colourOf(vocabulary.familyOf(g.concept));
   const neutral = () => '#8aa';
@@ -39,6 +42,8 @@ export function statisticsHtml(stats, vocabulary, colourOf) {
     ${barChart('area by family', areas(stats.byFamily, 'family', byFamily))}
     ${barChart('count by disease', counts(stats.byConcept, 'concept', byConcept))}
     ${barChart('area by disease', areas(stats.byConcept, 'concept', byConcept))}
+    ${barChart('count by zone', counts(zones, 'zone', () => '#c9a46a'))}
+    ${barChart('area by zone', areas(zones, 'zone', () => '#c9a46a'))}
     ${barChart('count by campaign', counts(stats.byCampaign, 'campaign', neutral))}
     ${barChart('area by campaign', areas(stats.byCampaign, 'campaign', neutral))}`;
 }

@@ -46,6 +46,7 @@ export function createTiles(url) {
   const tiles = new TilesRenderer(url);
   const draco = new DRACOLoader();
   draco.setDecoderPath(DRACO_GLTF_CONFIG);   // the glTF-only decoder, bundled as a local asset
+  draco.preload();   // fetched and compiled while tileset.json and the root tile download
   tiles.registerPlugin(new GLTFExtensionsPlugin({ dracoLoader: draco }));
   const bytes = new ByteCounterPlugin();
   tiles.registerPlugin(bytes);

@@ -44,7 +44,9 @@ export async function openPage(context) {
   const messages = [];
   page.on('console', (message) => {
     messages.push(`${message.type()}: ${message.text()}`);
-    if (message.type() === 'error') errors.push(`console: ${message.text()}`);
+    // A server without GET /api/me answers 404 there; the viewer then falls back to guessing the role.
+    const fromMissingMe = /status of 404/.test(message.text()) && /\/api\/me$/.test(message.location()?.url ?? '');
+    if (message.type() === 'error' && !fromMissingMe) errors.push(`console: ${message.text()}`);
   });
   page.on('pageerror', (error) => errors.push(`exception: ${error.message}`));
   return { page, errors, messages };
