@@ -334,6 +334,21 @@ describe('annotating in the web viewer', () => {
     await page.locator('#charts svg').first().waitFor();
     assert.match(await page.locator('#charts').textContent(), /Crack and deformation/);
     assert.ok(await page.locator('#charts rect').count() >= 2, 'no bars');
+    // By zone, where the server groups by zone: a chart, and the zone filter narrows the list.
+    const stats = await (await fetch(`${base}/api/tilesets/cave/statistics`)).json();
+    if (Array.isArray(stats.byZone) && stats.byZone.some((g) => g.zone)) {
+      const zone = stats.byZone.find((g) => g.zone);
+      assert.match(await page.locator('#charts').textContent(), /count by zone/);
+      assert.ok(await page.locator('#filter-zone').isVisible(), 'no zone filter');
+      const inZone = await (await fetch(`${base}/api/tilesets/cave/annotations?zone=${encodeURIComponent(zone.zone)}`)).json();
+      await page.selectOption('#filter-zone', zone.zone);
+      await page.waitForFunction((n) => document.getElementById('list-count').textContent === `(${n})`, inZone.partOf.total);
+      assert.equal(inZone.partOf.total, zone.count);
+      await page.selectOption('#filter-zone', '');
+    } else {
+      assert.doesNotMatch(await page.locator('#charts').textContent(), /by zone/);
+      assert.ok(await page.locator('#filter-zone').isHidden(), 'a zone filter without zones');
+    }
 
     await page.click('#annotation-list li[data-id]:has-text("Crack")');
     await page.locator('#selection #edit').waitFor();

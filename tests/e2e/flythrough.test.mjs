@@ -3,7 +3,8 @@
 // flies, the JS heap (CDP Performance.getMetrics) and the bytes the tiles hold for the GPU (geometry +
 // textures) are sampled with the frame count: together they must stay under the viewer's memory limit
 // (default 512 MiB; a second flight at 64 MiB shows the limit is enforced by evicting tiles), and frames
-// must keep coming. Also measures how long a pick (ray cast) takes with and without the tiles' BVHs.
+// must keep coming. V8's heap figure leaves out ArrayBuffer contents, so the tiles' vertex and index
+// arrays, kept on the CPU for picking, are added once more to be sure. Also measures how long a pick (ray cast) takes with and without the tiles' BVHs.
 import assert from 'node:assert/strict';
 import { mkdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
@@ -57,7 +58,7 @@ describe('flying through the demo cave', () => {
     server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
       '--port', '0', '--web', join(webDir, 'dist'), '--quiet']);
     base = await server.base;
-    browser = await launchBrowser({ width: 640, height: 480 });
+    browser = await launchBrowser({ width: 480, height: 360 });
   });
 
   after(async () => {
@@ -92,7 +93,7 @@ describe('flying through the demo cave', () => {
         state.frames++;
         state.maxGapMs = Math.max(state.maxGapMs, now - last);
         last = now;
-        const t = (now - start) / 1000;
+        const t = Math.max(now - start, 0) / 1000;   // a frame's timestamp may precede the start
         let i = times.findIndex((time) => time > t);
         if (i < 0) { state.done = true; return; }
         const a = legs[i - 1], b = legs[i], f = (t - times[i - 1]) / (times[i] - times[i - 1]);
@@ -111,7 +112,8 @@ describe('flying through the demo cave', () => {
       const { metrics } = await cdp.send('Performance.getMetrics');
       const heap = metrics.find((m) => m.name === 'JSHeapUsedSize').value;
       const s = await page.evaluate(() => ({ ...window.tessera.stats(), flight: { ...window.tesseraFlight }, time: performance.now() }));
-      samples.push({ heap, gpu: s.gpuBytes, cached: s.cachedBytes, budget: s.tileBudget, loaded: s.tilesLoaded, frames: s.flight.frames, time: s.time, done: s.flight.done });
+      samples.push({ heap, gpu: s.gpuBytes, cpuGeometry: s.geometryBytes, cached: s.cachedBytes, budget: s.tileBudget, loaded: s.tilesLoaded, frames: s.flight.frames, time: s.time, done: s.flight.done });
+      assert.deepEqual(errors, [], 'errors during the flight');
       return s.flight.done;
     };
     const deadline = Date.now() + flight.seconds * 1000 * 6 + 60000;
@@ -130,11 +132,11 @@ describe('flying through the demo cave', () => {
 
   function report(t, limitMiB, { samples, final, seconds, image }) {
     const peak = (key) => Math.max(...samples.map((s) => s[key]));
-    const total = Math.max(...samples.map((s) => s.heap + s.gpu));
+    const total = Math.max(...samples.map((s) => s.heap + s.gpu + s.cpuGeometry));
     const wallSeconds = (samples[samples.length - 1].time - samples[0].time) / 1000;
     t.diagnostic(`limit ${limitMiB} MiB: path ${seconds.toFixed(1)} s, flown in ${wallSeconds.toFixed(1)} s; ${final.frames} frames `
       + `(${(final.frames / wallSeconds).toFixed(1)} / s), longest gap ${final.maxGapMs.toFixed(0)} ms; peak JS heap ${(peak('heap') / MIB).toFixed(1)} MiB, `
-      + `peak GPU ${(peak('gpu') / MIB).toFixed(1)} MiB, peak heap + GPU ${(total / MIB).toFixed(1)} MiB; tiles loaded at most ${peak('loaded')}`);
+      + `peak GPU ${(peak('gpu') / MIB).toFixed(1)} MiB, peak heap + GPU + CPU copies of the geometry ${(total / MIB).toFixed(1)} MiB; tiles loaded at most ${peak('loaded')}`);
     t.diagnostic(`samples (s, heap MiB, GPU MiB, frames): ${samples.map((s) => `${((s.time - samples[0].time) / 1000).toFixed(1)},${(s.heap / MIB).toFixed(0)},${(s.gpu / MIB).toFixed(0)},${s.frames}`).join(' ')}`);
     t.diagnostic(`last view: ${JSON.stringify(image)}`);
     return { total, peakGpu: peak('gpu') };
@@ -143,7 +145,7 @@ describe('flying through the demo cave', () => {
   test('at the default 512 MiB limit, JS heap + GPU memory stay under it and frames keep coming', async (t) => {
     const result = await fly(t, 512);
     const { total } = report(t, 512, result);
-    assert.ok(total < 512 * MIB, `JS heap + GPU memory reached ${(total / MIB).toFixed(1)} MiB`);
+    assert.ok(total < 512 * MIB, `JS heap + GPU memory (+ CPU copies of the geometry) reached ${(total / MIB).toFixed(1)} MiB`);
     assert.ok(result.final.maxGapMs < MAX_STALL_MS, `frames stalled for ${result.final.maxGapMs.toFixed(0)} ms`);
     assert.ok(result.final.frames >= result.seconds, `only ${result.final.frames} frames in a ${result.seconds.toFixed(0)} s flight`);
     // Every sample saw frames advance: no stretch without frames.
@@ -192,7 +194,7 @@ describe('flying through the demo cave', () => {
     assert.ok(evicted > 0, 'no tile was evicted: the limit was never reached');
     assert.ok(peakGpu < 64 * MIB, `the tiles held ${(peakGpu / MIB).toFixed(1)} MiB of GPU memory`);
     assert.ok(result.final.maxGapMs < MAX_STALL_MS, `frames stalled for ${result.final.maxGapMs.toFixed(0)} ms`);
-    t.diagnostic(`heap + GPU peak ${(total / MIB).toFixed(1)} MiB against the 64 MiB limit`);
+    t.diagnostic(`heap + GPU (+ CPU geometry) peak ${(total / MIB).toFixed(1)} MiB against the 64 MiB limit`);
     assert.deepEqual(result.errors, [], 'console errors');
     await result.page.close();
   });

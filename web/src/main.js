@@ -88,6 +88,11 @@ async function start() {
     else console.warn(`tessera: tile ${failedUrl} failed: ${error.message}`);
   });
 
+  // Textures go to the GPU as their tile arrives (one tile at a time), not all in the frame that first
+  // shows several new tiles: on software WebGL a 2k atlas takes a noticeable part of a second.
+  tiles.addEventListener('load-model', ({ scene: model }) => {
+    model.traverse((object) => { if (object.material?.map) renderer.initTexture(object.material.map); });
+  });
   const textured = new Set();   // tiles whose content carries a base colour texture
   tiles.addEventListener('load-model', ({ scene: model, tile }) => { if (isTextured(model)) textured.add(tile); });
   let evicted = 0;   // tile contents unloaded (to keep the cache within its limit)
@@ -112,7 +117,7 @@ async function start() {
     memoryLimit: overlay.memoryLimit,
     tileBudget: tiles.lruCache.maxBytesSize,
     heapBytes: performance.memory?.usedJSHeapSize ?? null,
-    gpuBytes: tileMemory(tiles).bytes,
+    ...(({ bytes: gpuBytes, geometryBytes }) => ({ gpuBytes, geometryBytes }))(tileMemory(tiles)),
     bvhBuilt: bvh.built,
     fps,
     errorTarget: tiles.errorTarget,
