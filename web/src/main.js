@@ -104,26 +104,30 @@ async function start() {
   let secondStart = startTime;
   let readySettled = false;
 
-  const stats = () => ({
-    tileset: url,
-    tilesLoaded: tiles.stats.loaded,
-    tilesVisible: tiles.visibleTiles.size,
-    tilesEvicted: evicted,
-    texturedVisible: [...tiles.visibleTiles].filter((tile) => textured.has(tile)).length,
-    triangles,
-    bytesDownloaded: bytes.bytes,
-    requests: bytes.requests,
-    cachedBytes: tiles.lruCache.cachedBytes,
-    memoryLimit: overlay.memoryLimit,
-    tileBudget: tiles.lruCache.maxBytesSize,
-    heapBytes: performance.memory?.usedJSHeapSize ?? null,
-    ...(({ bytes: gpuBytes, geometryBytes }) => ({ gpuBytes, geometryBytes }))(tileMemory(tiles)),
-    bvhBuilt: bvh.built,
-    fps,
-    errorTarget: tiles.errorTarget,
-    mode: navigation.mode,
-    camera: camera.position.toArray(),
-  });
+  const stats = () => {
+    const memory = tileMemory(tiles);
+    return {
+      tileset: url,
+      tilesLoaded: tiles.stats.loaded,
+      tilesVisible: tiles.visibleTiles.size,
+      tilesEvicted: evicted,
+      texturedVisible: [...tiles.visibleTiles].filter((tile) => textured.has(tile)).length,
+      triangles,
+      bytesDownloaded: bytes.bytes,
+      requests: bytes.requests,
+      cachedBytes: tiles.lruCache.cachedBytes,
+      memoryLimit: overlay.memoryLimit,
+      tileBudget: tiles.lruCache.maxBytesSize,
+      heapBytes: performance.memory?.usedJSHeapSize ?? null,
+      gpuBytes: memory.bytes,
+      geometryBytes: memory.geometryBytes,
+      bvhBuilt: bvh.built,
+      fps,
+      errorTarget: tiles.errorTarget,
+      mode: navigation.mode,
+      camera: camera.position.toArray(),
+    };
+  };
   Object.assign(window.tessera, { tiles, camera, navigation, stats, bvh, renderer });
 
   addEventListener('resize', () => {

@@ -24,7 +24,7 @@ export class Overlay {
       </dl>
       <label for="error-target">screen-space error: <span data-value="error-target"></span> px</label>
       <input id="error-target" type="range" min="1" max="64" step="1">
-      <label for="cache-limit">cache memory limit</label>
+      <label for="cache-limit">memory limit (tiles + JS heap)</label>
       <select id="cache-limit">${CACHE_CHOICES_MB.map((mb) => `<option value="${mb}">${mb} MiB</option>`).join('')}</select>
       <div class="buttons"><button id="home" type="button">Home (H)</button><button id="mode" type="button"></button></div>
       <div class="help">Walk: W A S D / arrows, Q E down/up, Shift faster, mouse to look (click to capture).</div>`;
