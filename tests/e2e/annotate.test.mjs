@@ -190,7 +190,8 @@ describe('annotating in the web viewer', () => {
     // Clicking the item flies to it; Escape drops the selection so it shows in its family's colour.
     const before = await page.evaluate(() => window.tessera.camera.position.toArray());
     await page.click('#annotation-list li[data-id]');
-    await page.waitForTimeout(1200);
+    await page.waitForTimeout(300);
+    await page.waitForFunction(() => !window.tessera.navigation.flight, null, { timeout: 30000 });
     const after = await page.evaluate(() => window.tessera.camera.position.toArray());
     assert.ok(Math.hypot(after[0] - before[0], after[1] - before[1], after[2] - before[2]) > 1e-3, 'the camera did not fly');
     await page.locator('#selection').waitFor({ state: 'visible' });
@@ -220,8 +221,10 @@ describe('annotating in the web viewer', () => {
     // Redrawing the shape: a smaller triangle, saved with If-Match and measured again.
     await page.evaluate(() => { for (const id of ['overlay', 'atlas']) document.getElementById(id).hidden = false; });
     await page.click('#annotation-list li[data-id]');
-    await page.waitForTimeout(1200);
+    await page.waitForFunction(() => !window.tessera.navigation.flight, null, { timeout: 30000 });
     await page.click('#selection #redraw');
+    // The tool starts once the server has given the annotation's current version.
+    await page.waitForFunction(() => /0 vertices/.test(document.getElementById('tool-hint').textContent));
     for (const [x, y] of [[350, 260], [430, 260], [390, 330]]) {
       assert.ok(await page.evaluate(([cx, cy]) => window.tessera.pick(cx, cy), [x, y]), `no surface under ${x},${y}`);
       await page.mouse.click(x, y);
