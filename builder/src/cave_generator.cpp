@@ -7,6 +7,7 @@
 // rim. Vertex positions are pure functions of the grid indices, so they are computed while
 // writing and only a per-sector texture-coordinate index map is kept in memory.
 #include "tessera/builder/cave_generator.hpp"
+#include "tessera/readers.hpp"
 
 #include <OpenImageIO/imageio.h>
 
@@ -540,6 +541,81 @@ private:
     std::size_t n_ = 0;
 };
 
+void write_text_file(const std::filesystem::path& file, const std::string& content);
+
+// DIR/cave.obj cut into `tiles` slabs along x (by triangle centroid), written as ContextCapture
+// lays out a tiled production; see CaveOptions::context_capture_tiles.
+void write_context_capture(const std::filesystem::path& dir, int tiles, int atlases) {
+    const Mesh cave = read_obj(dir / "cave.obj");
+    double lo = INFINITY, hi = -INFINITY;
+    for (std::size_t v = 0; v < cave.vertex_count(); ++v) {
+        lo = std::min(lo, double(cave.positions[3 * v]));
+        hi = std::max(hi, double(cave.positions[3 * v]));
+    }
+    std::vector<std::vector<std::uint32_t>> slab(static_cast<std::size_t>(tiles));
+    for (std::uint32_t t = 0; t < cave.triangle_count(); ++t) {
+        double x = 0;
+        for (int c = 0; c < 3; ++c) x += cave.positions[3 * std::size_t(cave.indices[3 * std::size_t(t) + std::size_t(c)])];
+        const int i = std::clamp(int((x / 3 - lo) / (hi - lo) * tiles), 0, tiles - 1);
+        slab[std::size_t(i)].push_back(t);
+    }
+    for (int i = 0; i < tiles; ++i) {
+        char name[32];
+        std::snprintf(name, sizeof name, "Tile_+%03d_+000", i);
+        const std::filesystem::path folder = dir / "Data" / name;
+        std::filesystem::create_directories(folder);
+        std::string mtl;
+        for (int k = 0; k < atlases; ++k)
+            mtl += "newmtl atlas_" + std::to_string(k) + "\nKd 1 1 1\nmap_Kd ../../atlas_" + std::to_string(k) + ".jpg\n";
+        write_text_file(folder / (std::string(name) + ".mtl"), mtl);
+        // The tile's own vertices (a seam vertex is in both tiles), in first-use order.
+        std::vector<std::uint32_t> local(cave.vertex_count(), kNone), used;
+        for (std::uint32_t t : slab[std::size_t(i)])
+            for (int c = 0; c < 3; ++c) {
+                const std::uint32_t v = cave.indices[3 * std::size_t(t) + std::size_t(c)];
+                if (local[v] == kNone) {
+                    local[v] = std::uint32_t(used.size());
+                    used.push_back(v);
+                }
+            }
+        std::string obj = "# Tessera procedural cave, ContextCapture-style tile " + std::string(name) + "\nmtllib " +
+                          std::string(name) + ".mtl\n";
+        char line[160];
+        for (std::uint32_t v : used) {
+            double p[3];
+            for (int k = 0; k < 3; ++k) {
+                p[k] = cave.origin[std::size_t(k)] + double(cave.positions[3 * std::size_t(v) + std::size_t(k)]);
+                // Jitter of -3..3 × 0.01 mm, a function of the position (seam copies of one vertex
+                // with different texture coordinates move together).
+                if (i > 0) {
+                    const auto q = [&](int a) { return std::int32_t(std::llround(cave.positions[3 * std::size_t(v) + std::size_t(a)] * 1e4)); };
+                    p[k] += 1e-5 * (int(hash3(q(0), q(1), q(2), std::uint32_t(17 * i + k)) % 7) - 3);
+                }
+            }
+            std::snprintf(line, sizeof line, "v %.5f %.5f %.5f\n", p[0], p[1], p[2]);
+            obj += line;
+        }
+        for (std::uint32_t v : used) {
+            std::snprintf(line, sizeof line, "vt %.6f %.6f\n", double(cave.uvs[2 * std::size_t(v)]), 1.0 - double(cave.uvs[2 * std::size_t(v) + 1]));
+            obj += line;
+        }
+        for (int k = 0; k < atlases; ++k) {
+            obj += "usemtl atlas_" + std::to_string(k) + "\n";
+            for (std::uint32_t t : slab[std::size_t(i)]) {
+                if (cave.triangle_material[t] != std::uint32_t(k)) continue;
+                const std::uint32_t* f = &cave.indices[3 * std::size_t(t)];
+                std::snprintf(line, sizeof line, "f %u/%u %u/%u %u/%u\n", local[f[0]] + 1, local[f[0]] + 1, local[f[1]] + 1,
+                              local[f[1]] + 1, local[f[2]] + 1, local[f[2]] + 1);
+                obj += line;
+            }
+        }
+        write_text_file(folder / (std::string(name) + ".obj"), obj);
+    }
+    write_text_file(dir / "metadata.xml",
+                    "<?xml version=\"1.0\" encoding=\"utf-8\"?>\n<ModelMetadata version=\"1\">\n"
+                    "\t<SRS>ENU:40.1097,113.1250</SRS>\n\t<SRSOrigin>0,0,0</SRSOrigin>\n</ModelMetadata>\n");
+}
+
 void write_text_file(const std::filesystem::path& file, const std::string& content) {
     auto tmp = file;
     tmp += ".tmp";
@@ -753,6 +829,7 @@ CaveInfo generate_cave(const CaveOptions& options, const std::filesystem::path& 
                                {"depth", n.depth}});
     write_text_file(dir / "cave.json", j.dump(2) + "\n");
     std::filesystem::rename(dir / "cave.obj.tmp", dir / "cave.obj");
+    if (options.context_capture_tiles >= 2) write_context_capture(dir, options.context_capture_tiles, K);
     return info;
 }
 

@@ -79,6 +79,7 @@ int run_sample(int argc, char** argv) {
         ("atlases", po::value<int>(&cave.atlases)->default_value(cave.atlases), "number of texture atlases (materials)")
         ("texture-size", po::value<int>(&cave.texture_size)->default_value(cave.texture_size), "atlas side in pixels")
         ("seed", po::value<std::uint32_t>(&cave.seed)->default_value(cave.seed), "random seed")
+        ("context-capture", po::value<int>(&cave.context_capture_tiles)->default_value(0), "N ≥ 2: also write the cave as a ContextCapture production of N tiles (metadata.xml, Data/Tile_*/Tile_*.obj)")
         ("output,o", po::value<std::string>(&output), "output folder");
     po::variables_map vm;
     po::store(po::parse_command_line(argc, argv, desc), vm);
@@ -96,6 +97,25 @@ int run_sample(int argc, char** argv) {
     return 0;
 }
 
+// "4G", "512M", "100000000" → bytes.
+std::uint64_t parse_bytes(const std::string& text, const std::string& what) {
+    std::size_t end = 0;
+    double value = 0;
+    try {
+        value = std::stod(text, &end);
+    } catch (const std::exception&) {
+        end = 0;
+    }
+    const std::string unit = text.substr(std::min(end, text.size()));
+    double scale = 1;
+    if (unit == "K" || unit == "k") scale = 1024.0;
+    else if (unit == "M" || unit == "m") scale = 1024.0 * 1024;
+    else if (unit == "G" || unit == "g") scale = 1024.0 * 1024 * 1024;
+    else if (!unit.empty()) end = 0;
+    if (end == 0 || !(value > 0)) throw tessera::InputError(what + ": expected a size like 4G, 512M or a number of bytes, got '" + text + "'");
+    return std::uint64_t(value * scale);
+}
+
 int run_check(int argc, char** argv) {
     if (argc != 2 || std::string(argv[1]) == "--help") {
         std::cout << usage;
@@ -109,7 +129,7 @@ int run_check(int argc, char** argv) {
 
 int run_build(int argc, char** argv) {
     tessera::BuildOptions options;
-    std::string output, origin_lla, config, origin, control_points;
+    std::string output, origin_lla, config, origin, control_points, memory_limit, temp_dir;
     std::vector<std::string> inputs;
     po::options_description desc("options");
     desc.add_options()("help,h", "show this help")
@@ -126,9 +146,13 @@ int run_build(int argc, char** argv) {
         ("max-texture-size", po::value<int>(&options.max_texture_size)->default_value(options.max_texture_size), "largest tile atlas side, pixels")
         ("error-samples", po::value<std::size_t>(&options.error_samples)->default_value(options.error_samples), "surface samples per tile and direction for the measured geometric error")
         ("jobs,j", po::value<int>(&options.jobs)->default_value(0), "worker threads (0 = all cores)")
+        ("memory-limit", po::value<std::string>(&memory_limit)->default_value("4G"), "memory budget: an input whose build would need more is split into buckets on disk, each built on its own (bytes, or with K/M/G)")
+        ("temp-dir", po::value<std::string>(&temp_dir), "folder for the on-disk buckets (default: the system's temporary folder)")
+        ("resume", "continue an interrupted out-of-core build: buckets it finished are not built again")
+        ("weld-tolerance", po::value<double>(&options.weld_tolerance)->default_value(options.weld_tolerance, "0.0001"), "metres: border vertices of different input files (e.g. ContextCapture tiles) closer than this are joined")
         ("config", po::value<std::string>(&config), "JSON file with any of these options (flags win)")
         ("quiet,q", "no progress on stderr")
-        ("input", po::value<std::vector<std::string>>(&inputs), "input files (OBJ, PLY, glTF, glb)");
+        ("input", po::value<std::vector<std::string>>(&inputs), "input files (OBJ, PLY, glTF, glb) or ContextCapture folders (Data/Tile_*/Tile_*.obj|ply)");
     po::positional_options_description positional;
     positional.add("input", -1);
     po::variables_map vm;
@@ -159,6 +183,11 @@ int run_build(int argc, char** argv) {
     if (!origin.empty()) options.origin = tessera::parse_xyz(origin, "--origin");
     if (!control_points.empty()) options.control_points = control_points;
     if (!(options.control_threshold > 0)) throw tessera::InputError("--control-threshold must be positive");
+    options.memory_limit = parse_bytes(memory_limit, "--memory-limit");
+    if (options.memory_limit < (1ull << 20)) throw tessera::InputError("--memory-limit must be at least 1M");
+    if (!temp_dir.empty()) options.temp_dir = temp_dir;
+    options.resume = vm.count("resume") > 0;
+    if (!(options.weld_tolerance >= 0)) throw tessera::InputError("--weld-tolerance must be 0 or more");
     nlohmann::json report = tessera::build_tileset(options);
     std::printf("built %s: %zu tiles, %zu levels, %zu input triangles, %.1f s, peak %.0f MB\n",
                 (fs::path(output) / "tileset.json").string().c_str(), report["tile_count"].get<std::size_t>(),

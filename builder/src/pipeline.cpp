@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <functional>
 #include <map>
@@ -13,7 +14,6 @@
 
 #include "tessera/builder/partition.hpp"
 #include "tessera/builder/progress.hpp"
-#include "tessera/builder/simplify.hpp"
 #include "tessera/builder/texture_atlas.hpp"
 #include "tessera/builder/tile_builder.hpp"
 #include "tessera/georeference.hpp"
@@ -30,7 +30,7 @@ namespace {
 struct NodeResult {
     std::vector<std::uint32_t> full_resolution;  // leaf triangles under the node (leaves only keep theirs)
     double geometric_error = 0;  // declared: never below the children's, nor the texture's error
-    double measured_error = 0;   // sampled two-sided Hausdorff distance to the full resolution
+    double measured_error = 0;   // sampled two-sided distance to the surface it was measured against
     OrientedBox box;
     std::string uri;
     std::size_t triangles = 0, bytes = 0;
@@ -38,12 +38,12 @@ struct NodeResult {
     int height = 0;  // 0 for leaves
 };
 
-std::string tile_name(const TileNode& node) {
+std::string tile_name(const std::string& path, int depth) {
     // OSGB-like: one folder per top-level block, files named by level and path.
-    const std::string block = node.path.empty() ? std::string("root") : node.path.substr(0, 1);
+    const std::string block = path.empty() ? std::string("root") : path.substr(0, 1);
     std::string name = "Data/Tile_";
-    name.append(block).append("/Tile_").append(block).append("_L").append(std::to_string(node.depth));
-    if (node.path.size() > 1) name.append("_").append(node.path, 1);
+    name.append(block).append("/Tile_").append(block).append("_L").append(std::to_string(depth));
+    if (path.size() > 1) name.append("_").append(path, 1);
     return name.append(".glb");
 }
 
@@ -68,50 +68,131 @@ void commit_output(const fs::path& partial, const fs::path& out) {
     }
 }
 
-}  // namespace
+nlohmann::json tile_record(const std::string& uri, int depth, bool leaf, const NodeResult& r) {
+    return {{"uri", uri}, {"depth", depth}, {"triangles", r.triangles}, {"geometric_error", leaf ? 0.0 : r.geometric_error},
+            {"bytes", r.bytes}, {"measured_error", r.measured_error}, {"texel_size", r.atlas.texel_size},
+            {"atlas", {r.atlas.width, r.atlas.height}}, {"atlas_used", r.atlas.used_fraction},
+            {"texture_shift", r.atlas.shift}};
+}
 
-nlohmann::json build_tileset(const BuildOptions& options) {
-    if (options.inputs.empty()) throw InputError("no input files given");
-    if (options.output.empty()) throw std::runtime_error("no output folder given (-o)");
-    if (options.tile_triangles < 64) throw std::runtime_error("--tile-triangles must be at least 64");
-    const fs::path out = fs::absolute(options.output).lexically_normal();
-    check_output_folder(out);
-    std::optional<tbb::global_control> limit;
-    if (options.jobs > 0) limit.emplace(tbb::global_control::max_allowed_parallelism, std::size_t(options.jobs));
+nlohmann::json tile_to_json(const Tile& t) {
+    nlohmann::json j = {{"box", t.box.to_array()}, {"error", t.geometric_error}, {"uri", t.content_uri},
+                        {"children", nlohmann::json::array()}};
+    for (const Tile& c : t.children) j["children"].push_back(tile_to_json(c));
+    return j;
+}
 
-    const auto wall_start = std::chrono::steady_clock::now();
-    nlohmann::json report;
-    report["generator"] = "tessera-build 0.1.0";
-    report["stages"] = nlohmann::json::array();
+OrientedBox box_from_array(const std::array<double, 12>& a) {
+    OrientedBox b;
+    b.center = Eigen::Vector3d(a[0], a[1], a[2]);
+    for (int c = 0; c < 3; ++c) b.half_axes.col(c) = Eigen::Vector3d(a[std::size_t(3 + 3 * c)], a[std::size_t(4 + 3 * c)], a[std::size_t(5 + 3 * c)]);
+    return b;
+}
 
-    // Stage: read.
-    StageTimer read_timer("read");
-    Mesh mesh;
-    report["inputs"] = nlohmann::json::array();
-    {
-        Progress progress("read", options.inputs.size(), options.quiet);
-        for (const auto& file : options.inputs) {
-            Mesh part = read_mesh(file);
-            report["inputs"].push_back({{"file", file.string()}, {"triangles", part.triangle_count()},
-                                        {"vertices", part.vertex_count()}, {"materials", part.materials.size()}});
-            append_mesh(mesh, part);
-            progress.advance();
-        }
+Tile tile_from_json(const nlohmann::json& j) {
+    Tile t;
+    t.box = box_from_array(j.at("box").get<std::array<double, 12>>());
+    t.geometric_error = j.at("error").get<double>();
+    t.content_uri = j.at("uri").get<std::string>();
+    for (const auto& c : j.at("children")) t.children.push_back(tile_from_json(c));
+    return t;
+}
+
+TileOptions tile_options_of(const BuildOptions& options) {
+    TileOptions t;
+    t.glb = options.glb;
+    t.jpeg_quality = options.jpeg_quality;
+    t.max_texture_size = options.max_texture_size;
+    t.error_samples = options.error_samples;
+    return t;
+}
+
+// The LOD of one tree held in memory (the whole input, or one bucket): bottom-up by height, all
+// nodes of one height in parallel; every tile's glb is written under `partial`. Inner tiles are
+// measured against the tree's full-resolution triangles. Leaves' indices are consumed; on return
+// nodes[i].indices holds tile i's triangles.
+std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNode>& nodes, const TileOptions& tile_options,
+                                   const fs::path& partial, Progress& progress, nlohmann::json* lod_timings) {
+    const Mesh& mesh = source.mesh;
+    std::vector<NodeResult> results(nodes.size());
+    for (std::size_t i = nodes.size(); i-- > 0;) {
+        for (int c : nodes[i].children) results[i].height = std::max(results[i].height, results[std::size_t(c)].height + 1);
     }
-    if (mesh.triangle_count() == 0) throw InputError("the input has no triangles");
-    std::size_t textures = 0;
-    for (const auto& m : mesh.materials) textures += m.has_texture();
-    report["input"] = {{"triangles", mesh.triangle_count()}, {"vertices", mesh.vertex_count()},
-                       {"materials", mesh.materials.size()}, {"textures", textures},
-                       {"uvs", mesh.has_uvs()}, {"colors", mesh.has_colors()},
-                       {"origin", mesh.origin}};
-    report["stages"].push_back(read_timer.finish());
+    const int max_height = results.empty() ? 0 : results[0].height;
+    std::vector<std::vector<int>> by_height(std::size_t(max_height) + 1);
+    for (std::size_t i = 0; i < nodes.size(); ++i) by_height[std::size_t(results[i].height)].push_back(int(i));
+    for (const TileNode& node : nodes) fs::create_directories((partial / tile_name(node.path, node.depth)).parent_path());
 
-    // Stage: georeference — --srs (or --origin-lla), else the reconstruction's metadata.xml; --origin
-    // and control points on top. Every vertex moves into the tileset's frame before partitioning.
-    StageTimer georeference_timer("georeference");
+    // One distance structure over the tree's full-resolution surface, built before the parallel
+    // loop so that Embree's build has every thread (none is left waiting inside a task).
+    std::unique_ptr<SurfaceDistance> full_surface;
+    if (nodes.size() > 1) full_surface = std::make_unique<SurfaceDistance>(mesh.positions, mesh.indices);
+    for (const auto& level : by_height) {
+        StageTimer level_timer("level");
+        tbb::parallel_for_each(level.begin(), level.end(), [&](int id) {
+            TileNode& node = nodes[std::size_t(id)];
+            NodeResult& r = results[std::size_t(id)];
+            TileResult tile;
+            if (!node.children.empty()) {
+                std::vector<std::uint32_t> merged;
+                std::vector<double> box_points;
+                InnerTileInput input;
+                for (int c : node.children) {
+                    const TileNode& child = nodes[std::size_t(c)];
+                    merged.insert(merged.end(), child.indices.begin(), child.indices.end());
+                    auto& full = results[std::size_t(c)].full_resolution;
+                    r.full_resolution.insert(r.full_resolution.end(), full.begin(), full.end());
+                    input.child_error = std::max(input.child_error, results[std::size_t(c)].geometric_error);
+                    for (const auto& corner : results[std::size_t(c)].box.corners())
+                        box_points.insert(box_points.end(), {corner.x(), corner.y(), corner.z()});
+                }
+                input.merged = merged;
+                input.target_triangles = std::max<std::size_t>(1, merged.size() / 12);
+                input.reference = r.full_resolution;
+                input.reference_surface = full_surface.get();
+                input.child_box_points = box_points;
+                input.height = r.height;
+                tile = build_inner_tile(source, input, tile_options);
+                // Children keep only what their parent still needs.
+                for (int c : node.children)
+                    if (!nodes[std::size_t(c)].children.empty()) std::vector<std::uint32_t>().swap(results[std::size_t(c)].full_resolution);
+            } else {
+                r.full_resolution = node.indices;
+                tile = build_leaf_tile(source, node.indices, tile_options);
+            }
+            node.indices = std::move(tile.indices);
+            r.geometric_error = tile.geometric_error;
+            r.measured_error = tile.measured_error;
+            r.box = tile.box;
+            r.atlas = tile.atlas;
+            r.uri = tile_name(node.path, node.depth);
+            write_file_atomic(partial / r.uri, tile.glb);
+            r.triangles = node.indices.size() / 3;
+            r.bytes = tile.glb.size();
+            progress.advance(node.children.empty() ? r.triangles : 0);
+        });
+        nlohmann::json timing = level_timer.finish();
+        timing["name"] = "lod height " + std::to_string(&level - by_height.data());
+        timing["tiles"] = level.size();
+        if (lod_timings) lod_timings->push_back(timing);
+    }
+    return results;
+}
+
+Tile make_tile(const std::vector<TileNode>& nodes, const std::vector<NodeResult>& results, int id) {
+    Tile t;
+    const NodeResult& r = results[std::size_t(id)];
+    t.box = r.box;
+    t.geometric_error = nodes[std::size_t(id)].children.empty() ? 0.0 : r.geometric_error;
+    t.content_uri = r.uri;
+    for (int c : nodes[std::size_t(id)].children) t.children.push_back(make_tile(nodes, results, c));
+    return t;
+}
+
+// Where the georeference comes from: --srs, --origin-lla, else the reconstruction's metadata.xml;
+// --origin and control points on top.
+Georeference decide_georeference(const BuildOptions& options, nlohmann::json& geo) {
     Georeference georeference;
-    nlohmann::json geo;
     if (!options.srs.empty()) {
         georeference.srs = options.srs;
     } else if (options.origin_lla) {
@@ -134,7 +215,10 @@ nlohmann::json build_tileset(const BuildOptions& options) {
         geo["control_points"] = report_control_points(points, fit, options.control_threshold, options.quiet ? nullptr : stderr);
         geo["control_points"]["file"] = options.control_points.string();
     }
-    const GeoreferenceResult placed = georeference_mesh(mesh, georeference);
+    return georeference;
+}
+
+void describe_placement(nlohmann::json& geo, const Georeference& georeference, const GeoreferenceResult& placed) {
     geo["srs"] = georeference.srs.empty() ? "LOCAL" : georeference.srs;
     geo["crs_name"] = placed.crs_name;
     geo["offset"] = georeference.offset;
@@ -147,108 +231,542 @@ nlohmann::json build_tileset(const BuildOptions& options) {
                             {"ballpark", placed.ballpark}, {"input_heights", placed.input_heights}};
     geo["root_transform"] = placed.root_transform;
     geo["vertices_per_second"] = placed.vertices_per_second;
-    report["georeference"] = geo;
-    report["stages"].push_back(georeference_timer.finish());
+}
 
-    // Stage: partition.
-    StageTimer partition_timer("partition");
-    std::vector<TileNode> nodes = partition_kdtree(mesh, options.tile_triangles);
-    report["stages"].push_back(partition_timer.finish());
+// Materials of an out-of-core build, kept beside its buckets so that --resume needs no input.
+void write_materials(const fs::path& file, const std::vector<Material>& materials) {
+    nlohmann::json j = nlohmann::json::array();
+    std::string blob;
+    for (const Material& m : materials) {
+        j.push_back({{"name", m.name}, {"color", m.color}, {"texture_file", m.texture_file.string()},
+                     {"bytes_offset", blob.size()}, {"bytes", m.texture_bytes.size()}});
+        blob.append(reinterpret_cast<const char*>(m.texture_bytes.data()), m.texture_bytes.size());
+    }
+    write_file_atomic(fs::path(file.string() + ".bin"), blob);
+    write_file_atomic(file, j.dump());
+}
 
-    const fs::path partial = fs::path(out.string() + ".partial-" + std::to_string(::getpid()));
-    fs::remove_all(partial);
-    fs::create_directories(partial / "Data");
-    try {
-        // Stage: lod — bottom-up by height, all nodes of one height in parallel.
-        StageTimer lod_timer("lod");
-        std::vector<NodeResult> results(nodes.size());
-        for (std::size_t i = nodes.size(); i-- > 0;) {
-            for (int c : nodes[i].children) results[i].height = std::max(results[i].height, results[std::size_t(c)].height + 1);
+std::vector<Material> read_materials(const fs::path& file) {
+    std::ifstream in(file), bin(file.string() + ".bin", std::ios::binary);
+    const nlohmann::json j = nlohmann::json::parse(in);
+    const std::string blob((std::istreambuf_iterator<char>(bin)), std::istreambuf_iterator<char>());
+    std::vector<Material> materials;
+    for (const auto& e : j) {
+        Material m;
+        m.name = e.at("name").get<std::string>();
+        m.color = e.at("color").get<std::array<float, 4>>();
+        m.texture_file = e.at("texture_file").get<std::string>();
+        const std::size_t offset = e.at("bytes_offset").get<std::size_t>(), n = e.at("bytes").get<std::size_t>();
+        if (offset + n > blob.size()) throw std::runtime_error(file.string() + ".bin: truncated");
+        m.texture_bytes.assign(blob.begin() + std::ptrdiff_t(offset), blob.begin() + std::ptrdiff_t(offset + n));
+        materials.push_back(std::move(m));
+    }
+    return materials;
+}
+
+std::uint64_t folder_bytes(const fs::path& dir) {
+    std::uint64_t bytes = 0;
+    std::error_code ec;
+    for (auto it = fs::recursive_directory_iterator(dir, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec))
+        if (it->is_regular_file(ec)) bytes += it->file_size(ec);
+    return bytes;
+}
+
+// What identifies the input and the options a bucket partition was made for: --resume reuses it
+// only when all of these are unchanged.
+nlohmann::json build_signature(const BuildOptions& options) {
+    nlohmann::json inputs = nlohmann::json::array();
+    for (const auto& f : options.inputs) {
+        std::error_code ec;
+        const auto size = fs::file_size(f, ec);
+        const auto time = fs::last_write_time(f, ec).time_since_epoch().count();
+        inputs.push_back({{"file", fs::absolute(f).string()}, {"size", ec ? 0 : size}, {"mtime", ec ? 0 : time}});
+    }
+    return {{"inputs", inputs}, {"tile_triangles", options.tile_triangles}, {"memory_limit", options.memory_limit},
+            {"srs", options.srs}, {"origin", options.origin ? nlohmann::json(*options.origin) : nlohmann::json()},
+            {"origin_lla", options.origin_lla ? nlohmann::json(*options.origin_lla) : nlohmann::json()},
+            {"control_points", options.control_points.string()}, {"weld_tolerance", options.weld_tolerance},
+            {"draco", options.glb.draco}, {"position_step", options.glb.position_step},
+            {"jpeg_quality", options.jpeg_quality}, {"max_texture_size", options.max_texture_size},
+            {"error_samples", options.error_samples}};
+}
+
+// Parts of the input as read; kept in memory while they fit one bucket, else spilled to disk.
+struct Ingest {
+    std::vector<Mesh> held;
+    std::vector<fs::path> staged;
+    std::vector<std::array<double, 3>> staged_origin;
+    std::vector<Material> materials;  // of all parts, in input order (as append_mesh numbers them)
+    std::uint64_t triangles = 0, vertices = 0;
+    bool uvs = false, colors = false;
+    std::array<double, 6> bounds{INFINITY, INFINITY, INFINITY, -INFINITY, -INFINITY, -INFINITY};
+
+    void stage(Mesh& part, const fs::path& work) {
+        const auto base = std::uint32_t(materials.size());
+        materials.insert(materials.end(), part.materials.begin(), part.materials.end());
+        std::vector<std::uint32_t> material(part.triangle_count(), 0);
+        for (std::size_t t = 0; t < material.size() && t < part.triangle_material.size(); ++t) material[t] = part.triangle_material[t] + base;
+        for (auto& m : material) m = std::min<std::uint32_t>(m, std::uint32_t(materials.size() - 1));
+        const fs::path file = work / ("stage-" + std::to_string(staged.size()) + ".bin");
+        fs::remove(file);
+        append_bucket_block(file, part, part.indices, material, part.has_uvs(), part.has_colors());
+        staged.push_back(file);
+        staged_origin.push_back(part.origin);
+        part = Mesh();
+    }
+};
+
+}  // namespace
+
+std::vector<fs::path> expand_inputs(const std::vector<fs::path>& inputs) {
+    std::vector<fs::path> files;
+    for (const fs::path& input : inputs) {
+        if (!fs::is_directory(input)) {
+            files.push_back(input);
+            continue;
         }
-        int max_height = results.empty() ? 0 : results[0].height;
-        std::vector<std::vector<int>> by_height(std::size_t(max_height) + 1);
-        for (std::size_t i = 0; i < nodes.size(); ++i) by_height[std::size_t(results[i].height)].push_back(int(i));
-        for (const TileNode& node : nodes) fs::create_directories((partial / tile_name(node)).parent_path());
+        const fs::path data = fs::is_directory(input / "Data") ? input / "Data" : input;
+        std::vector<fs::path> tiles;
+        for (const auto& entry : fs::directory_iterator(data)) {
+            if (!entry.is_directory() || entry.path().filename().string().rfind("Tile_", 0) != 0) continue;
+            // The tile's own file (Tile_X/Tile_X.obj); other files in the folder are LODs or parts.
+            for (const char* ext : {".obj", ".ply", ".OBJ", ".PLY"}) {
+                const fs::path file = entry.path() / (entry.path().filename().string() + ext);
+                if (fs::is_regular_file(file)) {
+                    tiles.push_back(file);
+                    break;
+                }
+            }
+        }
+        if (tiles.empty())
+            throw InputError(input.string() + ": a folder, but no Data/Tile_*/Tile_*.obj or .ply in it (ContextCapture layout)");
+        std::sort(tiles.begin(), tiles.end());
+        files.insert(files.end(), tiles.begin(), tiles.end());
+    }
+    return files;
+}
 
-        // One distance structure over the whole full-resolution surface, built before the parallel
-        // loop so that Embree's build has every thread (none is left waiting inside a task).
-        std::unique_ptr<SurfaceDistance> full_surface;
-        if (nodes.size() > 1) full_surface = std::make_unique<SurfaceDistance>(mesh.positions, mesh.indices);
-        TextureCache texture_cache(mesh);
-        const std::vector<std::uint32_t> vertex_material = vertex_materials(mesh);
-        const TileSource source{mesh, vertex_material, texture_cache};
-        TileOptions tile_options;
-        tile_options.glb = options.glb;
-        tile_options.jpeg_quality = options.jpeg_quality;
-        tile_options.max_texture_size = options.max_texture_size;
-        tile_options.error_samples = options.error_samples;
-        Progress progress("lod", nodes.size(), options.quiet);
-        nlohmann::json lod_timings = nlohmann::json::array();
-        for (const auto& level : by_height) {
-            StageTimer level_timer("level");
-            tbb::parallel_for_each(level.begin(), level.end(), [&](int id) {
-                TileNode& node = nodes[std::size_t(id)];
-                NodeResult& r = results[std::size_t(id)];
-                TileResult tile;
-                if (!node.children.empty()) {
+std::uint64_t bucket_capacity(std::uint64_t memory_limit) {
+    // The in-memory build peaks at about 240 bytes per input triangle (mesh, partition, the
+    // full-resolution BVH, decoded textures, tiles in flight): 300 leaves a margin.
+    return std::max<std::uint64_t>(memory_limit / 300, 4096);
+}
+
+nlohmann::json build_tileset(const BuildOptions& given) {
+    if (given.inputs.empty()) throw InputError("no input files given");
+    BuildOptions options = given;
+    options.inputs = expand_inputs(given.inputs);
+    if (options.output.empty()) throw std::runtime_error("no output folder given (-o)");
+    if (options.tile_triangles < 64) throw std::runtime_error("--tile-triangles must be at least 64");
+    const fs::path out = fs::absolute(options.output).lexically_normal();
+    check_output_folder(out);
+    std::optional<tbb::global_control> limit;
+    if (options.jobs > 0) limit.emplace(tbb::global_control::max_allowed_parallelism, std::size_t(options.jobs));
+
+    const auto wall_start = std::chrono::steady_clock::now();
+    nlohmann::json report;
+    report["generator"] = "tessera-build 0.1.0";
+    report["stages"] = nlohmann::json::array();
+    const std::uint64_t capacity = bucket_capacity(options.memory_limit);
+    const fs::path temp_root = options.temp_dir.empty() ? fs::temp_directory_path() : fs::absolute(options.temp_dir);
+    char hash[32];
+    std::snprintf(hash, sizeof hash, "%016zx", std::hash<std::string>{}(out.string()));
+    const fs::path work = temp_root / ("tessera-build-" + std::string(hash));
+    const fs::path partition_file = work / "partition.json";
+    const nlohmann::json signature = build_signature(options);
+    std::uint64_t temp_peak = 0;
+    const auto note_temp = [&] { temp_peak = std::max(temp_peak, folder_bytes(work)); };
+
+    bool resumed = false;
+    nlohmann::json partition;
+    if (options.resume && fs::exists(partition_file)) {
+        std::ifstream in(partition_file);
+        partition = nlohmann::json::parse(in, nullptr, false);
+        resumed = !partition.is_discarded() && partition.value("signature", nlohmann::json()) == signature;
+        if (!resumed && !options.quiet)
+            std::fprintf(stderr, "--resume: %s was made for other inputs or options; building from the start\n",
+                         partition_file.c_str());
+    }
+    if (!resumed) {
+        std::error_code ec;
+        fs::remove_all(work, ec);
+        fs::remove_all(fs::path(out.string() + ".partial"), ec);
+    }
+
+    Mesh mesh;  // the whole input when it fits one bucket
+    GeoreferenceResult placed;
+    nlohmann::json geo;
+    if (!resumed) try {
+        // Stage: read. Parts stay in memory while the input fits one bucket; past that, every part
+        // is written to a staging file as it is read, so memory holds one input file at a time.
+        StageTimer read_timer("read");
+        Georeference georeference = decide_georeference(options, geo);
+        Ingest ingest;
+        std::vector<std::size_t> part_triangles;
+        report["inputs"] = nlohmann::json::array();
+        {
+            Progress progress("read", options.inputs.size(), options.quiet);
+            for (const auto& file : options.inputs) {
+                Mesh part = read_mesh(file);
+                report["inputs"].push_back({{"file", file.string()}, {"triangles", part.triangle_count()},
+                                            {"vertices", part.vertex_count()}, {"materials", part.materials.size()}});
+                ingest.triangles += part.triangle_count();
+                ingest.vertices += part.vertex_count();
+                ingest.uvs |= part.has_uvs();
+                ingest.colors |= part.has_colors();
+                if (part.vertex_count() > 0) {
+                    const auto b = source_bounds(part, georeference);
+                    for (int k = 0; k < 3; ++k) {
+                        ingest.bounds[std::size_t(k)] = std::min(ingest.bounds[std::size_t(k)], b[std::size_t(k)]);
+                        ingest.bounds[std::size_t(k) + 3] = std::max(ingest.bounds[std::size_t(k) + 3], b[std::size_t(k) + 3]);
+                    }
+                }
+                if (ingest.staged.empty() && ingest.triangles <= capacity) {
+                    ingest.held.push_back(std::move(part));
+                } else {
+                    fs::create_directories(work);
+                    for (Mesh& held : ingest.held) ingest.stage(held, work);
+                    ingest.held.clear();
+                    ingest.stage(part, work);
+                    note_temp();
+                }
+                progress.advance();
+            }
+        }
+        if (ingest.triangles == 0) throw InputError("the input has no triangles");
+        for (Mesh& part : ingest.held) {
+            part_triangles.push_back(part.triangle_count());
+            append_mesh(mesh, part);
+            part = Mesh();
+        }
+        const std::vector<Material>& materials = ingest.staged.empty() ? mesh.materials : ingest.materials;
+        std::size_t textures = 0;
+        for (const auto& m : materials) textures += m.has_texture();
+        report["input"] = {{"triangles", ingest.triangles}, {"vertices", ingest.vertices},
+                           {"materials", materials.size()}, {"textures", textures},
+                           {"uvs", ingest.uvs}, {"colors", ingest.colors}};
+        if (ingest.staged.empty()) report["input"]["origin"] = mesh.origin;
+        report["stages"].push_back(read_timer.finish());
+
+        // Stage: georeference — every vertex moves into the tileset's frame before partitioning.
+        StageTimer georeference_timer("georeference");
+        BorderWelder welder(options.inputs.size() > 1 ? options.weld_tolerance : 0.0);
+        std::size_t welded = 0;
+        if (ingest.staged.empty()) {
+            placed = georeference_mesh(mesh, georeference);
+            std::size_t first = 0;
+            for (std::size_t n : part_triangles) {
+                welded += welder.weld(mesh, first, first + n);
+                first += n;
+            }
+        } else {
+            // Out of core: one frame for all parts, centred on the whole model's bounds; then a
+            // sample of centroids for the bucket tree, and the triangles spilled into buckets.
+            georeference.centre = {0.5 * (ingest.bounds[0] + ingest.bounds[3]), 0.5 * (ingest.bounds[1] + ingest.bounds[4]),
+                                   0.5 * (ingest.bounds[2] + ingest.bounds[5])};
+            std::array<double, 3> origin{0, 0, 0};
+            std::vector<float> sample;
+            const std::uint64_t sample_target = 1 << 20;
+            const std::uint64_t stride = std::max<std::uint64_t>(1, ingest.triangles / sample_target);
+            std::uint64_t triangle_counter = 0;
+            double vertex_seconds = 0;
+            Progress progress("georeference", ingest.staged.size(), options.quiet);
+            for (std::size_t i = 0; i < ingest.staged.size(); ++i) {
+                Mesh part = read_bucket(ingest.staged[i], ingest.materials, false);
+                part.origin = ingest.staged_origin[i];
+                GeoreferenceResult r = georeference_mesh(part, georeference);
+                if (r.vertices_per_second > 0) vertex_seconds += double(part.vertex_count()) / r.vertices_per_second;
+                if (i == 0) {
+                    placed = r;
+                    origin = part.origin;
+                } else if (part.origin != origin) {
+                    for (std::size_t v = 0; v < part.vertex_count(); ++v)
+                        for (std::size_t k = 0; k < 3; ++k)
+                            part.positions[3 * v + k] = float((part.origin[k] - origin[k]) + double(part.positions[3 * v + k]));
+                    part.origin = origin;
+                }
+                welded += welder.weld(part, 0, part.triangle_count());
+                for (std::size_t t = 0; t < part.triangle_count(); ++t, ++triangle_counter) {
+                    if (triangle_counter % stride) continue;
+                    for (int k = 0; k < 3; ++k) {
+                        float s = 0;
+                        for (int c = 0; c < 3; ++c) s += part.positions[3 * std::size_t(part.indices[3 * t + std::size_t(c)]) + std::size_t(k)];
+                        sample.push_back(s / 3.0f);
+                    }
+                }
+                fs::remove(ingest.staged[i]);
+                append_bucket_block(ingest.staged[i], part, part.indices, part.triangle_material, part.has_uvs(), part.has_colors());
+                progress.advance();
+            }
+            placed.vertices_per_second = vertex_seconds > 0 ? double(ingest.vertices) / vertex_seconds : 0;
+            mesh.origin = origin;
+            // Buckets: cells of the sample's k-d tree holding at most `capacity` triangles.
+            const std::size_t samples = sample.size() / 3;
+            const BucketTree tree = make_bucket_tree(std::move(sample),
+                                                     std::size_t(double(capacity) * double(samples) / double(ingest.triangles)));
+            std::vector<std::uint64_t> bucket_triangles(tree.bucket_nodes.size(), 0);
+            for (std::size_t i = 0; i < ingest.staged.size(); ++i) {
+                Mesh part = read_bucket(ingest.staged[i], ingest.materials, false);
+                std::vector<std::vector<std::uint32_t>> corners(tree.bucket_nodes.size()), material(tree.bucket_nodes.size());
+                for (std::size_t t = 0; t < part.triangle_count(); ++t) {
+                    float c[3];
+                    for (int k = 0; k < 3; ++k) {
+                        float s = 0;
+                        for (int j = 0; j < 3; ++j) s += part.positions[3 * std::size_t(part.indices[3 * t + std::size_t(j)]) + std::size_t(k)];
+                        c[k] = s / 3.0f;
+                    }
+                    const auto b = std::size_t(tree.bucket_of(c));
+                    corners[b].insert(corners[b].end(), &part.indices[3 * t], &part.indices[3 * t] + 3);
+                    material[b].push_back(part.triangle_material[t]);
+                }
+                for (std::size_t b = 0; b < corners.size(); ++b)
+                    if (!material[b].empty()) {
+                        append_bucket_block(work / ("bucket-" + std::to_string(b) + ".bin"), part, corners[b], material[b],
+                                            ingest.uvs, ingest.colors);
+                        bucket_triangles[b] += material[b].size();
+                    }
+                note_temp();
+                fs::remove(ingest.staged[i]);
+            }
+            describe_placement(geo, georeference, placed);
+            geo["welded_border_vertices"] = welded;
+            report["georeference"] = geo;
+            write_materials(work / "materials.json", ingest.materials);
+            partition = {{"signature", signature}, {"tree", tree.to_json()}, {"bucket_triangles", bucket_triangles},
+                         {"origin", origin}, {"georeference", geo}, {"inputs", report["inputs"]}, {"input", report["input"]}};
+            write_file_atomic(partition_file, partition.dump());
+        }
+        if (ingest.staged.empty()) {
+            describe_placement(geo, georeference, placed);
+            geo["welded_border_vertices"] = welded;
+            report["georeference"] = geo;
+        }
+        report["stages"].push_back(georeference_timer.finish());
+    } catch (...) {
+        std::error_code ec;
+        fs::remove_all(work, ec);  // an unfinished partition cannot be resumed
+        throw;
+    }
+    if (!partition.is_null()) {
+        report["georeference"] = partition["georeference"];
+        report["inputs"] = partition["inputs"];
+        report["input"] = partition["input"];
+        placed.root_transform = partition["georeference"]["root_transform"].get<std::array<double, 16>>();
+        mesh.origin = partition["origin"].get<std::array<double, 3>>();
+    }
+    const TileOptions tile_options = tile_options_of(options);
+    const bool out_of_core = !partition.is_null();
+    const fs::path partial = out_of_core ? fs::path(out.string() + ".partial")
+                                         : fs::path(out.string() + ".partial-" + std::to_string(::getpid()));
+    if (!out_of_core) fs::remove_all(partial);
+    fs::create_directories(partial / "Data");
+    nlohmann::json tiles = nlohmann::json::array();
+    Tileset tileset;
+    std::size_t tile_count = 0;
+    try {
+        if (!out_of_core) {
+            // Stage: partition.
+            StageTimer partition_timer("partition");
+            std::vector<TileNode> nodes = partition_kdtree(mesh, options.tile_triangles);
+            report["stages"].push_back(partition_timer.finish());
+
+            // Stage: lod.
+            StageTimer lod_timer("lod");
+            TextureCache texture_cache(mesh);
+            const std::vector<std::uint32_t> vertex_material = vertex_materials(mesh);
+            const TileSource source{mesh, vertex_material, texture_cache};
+            nlohmann::json lod_timings = nlohmann::json::array();
+            std::vector<NodeResult> results;
+            {
+                Progress progress("lod", mesh.triangle_count(), options.quiet);
+                results = build_tree(source, nodes, tile_options, partial, progress, &lod_timings);
+            }
+            report["stages"].push_back(lod_timer.finish());
+            report["stages"].back()["heights"] = lod_timings;  // leaves first
+            tileset.root = make_tile(nodes, results, 0);
+            for (std::size_t i = 0; i < nodes.size(); ++i)
+                tiles.push_back(tile_record(results[i].uri, nodes[i].depth, nodes[i].children.empty(), results[i]));
+            tile_count = nodes.size();
+        } else {
+            // Stage: buckets — each an independent subtree built in memory; its result (the
+            // subtree, its tiles' records, the root tile's triangles) is written last, atomically,
+            // so that --resume skips it.
+            StageTimer bucket_timer("buckets");
+            const BucketTree tree = BucketTree::from_json(partition["tree"]);
+            const auto bucket_triangles = partition["bucket_triangles"].get<std::vector<std::uint64_t>>();
+            const std::vector<Material> materials = read_materials(work / "materials.json");
+            Mesh materials_only;
+            materials_only.materials = materials;
+            TextureCache texture_cache(materials_only);
+            std::uint64_t total = 0, done_before = 0;
+            for (auto n : bucket_triangles) total += n;
+            std::size_t skipped = 0, built = 0;
+            {
+                Progress progress("lod", total, options.quiet);
+                for (std::size_t b = 0; b < tree.bucket_nodes.size(); ++b) {
+                    const fs::path result_file = work / ("bucket-" + std::to_string(b) + ".json");
+                    if (bucket_triangles[b] == 0) continue;
+                    if (fs::exists(result_file)) {
+                        ++skipped;
+                        progress.advance(bucket_triangles[b]);
+                        done_before += bucket_triangles[b];
+                        continue;
+                    }
+                    const BucketTree::Node& bn = tree.nodes[std::size_t(tree.bucket_nodes[b])];
+                    Mesh bucket = read_bucket(work / ("bucket-" + std::to_string(b) + ".bin"), materials);
+                    bucket.origin = mesh.origin;
+                    std::vector<TileNode> nodes = partition_kdtree(bucket, options.tile_triangles);
+                    for (TileNode& n : nodes) {
+                        n.path = bn.path + n.path;
+                        n.depth += bn.depth;
+                    }
+                    const std::vector<std::uint32_t> vertex_material = vertex_materials(bucket);
+                    const TileSource source{bucket, vertex_material, texture_cache};
+                    std::vector<NodeResult> results = build_tree(source, nodes, tile_options, partial, progress, nullptr);
+                    nlohmann::json records = nlohmann::json::array();
+                    for (std::size_t i = 0; i < nodes.size(); ++i)
+                        records.push_back(tile_record(results[i].uri, nodes[i].depth, nodes[i].children.empty(), results[i]));
+                    std::vector<std::uint32_t> root_material;
+                    for (std::size_t i = 0; i < nodes[0].indices.size(); i += 3) root_material.push_back(vertex_material[nodes[0].indices[i]]);
+                    const fs::path root_file = work / ("bucket-" + std::to_string(b) + ".root");
+                    fs::remove(root_file);
+                    append_bucket_block(root_file, bucket, nodes[0].indices, root_material, bucket.has_uvs(), bucket.has_colors());
+                    const nlohmann::json result = {{"tile", tile_to_json(make_tile(nodes, results, 0))}, {"tiles", records},
+                                                   {"height", results[0].height}, {"error", results[0].geometric_error},
+                                                   {"leaf", nodes[0].children.empty()}, {"box", results[0].box.to_array()},
+                                                   {"root_triangles", root_material.size()}};
+                    note_temp();
+                    write_file_atomic(result_file, result.dump());
+                    ++built;
+                    if (const char* stop = std::getenv("TESSERA_TEST_EXIT_AFTER_BUCKETS"); stop && std::size_t(std::atoll(stop)) == built)
+                        std::_Exit(75);  // test hook: an interrupted build, as if killed
+                }
+            }
+            report["stages"].push_back(bucket_timer.finish());
+            report["stages"].back()["buckets"] = {{"count", tree.bucket_nodes.size()}, {"built", built}, {"resumed", skipped},
+                                                  {"capacity_triangles", capacity}};
+
+            // Stage: top — the levels above the buckets, built from the buckets' root tiles. Their
+            // error is measured against those tiles and adds the tiles' own declared error: an
+            // upper bound of the distance to the full resolution (triangle inequality).
+            StageTimer top_timer("top");
+            std::vector<nlohmann::json> bucket_result(tree.bucket_nodes.size());
+            const fs::path roots_file = work / "roots.bin";
+            fs::remove(roots_file);
+            {
+                std::ofstream roots(roots_file, std::ios::binary);
+                for (std::size_t b = 0; b < tree.bucket_nodes.size(); ++b) {
+                    if (bucket_triangles[b] == 0) continue;
+                    std::ifstream in(work / ("bucket-" + std::to_string(b) + ".json"));
+                    bucket_result[b] = nlohmann::json::parse(in);
+                    std::ifstream root(work / ("bucket-" + std::to_string(b) + ".root"), std::ios::binary);
+                    roots << root.rdbuf();
+                }
+            }
+            Mesh top = read_bucket(roots_file, materials);
+            top.origin = mesh.origin;
+            const std::vector<std::uint32_t> vertex_material = vertex_materials(top);
+            const TileSource source{top, vertex_material, texture_cache};
+            // Per tree node: its triangles in `top`, declared error, box, height.
+            struct TopNode {
+                std::vector<std::uint32_t> indices;
+                NodeResult r;
+                bool present = false;
+            };
+            std::vector<TopNode> top_nodes(tree.nodes.size());
+            std::size_t first = 0;
+            for (std::size_t b = 0; b < tree.bucket_nodes.size(); ++b) {
+                if (bucket_triangles[b] == 0) continue;
+                TopNode& t = top_nodes[std::size_t(tree.bucket_nodes[b])];
+                const std::size_t n = bucket_result[b]["root_triangles"].get<std::size_t>();
+                t.indices.assign(top.indices.begin() + std::ptrdiff_t(3 * first), top.indices.begin() + std::ptrdiff_t(3 * (first + n)));
+                first += n;
+                t.r.geometric_error = bucket_result[b]["error"].get<double>();
+                t.r.box = box_from_array(bucket_result[b]["box"].get<std::array<double, 12>>());
+                t.r.height = bucket_result[b]["height"].get<int>();
+                t.present = true;
+                for (const auto& rec : bucket_result[b]["tiles"]) tiles.push_back(rec);
+                tile_count += bucket_result[b]["tiles"].size();
+            }
+            // Levels above the buckets, lowest first: a node is built once all its children are.
+            std::vector<std::vector<int>> by_height;
+            std::function<int(int)> place = [&](int id) {  // returns the node's level, -1 for a bucket or an empty node
+                const auto& n = tree.nodes[std::size_t(id)];
+                if (n.children.empty()) return -1;
+                TopNode& t = top_nodes[std::size_t(id)];
+                int level = 0;
+                for (int c : n.children) {
+                    const int child_level = place(c);
+                    if (!top_nodes[std::size_t(c)].present) continue;
+                    t.present = true;
+                    t.r.height = std::max(t.r.height, top_nodes[std::size_t(c)].r.height + 1);
+                    level = std::max(level, child_level + 1);
+                }
+                if (!t.present) return -1;
+                if (by_height.size() <= std::size_t(level)) by_height.resize(std::size_t(level) + 1);
+                by_height[std::size_t(level)].push_back(id);
+                return level;
+            };
+            place(0);
+            for (const auto& level : by_height) {
+                tbb::parallel_for_each(level.begin(), level.end(), [&](int id) {
+                    const auto& n = tree.nodes[std::size_t(id)];
+                    TopNode& t = top_nodes[std::size_t(id)];
                     std::vector<std::uint32_t> merged;
                     std::vector<double> box_points;
                     InnerTileInput input;
-                    for (int c : node.children) {
-                        const TileNode& child = nodes[std::size_t(c)];
+                    for (int c : n.children) {
+                        const TopNode& child = top_nodes[std::size_t(c)];
+                        if (!child.present) continue;
                         merged.insert(merged.end(), child.indices.begin(), child.indices.end());
-                        auto& full = results[std::size_t(c)].full_resolution;
-                        r.full_resolution.insert(r.full_resolution.end(), full.begin(), full.end());
-                        input.child_error = std::max(input.child_error, results[std::size_t(c)].geometric_error);
-                        for (const auto& corner : results[std::size_t(c)].box.corners())
+                        input.child_error = std::max(input.child_error, child.r.geometric_error);
+                        for (const auto& corner : child.r.box.corners())
                             box_points.insert(box_points.end(), {corner.x(), corner.y(), corner.z()});
                     }
+                    const SurfaceDistance children_surface(top.positions, merged);
                     input.merged = merged;
                     input.target_triangles = std::max<std::size_t>(1, merged.size() / 12);
-                    input.reference = r.full_resolution;
-                    input.reference_surface = full_surface.get();
+                    input.reference = merged;
+                    input.reference_surface = &children_surface;
+                    input.reference_error = input.child_error;
                     input.child_box_points = box_points;
-                    input.height = r.height;
-                    tile = build_inner_tile(source, input, tile_options);
-                    // Children keep only what their parent still needs.
-                    for (int c : node.children)
-                        if (!nodes[std::size_t(c)].children.empty()) std::vector<std::uint32_t>().swap(results[std::size_t(c)].full_resolution);
-                } else {
-                    r.full_resolution = node.indices;
-                    tile = build_leaf_tile(source, node.indices, tile_options);
+                    input.height = t.r.height;
+                    TileResult tile = build_inner_tile(source, input, tile_options);
+                    t.indices = std::move(tile.indices);
+                    t.r.geometric_error = tile.geometric_error;
+                    t.r.measured_error = tile.measured_error;
+                    t.r.box = tile.box;
+                    t.r.atlas = tile.atlas;
+                    t.r.uri = tile_name(n.path, n.depth);
+                    fs::create_directories((partial / t.r.uri).parent_path());
+                    write_file_atomic(partial / t.r.uri, tile.glb);
+                    t.r.triangles = t.indices.size() / 3;
+                    t.r.bytes = tile.glb.size();
+                });
+                for (int id : level) {
+                    tiles.push_back(tile_record(top_nodes[std::size_t(id)].r.uri, tree.nodes[std::size_t(id)].depth, false,
+                                                top_nodes[std::size_t(id)].r));
+                    ++tile_count;
                 }
-                node.indices = std::move(tile.indices);
-                r.geometric_error = tile.geometric_error;
-                r.measured_error = tile.measured_error;
-                r.box = tile.box;
-                r.atlas = tile.atlas;
-                r.uri = tile_name(node);
-                write_file_atomic(partial / r.uri, tile.glb);
-                r.triangles = node.indices.size() / 3;
-                r.bytes = tile.glb.size();
-                progress.advance();
-            });
-            nlohmann::json timing = level_timer.finish();
-            timing["name"] = "lod height " + std::to_string(&level - by_height.data());
-            timing["tiles"] = level.size();
-            lod_timings.push_back(timing);
+            }
+            std::function<Tile(int)> top_tile = [&](int id) {
+                const auto& n = tree.nodes[std::size_t(id)];
+                if (n.children.empty()) return tile_from_json(bucket_result[std::size_t(n.bucket)]["tile"]);
+                const TopNode& t = top_nodes[std::size_t(id)];
+                Tile tile;
+                tile.box = t.r.box;
+                tile.geometric_error = t.r.geometric_error;
+                tile.content_uri = t.r.uri;
+                for (int c : n.children)
+                    if (top_nodes[std::size_t(c)].present) tile.children.push_back(top_tile(c));
+                return tile;
+            };
+            tileset.root = top_tile(0);
+            report["stages"].push_back(top_timer.finish());
         }
-        report["stages"].push_back(lod_timer.finish());
-        report["stages"].back()["heights"] = lod_timings;  // leaves first
 
         // Stage: tileset.json and report.
         StageTimer write_timer("write");
-        std::function<Tile(int)> make_tile = [&](int id) {
-            Tile t;
-            const NodeResult& r = results[std::size_t(id)];
-            t.box = r.box;
-            t.geometric_error = nodes[std::size_t(id)].children.empty() ? 0.0 : r.geometric_error;
-            t.content_uri = r.uri;
-            for (int c : nodes[std::size_t(id)].children) t.children.push_back(make_tile(c));
-            return t;
-        };
-        Tileset tileset;
-        tileset.root = make_tile(0);
         // The root transform maps the mesh's frame (floats relative to mesh.origin) to ECEF, or
         // back to the model's frame when it is LOCAL; georeference_mesh decided it.
         const Eigen::Matrix4d frame = Eigen::Map<const Eigen::Matrix4d>(placed.root_transform.data());
@@ -259,51 +777,59 @@ nlohmann::json build_tileset(const BuildOptions& options) {
         tileset.geometric_error = std::max(diagonal, tileset.root.geometric_error * 2.0);
         tileset.asset_extras = {{"tessera", {{"origin", mesh.origin}, {"tileTriangles", options.tile_triangles}}}};
 
+        if (out_of_core) std::sort(tiles.begin(), tiles.end(), [](const nlohmann::json& a, const nlohmann::json& b) {
+            return std::pair(a["depth"].get<int>(), a["uri"].get<std::string>()) < std::pair(b["depth"].get<int>(), b["uri"].get<std::string>());
+        });
         nlohmann::json levels = nlohmann::json::array();
-        nlohmann::json tiles = nlohmann::json::array();
         std::size_t total_bytes = 0, total_triangles = 0;
         std::map<int, nlohmann::json> per_depth;
-        for (std::size_t i = 0; i < nodes.size(); ++i) {
-            const auto& r = results[i];
-            const double error = nodes[i].children.empty() ? 0.0 : r.geometric_error;
-            auto& l = per_depth[nodes[i].depth];
+        for (const auto& t : tiles) {
+            const int depth = t["depth"].get<int>();
+            const double error = t["geometric_error"].get<double>();
+            auto& l = per_depth[depth];
             if (l.is_null())
-                l = {{"depth", nodes[i].depth}, {"tiles", 0}, {"triangles", 0}, {"bytes", 0},
+                l = {{"depth", depth}, {"tiles", 0}, {"triangles", 0}, {"bytes", 0},
                      {"geometric_error_min", error}, {"geometric_error_max", error}, {"texture_shift_max", 0}};
             l["tiles"] = l["tiles"].get<std::size_t>() + 1;
-            l["triangles"] = l["triangles"].get<std::size_t>() + r.triangles;
-            l["bytes"] = l["bytes"].get<std::size_t>() + r.bytes;
+            l["triangles"] = l["triangles"].get<std::size_t>() + t["triangles"].get<std::size_t>();
+            l["bytes"] = l["bytes"].get<std::size_t>() + t["bytes"].get<std::size_t>();
             l["geometric_error_min"] = std::min(l["geometric_error_min"].get<double>(), error);
             l["geometric_error_max"] = std::max(l["geometric_error_max"].get<double>(), error);
-            l["texture_shift_max"] = std::max(l["texture_shift_max"].get<int>(), r.atlas.shift);
-            tiles.push_back({{"uri", r.uri}, {"depth", nodes[i].depth}, {"triangles", r.triangles},
-                             {"geometric_error", error}, {"bytes", r.bytes},
-                             {"measured_error", r.measured_error}, {"texel_size", r.atlas.texel_size},
-                             {"atlas", {r.atlas.width, r.atlas.height}}, {"atlas_used", r.atlas.used_fraction},
-                             {"texture_shift", r.atlas.shift}});
-            total_bytes += r.bytes;
-            total_triangles += r.triangles;
+            l["texture_shift_max"] = std::max(l["texture_shift_max"].get<int>(), t["texture_shift"].get<int>());
+            total_bytes += t["bytes"].get<std::size_t>();
+            total_triangles += t["triangles"].get<std::size_t>();
         }
         for (auto& [depth, l] : per_depth) levels.push_back(l);
         report["levels"] = levels;
-        report["tile_count"] = nodes.size();
+        report["tile_count"] = tile_count;
         report["triangles_output"] = total_triangles;
         report["bytes_output"] = total_bytes;
         report["tiles"] = tiles;
         report["options"] = {{"tile_triangles", options.tile_triangles}, {"draco", options.glb.draco},
                              {"position_step", options.glb.position_step}, {"jpeg_quality", options.jpeg_quality},
-                             {"max_texture_size", options.max_texture_size}, {"jobs", options.jobs}};
+                             {"max_texture_size", options.max_texture_size}, {"jobs", options.jobs},
+                             {"memory_limit", options.memory_limit}};
+        report["out_of_core"] = out_of_core;
+        report["resumed"] = resumed;
         report["stages"].push_back(write_timer.finish());
         const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
         report["wall_s"] = wall;
+        report["cpu_s"] = process_cpu_seconds();
         report["peak_rss_mb"] = peak_rss_mb();
-        report["triangles_per_second"] = double(mesh.triangle_count()) / wall;
+        report["temp_disk_peak_mb"] = double(temp_peak) / (1024.0 * 1024.0);
+        const double input_triangles = double(report["input"]["triangles"].get<std::uint64_t>());
+        report["triangles_per_second"] = input_triangles / wall;
+        for (auto& stage : report["stages"])
+            if (stage["wall_s"].get<double>() > 0) stage["triangles_per_second"] = input_triangles / stage["wall_s"].get<double>();
         write_file_atomic(partial / "build-report.json", report.dump(2));
         write_file_atomic(partial / "tileset.json", to_json(tileset).dump(1));  // last: its presence means complete
         commit_output(partial, out);
-    } catch (...) {
         std::error_code ec;
-        fs::remove_all(partial, ec);
+        fs::remove_all(work, ec);
+    } catch (...) {
+        // An out-of-core build keeps its finished buckets for --resume; a small one leaves nothing.
+        std::error_code ec;
+        if (!out_of_core) fs::remove_all(partial, ec);
         throw;
     }
     return report;

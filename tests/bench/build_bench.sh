@@ -2,8 +2,12 @@
 # Builder benchmark (issue "Builder at scale"): generates caves with the project's generator, builds
 # each with tessera-build, and prints triangles/s, peak RSS and output size; on the smallest cave it
 # also times meshoptimizer's meshopt_simplify alone (the speed ceiling) and prints Tessera's ratio.
+# It also prints the LOD overhead (output ÷ leaf level), whether the build went out of core (buckets)
+# and the temporary disk it used; with SPEEDUP=1 it builds the smallest cave again on one core
+# (-j 1) and prints the 1 → all-cores speed-up.
 #   tests/bench/build_bench.sh [TRIANGLES...]        default: 10000000 30000000 100000000
-# Environment: BUILD_DIR (build), BENCH_DIR (build/bench-work), EXTRA (extra tessera-build options).
+# Environment: BUILD_DIR (build), BENCH_DIR (build/bench-work), EXTRA (extra tessera-build options),
+# SPEEDUP (1: also time -j 1 on the smallest cave).
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 BUILD_DIR=${BUILD_DIR:-build}
@@ -13,7 +17,7 @@ CEILING="$BUILD_DIR/tests/bench/tessera_meshopt_ceiling"
 sizes=("$@"); [ ${#sizes[@]} -gt 0 ] || sizes=(10000000 30000000 100000000)
 mkdir -p "$BENCH_DIR"
 echo "machine: $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GB, load $(cut -d' ' -f1-3 /proc/loadavg)"
-printf "%-12s %10s %12s %14s %12s %12s %10s\n" triangles build_s tri_per_s peak_rss_mb output_mb leaves_mb status
+printf "%-12s %10s %12s %14s %12s %12s %9s %8s %8s %10s\n" triangles build_s tri_per_s peak_rss_mb output_mb leaves_mb overhead buckets temp_mb status
 first=""
 for n in "${sizes[@]}"; do
   src="$BENCH_DIR/cave-$n"
@@ -29,11 +33,15 @@ for n in "${sizes[@]}"; do
   rss_mb=$(( $(tail -1 "$BENCH_DIR/time-$n" | tr -dc 0-9) / 1024 ))
   if [ $rc -eq 0 ]; then
     out_mb=$(du -sm "$BENCH_DIR/tiles-$n" | cut -f1)
-    leaves_mb=$(python3 -c "import json;r=json.load(open('$BENCH_DIR/tiles-$n/build-report.json'));print(round(r['levels'][-1]['bytes']/2**20,1))")
-    printf "%-12s %10.1f %12.0f %14s %12s %12s %10s\n" "$n" "$secs" "$(awk "BEGIN{print $n / $secs}")" "$rss_mb" "$out_mb" "$leaves_mb" ok
+    read -r leaves_mb overhead buckets temp_mb < <(python3 -c "
+import json
+r = json.load(open('$BENCH_DIR/tiles-$n/build-report.json'))
+b = [s['buckets']['count'] for s in r['stages'] if 'buckets' in s]
+print(round(r['levels'][-1]['bytes'] / 2**20, 1), round(r['bytes_output'] / r['levels'][-1]['bytes'], 2), b[0] if b else 1, round(r.get('temp_disk_peak_mb', 0)))")
+    printf "%-12s %10.1f %12.0f %14s %12s %12s %9s %8s %8s %10s\n" "$n" "$secs" "$(awk "BEGIN{print $n / $secs}")" "$rss_mb" "$out_mb" "$leaves_mb" "$overhead" "$buckets" "$temp_mb" ok
     [ "$n" = "$first" ] && tessera_s=$secs
   else
-    printf "%-12s %10.1f %12s %14s %12s %12s %10s\n" "$n" "$secs" - "$rss_mb" - - "failed($rc)"
+    printf "%-12s %10.1f %12s %14s %12s %12s %9s %8s %8s %10s\n" "$n" "$secs" - "$rss_mb" - - - - - "failed($rc)"
     tail -2 "$BENCH_DIR/log-$n"
   fi
 done
@@ -44,4 +52,13 @@ if [ -n "$first" ] && [ -x "$CEILING" ]; then
     simp=$(echo "$ceiling" | python3 -c "import json,sys;print(json.load(sys.stdin)['meshopt_simplify_s'])")
     echo "tessera-build time / meshopt_simplify time on $first triangles: $(awk "BEGIN{printf \"%.2f\", $tessera_s / $simp}")"
   fi
+fi
+if [ -n "$first" ] && [ "${SPEEDUP:-0}" = 1 ] && [ -n "${tessera_s:-}" ]; then
+  rm -rf "$BENCH_DIR/tiles-$first-j1"
+  start=$(date +%s.%N)
+  "$BUILD" "$BENCH_DIR/cave-$first/cave.obj" -o "$BENCH_DIR/tiles-$first-j1" -q -j 1 ${EXTRA:-} > "$BENCH_DIR/log-$first-j1" 2>&1
+  end=$(date +%s.%N)
+  one=$(awk "BEGIN{print $end - $start}")
+  echo "speed-up on $first triangles: 1 core $(printf %.1f "$one") s, $(nproc) cores $(printf %.1f "$tessera_s") s: $(awk "BEGIN{printf \"%.2f\", $one / $tessera_s}")x"
+  rm -rf "$BENCH_DIR/tiles-$first-j1"
 fi

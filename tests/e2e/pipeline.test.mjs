@@ -105,6 +105,37 @@ test('the tileset streams through tessera-serve and every glb passes the Khronos
   assert.equal(Buffer.from(await res.arrayBuffer()).toString('latin1'), 'glTF');
 });
 
+test('the same cave built out of core (buckets on disk) has the same levels and validates', async () => {
+  const cave = path.join(WORK, 'cave');
+  const out = path.join(tilesets, 'cave-buckets');
+  const temp = path.join(WORK, 'temp');
+  fs.mkdirSync(temp, { recursive: true });
+  const r = run(BUILD, [path.join(cave, 'cave.obj'), '-o', out, '--tile-triangles', '8000', '--quiet',
+    '--memory-limit', '16M', '--temp-dir', temp]);
+  assert.equal(r.code, 0, r.err);
+  assert.equal(run(BUILD, ['check', path.join(out, 'tileset.json')]).code, 0);
+  const report = JSON.parse(fs.readFileSync(path.join(out, 'build-report.json'), 'utf8'));
+  const single = JSON.parse(fs.readFileSync(path.join(tilesets, 'cave', 'build-report.json'), 'utf8'));
+  assert.equal(report.out_of_core, true);
+  const buckets = report.stages.find((s) => s.name === 'buckets').buckets;
+  assert.ok(buckets.count >= 4, JSON.stringify(buckets));
+  assert.deepEqual(fs.readdirSync(temp), [], 'bucket files are removed');
+  assert.equal(report.levels.length, single.levels.length);
+  assert.equal(report.levels.at(-1).triangles, single.input.triangles);
+  for (const [i, level] of report.levels.entries()) {
+    const ratio = level.triangles / single.levels[i].triangles;
+    assert.ok(ratio > 0.95 && ratio < 1.05, `depth ${level.depth}: ${level.triangles} vs ${single.levels[i].triangles}`);
+  }
+  const tileset = JSON.parse(fs.readFileSync(path.join(out, 'tileset.json'), 'utf8'));
+  let errors = 0;
+  for (const uri of contentUris(tileset.root)) {
+    const v = await validator.validateBytes(new Uint8Array(fs.readFileSync(path.join(out, uri))), { uri, maxIssues: 20 });
+    if (v.issues.numErrors) console.error(uri, JSON.stringify(v.issues.messages.slice(0, 5)));
+    errors += v.issues.numErrors;
+  }
+  assert.equal(errors, 0, 'Khronos glTF validator errors');
+});
+
 test('bad input gives a clear error and leaves no tileset behind', () => {
   const bad = path.join(WORK, 'bad');
   fs.mkdirSync(bad, { recursive: true });

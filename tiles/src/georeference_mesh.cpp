@@ -124,7 +124,8 @@ Box source_box(const Mesh& mesh, const Georeference& g) {
 
 // Keeps the frame the coordinates are in (LOCAL or a given ENU): floats relative to a new origin.
 void store_relative(Mesh& mesh, const Georeference& g) {
-    const Eigen::Vector3d c = source_box(mesh, g).centre().array().round();
+    const Eigen::Vector3d c = (g.centre ? Eigen::Vector3d((*g.centre)[0], (*g.centre)[1], (*g.centre)[2])
+                                        : source_box(mesh, g).centre()).array().round();
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, mesh.vertex_count(), 1 << 15), [&](const auto& range) {
         for (std::size_t i = range.begin(); i < range.end(); ++i) {
             const Eigen::Vector3d v = source_point(mesh, g, i) - c;  // reads vertex i before overwriting it
@@ -135,6 +136,11 @@ void store_relative(Mesh& mesh, const Georeference& g) {
 }
 
 }  // namespace
+
+std::array<double, 6> source_bounds(const Mesh& mesh, const Georeference& g) {
+    const Box box = source_box(mesh, g);
+    return {box.lo[0], box.lo[1], box.lo[2], box.hi[0], box.hi[1], box.hi[2]};
+}
 
 GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
     const auto start = std::chrono::steady_clock::now();
@@ -197,7 +203,7 @@ GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
     }
 
     const Box box = source_box(mesh, g);
-    const Eigen::Vector3d c = box.centre();
+    const Eigen::Vector3d c = g.centre ? Eigen::Vector3d((*g.centre)[0], (*g.centre)[1], (*g.centre)[2]) : box.centre();
     if (type == PJ_TYPE_GEOGRAPHIC_2D_CRS || type == PJ_TYPE_GEOGRAPHIC_3D_CRS) {
         // Metres read as degrees would span continents: catch the wrong SRS before building it.
         const double span = std::max(box.hi[0] - box.lo[0], box.hi[1] - box.lo[1]);

@@ -82,7 +82,14 @@ struct Georeference {
     std::string srs;
     std::array<double, 3> offset{0, 0, 0};  // added to every input coordinate (SRSOrigin, --origin)
     std::optional<Similarity> similarity;   // model (input + offset) → srs coordinates, from control points
+    // The model's centre in source coordinates (after offset and similarity) when the mesh given
+    // to georeference_mesh is one part of a larger model; empty: the centre of the mesh's bounds.
+    std::optional<std::array<double, 3>> centre;
 };
+
+// Bounds {min x,y,z, max x,y,z} of the mesh's vertices in source coordinates (after offset and
+// similarity): the ingest of a model read in parts merges them to find the model's centre.
+std::array<double, 6> source_bounds(const Mesh& mesh, const Georeference& georeference);
 
 struct GeoreferenceResult {
     bool on_earth = false;                 // false for LOCAL: the tileset stays in the model's frame

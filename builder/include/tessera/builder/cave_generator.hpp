@@ -12,6 +12,12 @@ struct CaveOptions {
     int atlases = 4;                      // number of texture files / materials
     int texture_size = 2048;              // pixels per side of each atlas
     std::uint32_t seed = 1;
+    // ≥ 2: also write the cave as ContextCapture does a tiled reconstruction, DIR/metadata.xml and
+    // DIR/Data/Tile_+00i_+000/Tile_+00i_+000.obj (+ .mtl), `context_capture_tiles` slabs along x.
+    // Each tile has its own copy of the vertices on its borders, and the tiles after the first
+    // carry a deterministic jitter of up to 0.03 mm per axis, as independently computed tiles do
+    // (their shared vertices agree only to about that).
+    int context_capture_tiles = 0;
 };
 
 // A niche carved into the wall: its centre on the wall surface, the unit inward normal of the
@@ -29,7 +35,8 @@ struct CaveInfo {
     std::vector<Niche> niches;
 };
 
-// Writes DIR/cave.obj, DIR/cave.mtl, DIR/atlas_<i>.jpg and DIR/cave.json (the CaveInfo).
+// Writes DIR/cave.obj, DIR/cave.mtl, DIR/atlas_<i>.jpg and DIR/cave.json (the CaveInfo), and the
+// ContextCapture layout when asked.
 CaveInfo generate_cave(const CaveOptions& options, const std::filesystem::path& dir);
 
 }  // namespace tessera

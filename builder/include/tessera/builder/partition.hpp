@@ -1,9 +1,15 @@
 // Partition: split the mesh spatially into the tile tree.
 #pragma once
 
+#include <array>
 #include <cstdint>
+#include <filesystem>
+#include <span>
 #include <string>
+#include <unordered_map>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "tessera/mesh.hpp"
 
@@ -21,5 +27,74 @@ struct TileNode {
 // equal triangle counts, so the tree is balanced whatever the density. Leaves keep their
 // triangles at full resolution; inner nodes are left empty for the LOD stage. Root first.
 std::vector<TileNode> partition_kdtree(const Mesh& mesh, std::size_t max_triangles);
+
+}  // namespace tessera
+
+namespace tessera {
+
+// The top of the tile tree of an input too large to build in memory: the same 4-way k-d split,
+// computed from a sample of triangle centroids, down to cells (buckets) whose estimated triangle
+// count fits the memory budget. Each bucket becomes an independent subtree of the tileset.
+struct BucketTree {
+    struct Node {
+        std::string path;            // as TileNode::path
+        int depth = 0;
+        // A 4-way node cuts along axis[0] at value[0], then the lower half along axis[1] at
+        // value[1] and the upper half along axis[2] at value[2]; children in that order.
+        std::array<int, 3> axis{0, 0, 0};
+        std::array<float, 3> value{0, 0, 0};
+        std::vector<int> children;   // 4 node indices, or none for a bucket
+        int bucket = -1;             // bucket index for a leaf
+    };
+    std::vector<Node> nodes;         // root first
+    std::vector<int> bucket_nodes;   // node of each bucket
+
+    // The bucket a triangle with this centroid falls in.
+    int bucket_of(const float centroid[3]) const;
+    nlohmann::json to_json() const;
+    static BucketTree from_json(const nlohmann::json& j);
+};
+
+// Splits like partition_kdtree until a cell holds at most `max_samples` of the sample (xyz
+// triples); a tree of a single bucket when the sample fits.
+BucketTree make_bucket_tree(std::vector<float> sample_centroids, std::size_t max_samples);
+
+// Vertices on the open border of one input part moved exactly onto the border vertices of earlier
+// parts within `tolerance` (metres), so that parts written as separate files (ContextCapture's
+// Tile_* folders) join into one surface: the same positions on both sides of their seam.
+class BorderWelder {
+public:
+    explicit BorderWelder(double tolerance) : tolerance_(tolerance) {}
+    // Welds the vertices used by triangles [first_triangle, end_triangle) of `mesh` (one part) to
+    // the parts seen before, then registers this part's border. Returns the vertices moved.
+    std::size_t weld(Mesh& mesh, std::size_t first_triangle, std::size_t end_triangle);
+    std::size_t registered() const { return count_; }
+
+private:
+    struct Point {
+        float p[3];
+        int part;
+    };
+    double tolerance_;
+    int parts_ = 0;
+    std::size_t count_ = 0;
+    std::unordered_map<std::uint64_t, std::vector<Point>> cells_;
+    std::uint64_t cell_key(long long x, long long y, long long z) const;
+};
+
+// Open border edges of the triangles when vertices at the same position count as one: the
+// seams a viewer would see as cracks. Used by tests and the report.
+std::size_t count_border_edges(std::span<const float> positions, std::span<const std::uint32_t> indices);
+
+// A bucket file holds blocks of triangles appended as the input is streamed: each block a small
+// indexed mesh (its own vertices with uvs, colours, and each triangle's material). `corners` are
+// 3 vertex indices of `mesh` per triangle, `material` one per triangle; missing uvs are written
+// as 0 and missing colours as opaque white when the block asks for them.
+void append_bucket_block(const std::filesystem::path& file, const Mesh& mesh, std::span<const std::uint32_t> corners,
+                         std::span<const std::uint32_t> material, bool uvs, bool colors);
+// Reads a bucket file into one mesh; identical vertices (position, uv, colour, material: bit for bit)
+// of different blocks become one, so triangles split over blocks stay connected (`weld` false: the
+// vertices as written, for a file of one block).
+Mesh read_bucket(const std::filesystem::path& file, const std::vector<Material>& materials, bool weld = true);
 
 }  // namespace tessera

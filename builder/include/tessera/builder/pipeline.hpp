@@ -28,7 +28,21 @@ struct BuildOptions {
     std::size_t error_samples = 200000;              // per tile and direction
     int jobs = 0;                                    // 0 = all cores
     bool quiet = false;
+    // Out of core: an input whose LOD work would not fit `memory_limit` (bytes) is split into
+    // buckets on disk under `temp_dir`, each built as an independent subtree.
+    std::uint64_t memory_limit = 4ull << 30;
+    std::filesystem::path temp_dir;                  // empty: the system's temporary folder
+    bool resume = false;                             // reuse finished buckets of an interrupted build
+    double weld_tolerance = 0.0001;                  // metres: border vertices of different input files closer than this are made one
 };
+
+// Input files of the build: files as given; a folder as ContextCapture writes a tiled
+// reconstruction, FOLDER/Data/Tile_*/Tile_*.obj|ply (or FOLDER/Tile_*/…), in name order. Throws
+// InputError for a missing path or a folder without tiles.
+std::vector<std::filesystem::path> expand_inputs(const std::vector<std::filesystem::path>& inputs);
+
+// Triangles one bucket may hold so that its LOD work stays within `memory_limit`.
+std::uint64_t bucket_capacity(std::uint64_t memory_limit);
 
 // Runs the whole build and returns the report also written to OUTPUT/build-report.json.
 // The tileset is built under a temporary name and renamed into place only when complete.
