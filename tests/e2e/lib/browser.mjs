@@ -146,7 +146,11 @@ export function ensureViewerBuilt(webDir) {
   const built = join(webDir, 'dist', 'index.html');
   const sources = ['src', 'index.html', 'vite.config.js', 'package-lock.json'].map((p) => join(webDir, p));
   if (existsSync(built) && statSync(built).mtimeMs >= newestMtime(sources)) return;
-  if (!existsSync(join(webDir, 'node_modules'))) execFileSync('npm', ['ci', '--no-audit', '--no-fund'], { cwd: webDir, stdio: 'inherit' });
+  // node_modules older than the lock file (a dependency was added): install again, as scripts/setup.sh does.
+  const installed = join(webDir, 'node_modules', '.package-lock.json');
+  if (!existsSync(installed) || statSync(installed).mtimeMs < statSync(join(webDir, 'package-lock.json')).mtimeMs) {
+    execFileSync('npm', ['ci', '--no-audit', '--no-fund'], { cwd: webDir, stdio: 'inherit' });
+  }
   execFileSync('npm', ['run', 'build'], { cwd: webDir, stdio: 'inherit' });
 }
 
