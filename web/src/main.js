@@ -3,12 +3,9 @@ import { AmbientLight, DirectionalLight, PerspectiveCamera, Scene, WebGLRenderer
 import { createTiles, enterLocalFrame, isTextured, resolveTilesetUrl, tileMemory } from './tileset.js';
 import { Navigation } from './navigation.js';
 import { Overlay } from './overlay.js';
-import { AtlasClient, tilesetName } from './api.js';
-import { AnnotationLayer } from './annotation_layer.js';
-import { AtlasPanel } from './atlas_panel.js';
+import { tilesetName } from './api.js';
 import { SurfacePicker } from './picking.js';
 import { SurfaceBvh } from './surface_bvh.js';
-import { Vocabulary } from './vocabulary.js';
 
 const startTime = performance.now();   // when this script began (the bundle is loaded and parsed)
 const container = document.getElementById('viewport');
@@ -60,19 +57,24 @@ async function start() {
   const overlay = new Overlay(document.getElementById('overlay'), { tiles, navigation });
   const bvh = new SurfaceBvh(tiles);
   const picker = new SurfacePicker(tiles, camera, renderer.domElement);
-  const layer = new AnnotationLayer(scene, camera, renderer);
+  let layer = null;   // the annotations drawn in 3D, once the atlas is open
   window.tessera.pick = (clientX, clientY) => {
     const hit = picker.pick(clientX, clientY);
     return hit && { point: hit.point.toArray(), normal: hit.normal.toArray(), tileError: hit.tileError };
   };
-  // The annotation atlas, for tilesets tessera-serve names (/tilesets/{name}/tileset.json), once the
-  // first textured frame is drawn (its requests and DOM work would delay it), or 3 s after the tileset
-  // loaded if none comes: resolves with the panel, or null where there is none.
+  // The annotation atlas, for tilesets tessera-serve names (/tilesets/{name}/tileset.json), and the
+  // tiles' ray-cast hierarchies, once the first textured frame is drawn (their requests, DOM work and
+  // worker would delay it), or 3 s after the tileset loaded if none comes. atlasReady resolves with
+  // the panel, or null where there is none.
   let settleAtlas;
   window.tessera.atlasReady = new Promise((resolve) => { settleAtlas = resolve; });
   tiles.addEventListener('load-root-tileset', async () => {
     await Promise.race([ready.catch(() => {}), new Promise((resolve) => setTimeout(resolve, 3000))]);
-    openAtlas(url, { layer, picker, navigation, canvas: renderer.domElement }).then(settleAtlas, (error) => {
+    bvh.start();
+    openAtlas(url, { scene, renderer, picker, navigation, canvas: renderer.domElement }).then((panel) => {
+      layer = panel?.layer ?? null;
+      settleAtlas(panel);
+    }, (error) => {
       console.warn(`tessera: the annotation atlas failed to open (${error.message})`);
       settleAtlas(null);
     });
@@ -144,7 +146,7 @@ async function start() {
     lastFrame = now;
     camera.updateMatrixWorld();
     tiles.update();
-    layer.update(tiles.errorTarget);
+    layer?.update(tiles.errorTarget);
     renderer.render(scene, camera);
     triangles = renderer.info.render.triangles;
 
@@ -167,9 +169,12 @@ async function start() {
   });
 }
 
-async function openAtlas(url, parts) {
+// The atlas's modules load only then (a separate chunk), so they do not delay the first frame.
+async function openAtlas(url, { scene, renderer, ...parts }) {
   const name = tilesetName(url);
   if (!name) return null;
+  const [{ AtlasClient }, { AnnotationLayer }, { AtlasPanel }, { Vocabulary }] = await Promise.all([
+    import('./api.js'), import('./annotation_layer.js'), import('./atlas_panel.js'), import('./vocabulary.js')]);
   const client = new AtlasClient(name, url);
   let vocabulary;
   try {
@@ -185,7 +190,8 @@ async function openAtlas(url, parts) {
   }
   const element = document.getElementById('atlas');
   element.hidden = false;
-  const panel = new AtlasPanel(element, { client, vocabulary, ...parts, tooltip: document.getElementById('tooltip') });
+  const layer = new AnnotationLayer(scene, parts.navigation.camera, renderer);
+  const panel = new AtlasPanel(element, { client, vocabulary, layer, ...parts, tooltip: document.getElementById('tooltip') });
   window.tessera.atlas = panel;
   try {
     await panel.identify();
