@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cctype>
 #include <cstdlib>
 #include <fstream>
 #include <functional>
@@ -301,12 +302,13 @@ struct Ingest {
     bool uvs = false, colors = false;
     std::array<double, 6> bounds{INFINITY, INFINITY, INFINITY, -INFINITY, -INFINITY, -INFINITY};
 
-    void stage(Mesh& part, const fs::path& work) {
-        const auto base = std::uint32_t(materials.size());
-        materials.insert(materials.end(), part.materials.begin(), part.materials.end());
+    // Writes `part` to a staging file. Its materials are added to the list, unless it is a chunk of
+    // a file whose materials start at `file_base` (added by the caller once the file is read).
+    void stage(Mesh& part, const fs::path& work, std::optional<std::uint32_t> file_base = std::nullopt) {
+        const auto base = file_base ? *file_base : std::uint32_t(materials.size());
+        if (!file_base) materials.insert(materials.end(), part.materials.begin(), part.materials.end());
         std::vector<std::uint32_t> material(part.triangle_count(), 0);
         for (std::size_t t = 0; t < material.size() && t < part.triangle_material.size(); ++t) material[t] = part.triangle_material[t] + base;
-        for (auto& m : material) m = std::min<std::uint32_t>(m, std::uint32_t(materials.size() - 1));
         const fs::path file = work / ("stage-" + std::to_string(staged.size()) + ".bin");
         fs::remove(file);
         append_bucket_block(file, part, part.indices, material, part.has_uvs(), part.has_colors());
@@ -406,10 +408,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
         report["inputs"] = nlohmann::json::array();
         {
             Progress progress("read", options.inputs.size(), options.quiet);
-            for (const auto& file : options.inputs) {
-                Mesh part = read_mesh(file);
-                report["inputs"].push_back({{"file", file.string()}, {"triangles", part.triangle_count()},
-                                            {"vertices", part.vertex_count()}, {"materials", part.materials.size()}});
+            const auto account = [&](const Mesh& part) {
                 ingest.triangles += part.triangle_count();
                 ingest.vertices += part.vertex_count();
                 ingest.uvs |= part.has_uvs();
@@ -421,6 +420,38 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                         ingest.bounds[std::size_t(k) + 3] = std::max(ingest.bounds[std::size_t(k) + 3], b[std::size_t(k) + 3]);
                     }
                 }
+            };
+            for (const auto& file : options.inputs) {
+                std::string ext = file.extension().string();
+                for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
+                std::error_code ec;
+                const std::uint64_t bytes = fs::file_size(file, ec);
+                // An OBJ that may not fit (OBJ text takes ~60 bytes or more per triangle) is read in
+                // chunks straight into staging files: memory holds its vertex lists and one chunk.
+                if (ext == ".obj" && !ec && (!ingest.staged.empty() || ingest.triangles + bytes / 60 > capacity)) {
+                    fs::create_directories(work);
+                    for (Mesh& held : ingest.held) ingest.stage(held, work);
+                    ingest.held.clear();
+                    const auto base = std::uint32_t(ingest.materials.size());
+                    std::vector<Material> file_materials;
+                    const std::uint64_t triangles_before = ingest.triangles, vertices_before = ingest.vertices;
+                    read_obj_chunks(file, std::size_t(std::min<std::uint64_t>(capacity, 4'000'000)), [&](Mesh& chunk) {
+                        account(chunk);
+                        file_materials = chunk.materials;
+                        ingest.stage(chunk, work, base);
+                    });
+                    ingest.materials.insert(ingest.materials.end(), file_materials.begin(), file_materials.end());
+                    report["inputs"].push_back({{"file", file.string()}, {"triangles", ingest.triangles - triangles_before},
+                                                {"vertices", ingest.vertices - vertices_before},
+                                                {"materials", file_materials.size()}, {"streamed", true}});
+                    note_temp();
+                    progress.advance();
+                    continue;
+                }
+                Mesh part = read_mesh(file);
+                report["inputs"].push_back({{"file", file.string()}, {"triangles", part.triangle_count()},
+                                            {"vertices", part.vertex_count()}, {"materials", part.materials.size()}});
+                account(part);
                 if (ingest.staged.empty() && ingest.triangles <= capacity) {
                     ingest.held.push_back(std::move(part));
                 } else {

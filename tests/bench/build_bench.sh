@@ -7,7 +7,8 @@
 # (-j 1) and prints the 1 → all-cores speed-up.
 #   tests/bench/build_bench.sh [TRIANGLES...]        default: 10000000 30000000 100000000
 # Environment: BUILD_DIR (build), BENCH_DIR (build/bench-work), EXTRA (extra tessera-build options),
-# SPEEDUP (1: also time -j 1 on the smallest cave).
+# SPEEDUP (1: also time -j 1 on the smallest cave), CC_TILES (N: caves written and built as a
+# ContextCapture production of N tile files, as large sites come, instead of one OBJ).
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 BUILD_DIR=${BUILD_DIR:-build}
@@ -21,11 +22,17 @@ printf "%-12s %10s %12s %14s %12s %12s %9s %8s %8s %10s\n" triangles build_s tri
 first=""
 for n in "${sizes[@]}"; do
   src="$BENCH_DIR/cave-$n"
+  input="$src/cave.obj"
+  if [ -n "${CC_TILES:-}" ]; then
+    src="$BENCH_DIR/cave-$n-cc$CC_TILES"
+    input="$src"
+    [ -f "$src/metadata.xml" ] || "$BUILD" sample --triangles "$n" --texture-size 4096 --context-capture "$CC_TILES" -o "$src" >/dev/null || { echo "$n: generator failed"; continue; }
+  fi
   [ -f "$src/cave.obj" ] || "$BUILD" sample --triangles "$n" --texture-size 4096 -o "$src" >/dev/null || { echo "$n: generator failed"; continue; }
-  [ -n "$first" ] || first=$n
+  [ -n "$first" ] || { first=$n; first_obj="$src/cave.obj"; first_input="$input"; }
   rm -rf "$BENCH_DIR/tiles-$n"
   start=$(date +%s.%N)
-  /usr/bin/time -f "%M" -o "$BENCH_DIR/time-$n" "$BUILD" "$src/cave.obj" -o "$BENCH_DIR/tiles-$n" -q ${EXTRA:-} \
+  /usr/bin/time -f "%M" -o "$BENCH_DIR/time-$n" "$BUILD" "$input" -o "$BENCH_DIR/tiles-$n" -q ${EXTRA:-} \
     > "$BENCH_DIR/log-$n" 2>&1
   rc=$?
   end=$(date +%s.%N)
@@ -46,7 +53,7 @@ print(round(r['levels'][-1]['bytes'] / 2**20, 1), round(r['bytes_output'] / r['l
   fi
 done
 if [ -n "$first" ] && [ -x "$CEILING" ]; then
-  ceiling=$("$CEILING" "$BENCH_DIR/cave-$first/cave.obj")
+  ceiling=$("$CEILING" "$first_obj")
   echo "meshopt ceiling on $first triangles: $ceiling"
   if [ -n "${tessera_s:-}" ]; then
     simp=$(echo "$ceiling" | python3 -c "import json,sys;print(json.load(sys.stdin)['meshopt_simplify_s'])")
@@ -56,7 +63,7 @@ fi
 if [ -n "$first" ] && [ "${SPEEDUP:-0}" = 1 ] && [ -n "${tessera_s:-}" ]; then
   rm -rf "$BENCH_DIR/tiles-$first-j1"
   start=$(date +%s.%N)
-  "$BUILD" "$BENCH_DIR/cave-$first/cave.obj" -o "$BENCH_DIR/tiles-$first-j1" -q -j 1 ${EXTRA:-} > "$BENCH_DIR/log-$first-j1" 2>&1
+  "$BUILD" "$first_input" -o "$BENCH_DIR/tiles-$first-j1" -q -j 1 ${EXTRA:-} > "$BENCH_DIR/log-$first-j1" 2>&1
   end=$(date +%s.%N)
   one=$(awk "BEGIN{print $end - $start}")
   echo "speed-up on $first triangles: 1 core $(printf %.1f "$one") s, $(nproc) cores $(printf %.1f "$tessera_s") s: $(awk "BEGIN{printf \"%.2f\", $one / $tessera_s}")x"

@@ -1,6 +1,10 @@
 // read_obj: Wavefront OBJ + MTL, one pass over a memory-mapped file, no per-line allocation.
+#include <sys/mman.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <array>
+#include <functional>
 #include <charconv>
 #include <cmath>
 #include <cstring>
@@ -121,6 +125,29 @@ public:
             parse_line(b, e);
         });
         return finish();
+    }
+
+    // The faces in chunks of at most `max_triangles` (cut after a face line), each chunk with its
+    // own vertices; the pages of the file already parsed are given back as it goes, so memory holds
+    // the `v`/`vt` pools and one chunk.
+    void read_chunks(std::size_t max_triangles, const std::function<void(Mesh&)>& chunk) {
+        const auto text = detail::map_file(file_);
+        const char* released = text->data();
+        const std::size_t page = std::size_t(::sysconf(_SC_PAGESIZE));
+        for_each_line(*text, joined_, [&](const char* b, const char* e, std::size_t line) {
+            line_ = line;
+            parse_line(b, e);
+            if (mesh_.triangle_count() >= max_triangles) flush(chunk);
+            if (b >= text->data() && b < text->data() + text->size() && b - released > (std::ptrdiff_t(64) << 20)) {
+                const char* to = text->data() + (std::size_t(b - text->data()) / page) * page;
+                ::madvise(const_cast<char*>(released), std::size_t(to - released), MADV_DONTNEED);
+                released = to;
+            }
+        });
+        if (mesh_.triangle_count() > 0 || chunks_ == 0) {
+            Mesh last = finish();
+            chunk(last);
+        }
     }
 
 private:
@@ -465,8 +492,32 @@ private:
         settle();
     }
 
+    // Hands the faces so far to `chunk` as a mesh of their own and starts the next chunk.
+    void flush(const std::function<void(Mesh&)>& chunk) {
+        Mesh part;
+        part.materials = mesh_.materials;
+        std::swap(part.positions, mesh_.positions);
+        std::swap(part.uvs, mesh_.uvs);
+        std::swap(part.indices, mesh_.indices);
+        std::swap(part.triangle_material, mesh_.triangle_material);
+        if (!any_uv_) part.uvs.clear();
+        if (!pool_colors_.empty()) {
+            part.colors.resize(4 * vertex_position_.size());
+            for (std::size_t v = 0; v < vertex_position_.size(); ++v)
+                std::memcpy(&part.colors[4 * v], &pool_colors_[4 * std::size_t(vertex_position_[v])], 4);
+        }
+        part.origin = origin_;
+        for (std::uint32_t position : vertex_position_) first_vertex_of_position_[position] = kNone;
+        vertex_position_.clear();
+        vertex_uv_.clear();
+        vertex_material_.clear();
+        next_same_position_.clear();
+        ++chunks_;
+        chunk(part);
+    }
+
     Mesh finish() {
-        if (mesh_.triangle_count() == 0) throw InputError(file_.string() + ": no faces");
+        if (mesh_.triangle_count() == 0 && chunks_ == 0) throw InputError(file_.string() + ": no faces");
         if (!any_uv_) mesh_.uvs.clear();
         if (!pool_colors_.empty()) {
             mesh_.colors.resize(4 * vertex_position_.size());
@@ -497,11 +548,16 @@ private:
     std::uint32_t material_ = kNone;
     std::uint32_t default_material_ = kNone;
     bool any_uv_ = false;
+    std::size_t chunks_ = 0;
     Mesh mesh_;
 };
 
 }  // namespace
 
 Mesh read_obj(const std::filesystem::path& file) { return ObjReader(file).read(); }
+
+void read_obj_chunks(const std::filesystem::path& file, std::size_t max_triangles, const std::function<void(Mesh&)>& chunk) {
+    ObjReader(file).read_chunks(std::max<std::size_t>(1, max_triangles), chunk);
+}
 
 }  // namespace tessera

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 
 #include "tessera/mesh.hpp"
 
@@ -12,6 +13,13 @@ namespace tessera {
 Mesh read_obj(const std::filesystem::path& file);
 Mesh read_ply(const std::filesystem::path& file);
 Mesh read_gltf(const std::filesystem::path& file);  // .gltf or .glb
+
+// Streaming OBJ: the faces in file order, in chunks of at most `max_triangles` triangles, each a
+// Mesh of its own (its vertices, origin and material ids of the whole file: every chunk lists the
+// materials known so far, the last one all of them). Memory holds the file's `v`/`vt` lists and one
+// chunk; the parsed part of the file is released as it goes. Same errors as read_obj.
+void read_obj_chunks(const std::filesystem::path& file, std::size_t max_triangles,
+                     const std::function<void(Mesh&)>& chunk);
 
 // Dispatch on the extension (case-insensitive); throws InputError for an unknown one.
 Mesh read_mesh(const std::filesystem::path& file);
