@@ -194,7 +194,11 @@ async function openAtlas(url, { scene, renderer, ...parts }) {
   const panel = new AtlasPanel(element, { client, vocabulary, layer, ...parts, tooltip: document.getElementById('tooltip') });
   window.tessera.atlas = panel;
   try {
-    await panel.identify();
+    await panel.identify().catch((error) => {
+      if (error.status !== 401) throw error;
+      client.setToken('');   // a token the server no longer knows
+      return panel.identify();
+    });
   } catch (error) {
     console.warn(`tessera: could not ask the server who the token is (${error.message})`);
   }
