@@ -15,10 +15,17 @@ import {
 
 const TRIANGLES = Number(process.env.TESSERA_FLYTHROUGH_TRIANGLES || 1000000);   // the demo's size
 const SPEED = 2.5;          // m/s along the path
+// A stall: a gap between frames of more than 1 s, or of more than five typical frames where the machine
+// draws slower than 5 frames per second (software WebGL on a shared CPU). At 64 MiB tiles are evicted
+// and fetched again all along the path, and every reload uploads its atlas again (on the CPU, here):
+// twice that.
 const MAX_STALL_MS = 1000;
-// At 64 MiB tiles are evicted and fetched again all along the path, and every reload uploads its atlas
-// again, which software WebGL does on the CPU: frames must keep coming, with a looser bound.
-const MAX_STALL_EVICTING_MS = 2000;
+const STALL_FRAMES = 5;
+function stallBound(final, factor = 1) {
+  const gaps = [...final.gaps].sort((a, b) => a - b);
+  const typical = gaps[Math.floor(gaps.length / 2)] ?? 0;
+  return factor * Math.max(MAX_STALL_MS, STALL_FRAMES * typical);
+}
 const MIB = 1024 ** 2;
 
 // Waypoints in the cave's own frame (cave.json): the centre at eye height, a stop 1.5 m in front of
@@ -88,13 +95,14 @@ describe('flying through the demo cave', () => {
       const legs = waypoints.map((w) => ({ position: toView(w.position), look: toView(w.look) }));
       const times = [0];
       for (let i = 1; i < legs.length; i++) times.push(times[i - 1] + Math.max(legs[i].position.distanceTo(legs[i - 1].position) / speed, 1.5));
-      const state = { frames: 0, maxGapMs: 0, done: false, seconds: times[times.length - 1] };
+      const state = { frames: 0, maxGapMs: 0, gaps: [], done: false, seconds: times[times.length - 1] };
       window.tesseraFlight = state;
       const start = performance.now();
       let last = start;
       const step = (now) => {
         state.frames++;
         state.maxGapMs = Math.max(state.maxGapMs, now - last);
+        if (state.frames > 1) state.gaps.push(now - last);
         last = now;
         const t = Math.max(now - start, 0) / 1000;   // a frame's timestamp may precede the start
         let i = times.findIndex((time) => time > t);
@@ -114,7 +122,7 @@ describe('flying through the demo cave', () => {
     const sample = async () => {
       const { metrics } = await cdp.send('Performance.getMetrics');
       const heap = metrics.find((m) => m.name === 'JSHeapUsedSize').value;
-      const s = await page.evaluate(() => ({ ...window.tessera.stats(), flight: { ...window.tesseraFlight }, time: performance.now() }));
+      const s = await page.evaluate(() => ({ ...window.tessera.stats(), flight: { ...window.tesseraFlight, gaps: [] }, time: performance.now() }));
       samples.push({ heap, gpu: s.gpuBytes, cpuGeometry: s.geometryBytes, cached: s.cachedBytes, budget: s.tileBudget, loaded: s.tilesLoaded, frames: s.flight.frames, time: s.time, done: s.flight.done });
       assert.deepEqual(errors, [], 'errors during the flight');
       return s.flight.done;
@@ -137,8 +145,9 @@ describe('flying through the demo cave', () => {
     const peak = (key) => Math.max(...samples.map((s) => s[key]));
     const total = Math.max(...samples.map((s) => s.heap + s.gpu + s.cpuGeometry));
     const wallSeconds = (samples[samples.length - 1].time - samples[0].time) / 1000;
+    const gaps = [...final.gaps].sort((a, b) => a - b);
     t.diagnostic(`limit ${limitMiB} MiB: path ${seconds.toFixed(1)} s, flown in ${wallSeconds.toFixed(1)} s; ${final.frames} frames `
-      + `(${(final.frames / wallSeconds).toFixed(1)} / s), longest gap ${final.maxGapMs.toFixed(0)} ms; peak JS heap ${(peak('heap') / MIB).toFixed(1)} MiB, `
+      + `(${(final.frames / wallSeconds).toFixed(1)} / s), median gap ${gaps[Math.floor(gaps.length / 2)].toFixed(0)} ms, longest gap ${final.maxGapMs.toFixed(0)} ms; peak JS heap ${(peak('heap') / MIB).toFixed(1)} MiB, `
       + `peak GPU ${(peak('gpu') / MIB).toFixed(1)} MiB, peak heap + GPU + CPU copies of the geometry ${(total / MIB).toFixed(1)} MiB; tiles loaded at most ${peak('loaded')}`);
     t.diagnostic(`samples (s, heap MiB, GPU MiB, frames): ${samples.map((s) => `${((s.time - samples[0].time) / 1000).toFixed(1)},${(s.heap / MIB).toFixed(0)},${(s.gpu / MIB).toFixed(0)},${s.frames}`).join(' ')}`);
     t.diagnostic(`last view: ${JSON.stringify(image)}`);
@@ -149,7 +158,7 @@ describe('flying through the demo cave', () => {
     const result = await fly(t, 512);
     const { total } = report(t, 512, result);
     assert.ok(total < 512 * MIB, `JS heap + GPU memory (+ CPU copies of the geometry) reached ${(total / MIB).toFixed(1)} MiB`);
-    assert.ok(result.final.maxGapMs < MAX_STALL_MS, `frames stalled for ${result.final.maxGapMs.toFixed(0)} ms`);
+    assert.ok(result.final.maxGapMs < stallBound(result.final), `frames stalled for ${result.final.maxGapMs.toFixed(0)} ms (bound ${stallBound(result.final).toFixed(0)} ms)`);
     assert.ok(result.final.frames >= result.seconds, `only ${result.final.frames} frames in a ${result.seconds.toFixed(0)} s flight`);
     // Every sample saw frames advance: no stretch without frames.
     for (let i = 1; i < result.samples.length; i++) {
@@ -196,7 +205,7 @@ describe('flying through the demo cave', () => {
     t.diagnostic(`${evicted} tile contents evicted during the flight`);
     assert.ok(evicted > 0, 'no tile was evicted: the limit was never reached');
     assert.ok(peakGpu < 64 * MIB, `the tiles held ${(peakGpu / MIB).toFixed(1)} MiB of GPU memory`);
-    assert.ok(result.final.maxGapMs < MAX_STALL_EVICTING_MS, `frames stalled for ${result.final.maxGapMs.toFixed(0)} ms`);
+    assert.ok(result.final.maxGapMs < stallBound(result.final, 2), `frames stalled for ${result.final.maxGapMs.toFixed(0)} ms (bound ${stallBound(result.final, 2).toFixed(0)} ms)`);
     t.diagnostic(`heap + GPU (+ CPU geometry) peak ${(total / MIB).toFixed(1)} MiB against the 64 MiB limit`);
     assert.deepEqual(result.errors, [], 'console errors');
     await result.page.close();
