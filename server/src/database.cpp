@@ -3,6 +3,7 @@
 #include <sqlite3.h>
 
 #include <stdexcept>
+#include <vector>
 
 namespace tessera::server {
 namespace {
@@ -58,39 +59,146 @@ CREATE TRIGGER revisions_no_delete BEFORE DELETE ON revisions BEGIN SELECT RAISE
 )sql"},
 };
 
+// Writes queued while one transaction commits join the next one, up to this many.
+constexpr std::size_t kMaxBatch = 512;
+
+void exec_on(sqlite3* db, const std::filesystem::path& file, const char* sql) {
+    char* err = nullptr;
+    if (sqlite3_exec(db, sql, nullptr, nullptr, &err) != SQLITE_OK) {
+        std::string msg = err ? err : "unknown error";
+        sqlite3_free(err);
+        throw std::runtime_error("database " + file.string() + ": " + msg + " (in: " + sql + ")");
+    }
+}
+
+sqlite3* open_connection(const std::filesystem::path& file) {
+    sqlite3* db = nullptr;
+    if (sqlite3_open_v2(file.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
+                        nullptr) != SQLITE_OK) {
+        std::string msg = db ? sqlite3_errmsg(db) : "out of memory";
+        sqlite3_close(db);
+        throw std::runtime_error("cannot open database " + file.string() + ": " + msg);
+    }
+    sqlite3_busy_timeout(db, 5000);
+    try {
+        exec_on(db, file, "PRAGMA journal_mode=WAL");
+        exec_on(db, file, "PRAGMA foreign_keys=ON");
+        // In WAL mode FULL fsyncs the WAL at every commit: a write acknowledged to a client survives
+        // a power cut, not only a crash of the process (NORMAL). Group commit pays for it.
+        exec_on(db, file, "PRAGMA synchronous=FULL");
+        // 64 MiB page cache and memory-mapped reads: the R*Tree and index pages of a million
+        // annotations stay in memory.
+        exec_on(db, file, "PRAGMA cache_size=-65536");
+        exec_on(db, file, "PRAGMA mmap_size=268435456");
+    } catch (...) {
+        sqlite3_close(db);
+        throw;
+    }
+    return db;
+}
+
 }  // namespace
 
 Database::Database(const std::filesystem::path& file) : file_(file) {
-    if (sqlite3_open_v2(file.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
-                        nullptr) != SQLITE_OK) {
-        std::string msg = db_ ? sqlite3_errmsg(db_) : "out of memory";
-        sqlite3_close(db_);
-        db_ = nullptr;
-        throw std::runtime_error("cannot open database " + file.string() + ": " + msg);
-    }
-    sqlite3_busy_timeout(db_, 5000);
+    db_ = open_connection(file);
     try {
-        exec("PRAGMA journal_mode=WAL");
-        exec("PRAGMA foreign_keys=ON");
-        // NORMAL is durable across process crashes in WAL mode; FULL adds power-loss safety.
-        exec("PRAGMA synchronous=FULL");
         migrate();
         if (auto status = check(); status != "ok") throw std::runtime_error(status);
+        writer_ = open_connection(file);
     } catch (...) {
         sqlite3_close(db_);
         db_ = nullptr;
         throw;
     }
+    // The WAL is checkpointed by the writer after a commit once it passes 1000 pages (SQLite's
+    // default), so it stays small; committed data is durable in the WAL before that.
+    writer_thread_ = std::thread([this] { writer_loop(); });
 }
 
-Database::~Database() { sqlite3_close(db_); }
+Database::~Database() {
+    {
+        std::lock_guard lock(queue_mutex_);
+        stopping_ = true;
+    }
+    queue_cv_.notify_all();
+    writer_thread_.join();  // runs what is still queued first
+    sqlite3_close(writer_);
+    sqlite3_close(db_);
+}
 
-void Database::exec(const char* sql) {
-    char* err = nullptr;
-    if (sqlite3_exec(db_, sql, nullptr, nullptr, &err) != SQLITE_OK) {
-        std::string msg = err ? err : "unknown error";
-        sqlite3_free(err);
-        throw std::runtime_error("database " + file_.string() + ": " + msg + " (in: " + sql + ")");
+void Database::exec(const char* sql) { exec_on(db_, file_, sql); }
+
+void Database::write(std::function<void(sqlite3*)> job) {
+    WriteJob w{std::move(job), {}};
+    auto done = w.done.get_future();
+    {
+        std::lock_guard lock(queue_mutex_);
+        if (stopping_) throw std::runtime_error("database " + file_.string() + " is closing");
+        queue_.push_back(std::move(w));
+    }
+    queue_cv_.notify_one();
+    done.get();
+}
+
+std::size_t Database::commits() const {
+    std::lock_guard lock(queue_mutex_);
+    return commits_;
+}
+
+void Database::writer_loop() {
+    std::deque<WriteJob> batch;
+    while (true) {
+        {
+            std::unique_lock lock(queue_mutex_);
+            queue_cv_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+            if (queue_.empty()) return;  // stopping, and nothing left
+            while (!queue_.empty() && batch.size() < kMaxBatch) {
+                batch.push_back(std::move(queue_.front()));
+                queue_.pop_front();
+            }
+        }
+        commit_batch(batch);
+        batch.clear();
+    }
+}
+
+void Database::commit_batch(std::deque<WriteJob>& batch) {
+    std::vector<std::exception_ptr> errors(batch.size());
+    try {
+        exec_on(writer_, file_, "BEGIN IMMEDIATE");
+    } catch (...) {
+        for (auto& job : batch) job.done.set_exception(std::current_exception());
+        return;
+    }
+    for (std::size_t i = 0; i < batch.size(); ++i) {
+        try {
+            exec_on(writer_, file_, "SAVEPOINT job");
+            try {
+                batch[i].run(writer_);
+            } catch (...) {
+                errors[i] = std::current_exception();
+                exec_on(writer_, file_, "ROLLBACK TO job");
+            }
+            exec_on(writer_, file_, "RELEASE job");
+        } catch (...) {
+            if (!errors[i]) errors[i] = std::current_exception();
+        }
+    }
+    std::exception_ptr commit_error;
+    try {
+        exec_on(writer_, file_, "COMMIT");
+    } catch (...) {
+        commit_error = std::current_exception();
+        sqlite3_exec(writer_, "ROLLBACK", nullptr, nullptr, nullptr);
+    }
+    {
+        std::lock_guard lock(queue_mutex_);
+        ++commits_;
+    }
+    for (std::size_t i = 0; i < batch.size(); ++i) {
+        if (commit_error) batch[i].done.set_exception(commit_error);
+        else if (errors[i]) batch[i].done.set_exception(errors[i]);
+        else batch[i].done.set_value();
     }
 }
 

@@ -30,7 +30,11 @@ po::options_description make_description() {
         ("max-age", po::value<unsigned>(), "Cache-Control max-age in seconds for tiles and static assets (default 3600)")
         ("quiet", "do not log one line per request on stderr")
         ("vocabulary", po::value<std::vector<std::string>>(), "extra vocabulary JSON extending the built-in one (repeatable)")
-        ("tokens", po::value<std::string>(), "JSON file of API tokens: [{\"sha256\" (or \"token\"), \"user\", \"role\": reader|editor|admin}]");
+        ("tokens", po::value<std::string>(), "JSON file of API tokens: [{\"sha256\" (or \"token\"), \"user\", \"role\": reader|editor|admin}]")
+        ("rate-read", po::value<double>(), "API reads per second per token (or client address), bursts of as many; 0 = no limit (default)")
+        ("rate-write", po::value<double>(), "API writes per second per token (or client address), bursts of as many; 0 = no limit (default)")
+        ("request-timeout", po::value<unsigned>(), "seconds to receive one whole request, idle keep-alive time included (default 30)")
+        ("shutdown-timeout", po::value<unsigned>(), "seconds in-flight requests get to finish on SIGTERM/SIGINT (default 10)");
     return desc;
 }
 
@@ -103,6 +107,14 @@ void apply_config(const std::filesystem::path& file, ServerOptions& o, bool& hav
         else if (key == "threads") { need(value.is_number_unsigned(), "a non-negative integer"); o.threads = value.get<unsigned>(); }
         else if (key == "cors-origin") { need(value.is_string(), "a string"); o.cors_origin = value.get<std::string>(); }
         else if (key == "max-age") { need(value.is_number_unsigned(), "a non-negative integer"); o.max_age = value.get<unsigned>(); }
+        else if (key == "rate-read" || key == "rate-write") {
+            need(value.is_number() && value.get<double>() >= 0, "a non-negative number");
+            (key == "rate-read" ? o.rate_read : o.rate_write) = value.get<double>();
+        }
+        else if (key == "request-timeout" || key == "shutdown-timeout") {
+            need(value.is_number_unsigned() && value.get<unsigned>() > 0, "a positive integer");
+            (key == "request-timeout" ? o.request_timeout : o.shutdown_timeout) = value.get<unsigned>();
+        }
         else if (key == "quiet") { need(value.is_boolean(), "true or false"); o.quiet = value.get<bool>(); }
         else if (key == "vocabulary") {
             need(value.is_string() || value.is_array(), "a file name or an array of file names");
@@ -147,6 +159,18 @@ ParseResult parse_options(const std::vector<std::string>& args) {
         if (vm.count("cors-origin")) o.cors_origin = vm["cors-origin"].as<std::string>();
         if (vm.count("max-age")) o.max_age = vm["max-age"].as<unsigned>();
         if (vm.count("quiet")) o.quiet = true;
+        for (const char* key : {"rate-read", "rate-write"})
+            if (vm.count(key)) {
+                const double v = vm[key].as<double>();
+                if (!(v >= 0)) throw std::runtime_error(std::string("--") + key + " must be a non-negative number");
+                (std::string(key) == "rate-read" ? o.rate_read : o.rate_write) = v;
+            }
+        for (const char* key : {"request-timeout", "shutdown-timeout"})
+            if (vm.count(key)) {
+                const unsigned v = vm[key].as<unsigned>();
+                if (v == 0) throw std::runtime_error(std::string("--") + key + " must be at least 1 second");
+                (std::string(key) == "request-timeout" ? o.request_timeout : o.shutdown_timeout) = v;
+            }
         if (vm.count("vocabulary"))
             for (const auto& v : vm["vocabulary"].as<std::vector<std::string>>()) o.vocabulary.emplace_back(v);
         if (vm.count("tokens")) {

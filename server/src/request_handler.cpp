@@ -7,6 +7,8 @@
 #include <sys/stat.h>
 
 #include <algorithm>
+#include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <stdexcept>
@@ -120,15 +122,76 @@ void GzipCache::put(const std::string& key, const std::string& etag, std::shared
     entries_[key] = Entry{etag, std::move(data)};
 }
 
+double RateLimiter::take(const std::string& client) {
+    const double now = std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+    std::lock_guard lock(mutex_);
+    if (buckets_.size() > 100'000)
+        std::erase_if(buckets_, [&](const auto& kv) { return kv.second.tokens + (now - kv.second.at) * rate_ >= capacity_; });
+    auto [it, fresh] = buckets_.try_emplace(client, Bucket{capacity_, now});
+    auto& b = it->second;
+    b.tokens = std::min(capacity_, b.tokens + (now - b.at) * rate_);
+    b.at = now;
+    if (b.tokens >= 1) {
+        b.tokens -= 1;
+        return 0;
+    }
+    return (1 - b.tokens) / rate_;
+}
+
+std::shared_ptr<const CachedFile> FileCache::get(const std::string& key) {
+    std::shared_lock lock(mutex_);
+    auto it = entries_.find(key);
+    return it == entries_.end() ? nullptr : it->second;
+}
+
+void FileCache::put(const std::string& key, std::shared_ptr<const CachedFile> entry) {
+    const auto bytes = entry->data ? entry->data->size() : 0;
+    std::unique_lock lock(mutex_);
+    if (auto it = entries_.find(key); it != entries_.end()) {
+        bytes_ -= it->second->data ? it->second->data->size() : 0;
+        entries_.erase(it);
+    }
+    if (bytes_ + bytes > kBudget || entries_.size() >= 100'000) {
+        entries_.clear();
+        bytes_ = 0;
+    }
+    bytes_ += bytes;
+    entries_.emplace(key, std::move(entry));
+}
+
 RequestHandler::RequestHandler(const ServerOptions& options, Database& db)
     : cors_origin_(options.cors_origin),
       asset_cache_control_("public, max-age=" + std::to_string(options.max_age)),
       db_(db),
+      read_limit_(options.rate_read),
+      write_limit_(options.rate_write),
       annotations_(options, db, checked_tilesets_root(options.tilesets)) {
     tilesets_root_ = checked_tilesets_root(options.tilesets);
     std::error_code ec;
     auto web = fs::canonical(options.web, ec);
     if (!ec && fs::is_directory(web)) web_root_ = std::move(web);
+}
+
+bool RequestHandler::is_blocking(const Request& req) {
+    const std::string_view target{req.target().data(), req.target().size()};
+    return starts_with_segment(target.substr(0, target.find('?')), "/api");
+}
+
+std::optional<Response> RequestHandler::rate_limited(const Request& req, const std::string& address) {
+    if (!is_blocking(req) || req.method() == http::verb::options) return std::nullopt;
+    const bool read = req.method() == http::verb::get || req.method() == http::verb::head;
+    auto& limit = read ? read_limit_ : write_limit_;
+    if (!limit.enabled()) return std::nullopt;
+    const auto auth = field(req, http::field::authorization);
+    const std::string client = auth.starts_with("Bearer ") ? "token " + std::string(auth.substr(7)) : "address " + address;
+    const double wait = limit.take(client);
+    if (wait <= 0) return std::nullopt;
+    auto res = error(req, http::status::too_many_requests,
+                     std::string("too many ") + (read ? "reads" : "writes") + "; retry after the Retry-After seconds", true);
+    res.set(http::field::retry_after, std::to_string(static_cast<long>(std::ceil(wait))));
+    Response out = std::move(res);
+    decorate(req, out);
+    return out;
 }
 
 std::size_t RequestHandler::tileset_count() const { return list_tilesets(tilesets_root_).size(); }
@@ -285,6 +348,15 @@ Response RequestHandler::handle_static(const Request& req, std::string_view path
         res.set(http::field::allow, kStaticAllow);
         return res;
     }
+    // The cached answer for this URL path stands while the file it resolved to is unchanged.
+    const std::string key(path);
+    if (auto hit = file_cache_.get(key)) {
+        struct stat st {};
+        if (::stat(hit->file.c_str(), &st) == 0 && S_ISREG(st.st_mode) && static_cast<std::uint64_t>(st.st_ino) == hit->inode &&
+            static_cast<std::uint64_t>(st.st_dev) == hit->device && static_cast<std::uint64_t>(st.st_size) == hit->size &&
+            static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec == hit->mtime_ns)
+            return serve_cached(req, *hit);
+    }
     auto segments = decode_path_segments(path);
     if (!segments) return error(req, http::status::bad_request, "malformed or escaping path", false);
 
@@ -313,37 +385,57 @@ Response RequestHandler::handle_static(const Request& req, std::string_view path
     // everything else is revalidated after max-age.
     const auto ext = resolved.path.extension();
     const bool revalidate = (tileset && ext == ".json") || (!tileset && ext == ".html");
-    return serve_file(req, resolved.path, revalidate ? "no-cache" : asset_cache_control_);
+    return serve_file(req, key, resolved.path, revalidate ? "no-cache" : asset_cache_control_);
 }
 
-Response RequestHandler::serve_file(const Request& req, const fs::path& file, const std::string& cache_control) {
+Response RequestHandler::serve_file(const Request& req, const std::string& key, const fs::path& file,
+                                    const std::string& cache_control) {
     struct stat st {};
     if (::stat(file.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) return error(req, http::status::not_found, "not found", false);
-    const auto size = static_cast<std::uint64_t>(st.st_size);
-    const std::int64_t mtime_ns = static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec;
-    const std::string type(mime_type(file.filename().string()));
-    const bool compressible = is_compressible(type);
+    auto entry = std::make_shared<CachedFile>();
+    entry->file = file;
+    entry->cache_control = cache_control;
+    entry->type = std::string(mime_type(file.filename().string()));
+    entry->compressible = is_compressible(entry->type);
+    entry->size = static_cast<std::uint64_t>(st.st_size);
+    entry->mtime_ns = static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec;
+    entry->mtime_s = st.st_mtim.tv_sec;
+    entry->inode = static_cast<std::uint64_t>(st.st_ino);
+    entry->device = static_cast<std::uint64_t>(st.st_dev);
+    entry->etag = make_etag(entry->size, entry->mtime_ns);
+    entry->last_modified = http_date(st.st_mtim.tv_sec);
+    if (entry->size <= FileCache::kMaxBytes) {
+        auto data = read_file(file, entry->size);
+        if (!data) return error(req, http::status::forbidden, "cannot read file", false);
+        entry->data = std::make_shared<const std::string>(std::move(*data));
+    }
+    file_cache_.put(key, entry);
+    return serve_cached(req, *entry);
+}
+
+Response RequestHandler::serve_cached(const Request& req, const CachedFile& f) {
+    const auto size = f.size;
     const auto range_header = field(req, http::field::range);
-    const bool gzip = compressible && range_header.empty() && size >= kMinGzipBytes && size <= kMaxGzipBytes &&
+    const bool gzip = f.compressible && range_header.empty() && size >= kMinGzipBytes && size <= kMaxGzipBytes &&
                       accepts_gzip(field(req, http::field::accept_encoding));
-    const std::string identity_etag = make_etag(size, mtime_ns);
+    const std::string& identity_etag = f.etag;
     const std::string etag = gzip ? gzip_etag(identity_etag) : identity_etag;
 
     http::response_header<> header;
     header.version(req.version());
-    header.set(http::field::content_type, type);
+    header.set(http::field::content_type, f.type);
     header.set(http::field::etag, etag);
-    header.set(http::field::last_modified, http_date(st.st_mtim.tv_sec));
-    header.set(http::field::cache_control, cache_control);
+    header.set(http::field::last_modified, f.last_modified);
+    header.set(http::field::cache_control, f.cache_control);
     header.set(http::field::accept_ranges, "bytes");
-    if (compressible) header.set(http::field::vary, "Accept-Encoding");
+    if (f.compressible) header.set(http::field::vary, "Accept-Encoding");
 
     const auto inm = field(req, http::field::if_none_match);
     bool not_modified = false;
     if (!inm.empty()) {
         not_modified = if_none_match_matches(inm, etag);
     } else if (auto ims = parse_http_date(field(req, http::field::if_modified_since))) {
-        not_modified = st.st_mtim.tv_sec <= *ims;
+        not_modified = f.mtime_s <= *ims;
     }
     if (not_modified) {
         header.result(http::status::not_modified);
@@ -361,44 +453,50 @@ Response RequestHandler::serve_file(const Request& req, const fs::path& file, co
         res.set(http::field::content_range, "bytes */" + std::to_string(size));
         return res;
     }
-    boost::beast::error_code ec;
+    // The bytes [first, first + length): from memory when cached, else streamed from the file.
+    auto body = [&](std::uint64_t first, std::uint64_t length) -> Response {
+        if (head) return headers_only(header, length);
+        if (f.data) {
+            SharedResponse res{header};
+            res.body() = {f.data, static_cast<std::size_t>(first), static_cast<std::size_t>(length)};
+            res.content_length(length);
+            return res;
+        }
+        boost::beast::error_code ec;
+        SpanResponse res{header};
+        res.body().file.open(f.file.c_str(), boost::beast::file_mode::scan, ec);
+        if (ec) return error(req, http::status::forbidden, "cannot read file", false);
+        res.body().offset = first;
+        res.body().length = length;
+        res.content_length(length);
+        return res;
+    };
     if (range.status == RangeStatus::ok) {
         const auto length = range.range.last - range.range.first + 1;
         header.result(http::status::partial_content);
         header.set(http::field::content_range, "bytes " + std::to_string(range.range.first) + "-" +
                                                    std::to_string(range.range.last) + "/" + std::to_string(size));
-        if (head) return headers_only(header, length);
-        SpanResponse res{header};
-        res.body().file.open(file.c_str(), boost::beast::file_mode::scan, ec);
-        if (ec) return error(req, http::status::forbidden, "cannot read file", false);
-        res.body().offset = range.range.first;
-        res.body().length = length;
-        res.content_length(length);
-        return res;
+        return body(range.range.first, length);
     }
     header.result(http::status::ok);
     if (gzip) {
-        auto data = gzip_cache_.get(file.string(), etag);
+        const auto cache_key = f.file.string();
+        auto data = gzip_cache_.get(cache_key, etag);
         if (!data) {
-            auto raw = read_file(file, size);
-            if (!raw) return error(req, http::status::forbidden, "cannot read file", false);
-            data = std::make_shared<const std::string>(gzip_compress(*raw));
-            gzip_cache_.put(file.string(), etag, data);
+            std::optional<std::string> raw;
+            if (!f.data) raw = read_file(f.file, size);
+            if (!f.data && !raw) return error(req, http::status::forbidden, "cannot read file", false);
+            data = std::make_shared<const std::string>(gzip_compress(f.data ? *f.data : *raw));
+            gzip_cache_.put(cache_key, etag, data);
         }
         header.set(http::field::content_encoding, "gzip");
         if (head) return headers_only(header, data->size());
-        StringResponse res{header};
-        res.body() = *data;
+        SharedResponse res{header};
+        res.body() = {data, 0, data->size()};
         res.content_length(data->size());
         return res;
     }
-    if (head) return headers_only(header, size);
-    SpanResponse res{header};
-    res.body().file.open(file.c_str(), boost::beast::file_mode::scan, ec);
-    if (ec) return error(req, http::status::forbidden, "cannot read file", false);
-    res.body().length = size;
-    res.content_length(size);
-    return res;
+    return body(0, size);
 }
 
 }  // namespace tessera::server

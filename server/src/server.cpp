@@ -4,12 +4,19 @@
 #include "tessera/server/request_handler.hpp"
 
 #include <boost/asio/dispatch.hpp>
+#include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/signal_set.hpp>
 #include <boost/asio/strand.hpp>
+#include <boost/asio/thread_pool.hpp>
+#include <boost/asio/post.hpp>
 #include <boost/beast/core.hpp>
 
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
+#include <mutex>
+#include <unordered_map>
 #include <csignal>
 #include <cstdio>
 #include <iostream>
@@ -24,12 +31,12 @@ namespace {
 namespace beast = boost::beast;
 namespace net = boost::asio;
 using tcp = net::ip::tcp;
-using namespace std::chrono_literals;
-
-constexpr auto kReadTimeout = 30s;
-// Writes get the read timeout plus time for the body at a slow-but-alive 64 KiB/s, so a large
+// Writes get the request timeout plus time for the body at a slow-but-alive 64 KiB/s, so a large
 // tile is not cut off while a client that stops reading is eventually dropped.
 constexpr std::uint64_t kMinWriteBytesPerSecond = 64 * 1024;
+// API requests block on SQLite and on the group commit; this many may wait at once, so that the
+// writes of many concurrent clients share one commit. Tiles never wait for them.
+constexpr unsigned kApiWorkers = 32;
 
 template <class Message>
 std::uint64_t body_bytes(const Message& msg) {
@@ -37,23 +44,67 @@ std::uint64_t body_bytes(const Message& msg) {
     else return msg.payload_size().value_or(0);
 }
 
+class Session;
+
+// What every session shares: the handler, the API workers and the list of open sessions, which
+// a shutdown walks to close the idle ones.
+struct ServerContext {
+    RequestHandler& handler;
+    net::thread_pool& api_workers;
+    bool quiet;
+    std::chrono::seconds request_timeout;
+    std::atomic<bool> stopping{false};
+    std::mutex sessions_mutex;
+    std::unordered_map<Session*, std::weak_ptr<Session>> sessions;
+};
+
 class Session : public std::enable_shared_from_this<Session> {
 public:
-    Session(tcp::socket&& socket, RequestHandler& handler, bool quiet)
-        : stream_(std::move(socket)), handler_(handler), quiet_(quiet) {}
+    Session(tcp::socket&& socket, ServerContext& ctx) : stream_(std::move(socket)), ctx_(ctx) {
+        beast::error_code ec;
+        const auto remote = stream_.socket().remote_endpoint(ec);
+        address_ = ec ? std::string("?") : remote.address().to_string();
+    }
+    ~Session() {
+        std::lock_guard lock(ctx_.sessions_mutex);
+        ctx_.sessions.erase(this);
+    }
 
-    void run() { net::dispatch(stream_.get_executor(), beast::bind_front_handler(&Session::do_read, shared_from_this())); }
+    void run() {
+        {
+            std::lock_guard lock(ctx_.sessions_mutex);
+            ctx_.sessions.emplace(this, weak_from_this());
+        }
+        net::dispatch(stream_.get_executor(), beast::bind_front_handler(&Session::do_read, shared_from_this()));
+    }
+
+    // On the session's strand: a connection waiting for a request that has not begun is closed;
+    // one reading, handling or answering a request finishes it and closes after the answer.
+    void shut_down() {
+        net::dispatch(stream_.get_executor(), [self = shared_from_this()] {
+            if (self->reading_ && !(self->parser_ && self->parser_->got_some())) {
+                beast::error_code ec;
+                self->stream_.socket().shutdown(tcp::socket::shutdown_both, ec);
+                self->stream_.socket().close(ec);
+            }
+        });
+    }
 
 private:
     void do_read() {
+        if (ctx_.stopping) return do_close();
         parser_.emplace();
         parser_->header_limit(kHeaderLimit);
         parser_->body_limit(kBodyLimit);
-        stream_.expires_after(kReadTimeout);
+        // One deadline for the whole request: a client trickling its headers (slow loris) is cut
+        // when it passes, however steadily it sends.
+        stream_.expires_after(ctx_.request_timeout);
+        reading_ = true;
         http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&Session::on_read, shared_from_this()));
     }
 
     void on_read(beast::error_code ec, std::size_t) {
+        reading_ = false;
         start_ = std::chrono::steady_clock::now();
         if (ec == http::error::end_of_stream) return do_close();
         if (ec) {
@@ -64,24 +115,31 @@ private:
             method_ = "-";
             target_ = "-";
             if (ec == http::error::header_limit)
-                return send(handler_.bad_request_response(http::status::request_header_fields_too_large, "request header too large"));
+                return send(ctx_.handler.bad_request_response(http::status::request_header_fields_too_large, "request header too large"));
             if (ec == http::error::body_limit)
-                return send(handler_.bad_request_response(http::status::payload_too_large, "request body too large"));
-            return send(handler_.bad_request_response(http::status::bad_request, "malformed request: " + ec.message()));
+                return send(ctx_.handler.bad_request_response(http::status::payload_too_large, "request body too large"));
+            return send(ctx_.handler.bad_request_response(http::status::bad_request, "malformed request: " + ec.message()));
         }
-        auto req = parser_->release();
-        method_ = std::string(req.method_string());
-        target_ = std::string(req.target());
-        send(handler_.handle(req));
+        auto req = std::make_shared<Request>(parser_->release());
+        method_ = std::string(req->method_string());
+        target_ = std::string(req->target());
+        if (auto refused = ctx_.handler.rate_limited(*req, address_)) return send(std::move(*refused));
+        if (!RequestHandler::is_blocking(*req)) return send(ctx_.handler.handle(*req));
+        // The work guard keeps the I/O loop running (also through a shutdown) until the answer is sent.
+        net::post(ctx_.api_workers, [self = shared_from_this(), req, guard = net::make_work_guard(stream_.get_executor())] {
+            auto res = std::make_shared<Response>(self->ctx_.handler.handle(*req));
+            net::dispatch(self->stream_.get_executor(), [self, res] { self->send(std::move(*res)); });
+        });
     }
 
     void send(Response&& response) {
         auto res = std::make_shared<Response>(std::move(response));
         std::visit(
             [&](auto& msg) {
+                if (ctx_.stopping) msg.keep_alive(false);
                 status_ = msg.result_int();
                 bytes_ = body_bytes(msg);
-                stream_.expires_after(kReadTimeout + std::chrono::seconds(bytes_ / kMinWriteBytesPerSecond));
+                stream_.expires_after(ctx_.request_timeout + std::chrono::seconds(bytes_ / kMinWriteBytesPerSecond));
                 http::async_write(stream_, msg,
                                   beast::bind_front_handler(&Session::on_write, shared_from_this(), res, msg.need_eof()));
             },
@@ -91,12 +149,12 @@ private:
     void on_write(std::shared_ptr<Response>, bool close, beast::error_code ec, std::size_t) {
         log(ec);
         if (ec) return;
-        if (close) return do_close();
+        if (close || ctx_.stopping) return do_close();
         do_read();
     }
 
     void log(beast::error_code ec) const {
-        if (quiet_) return;
+        if (ctx_.quiet) return;
         const auto ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start_).count();
         std::string line = method_ + " " + target_ + " " + std::to_string(status_) + " " + std::to_string(bytes_) + " B ";
         char buf[32];
@@ -113,10 +171,11 @@ private:
     }
 
     beast::tcp_stream stream_;
+    ServerContext& ctx_;
+    std::string address_;
     beast::flat_buffer buffer_;
     std::optional<http::request_parser<http::string_body>> parser_;
-    RequestHandler& handler_;
-    const bool quiet_;
+    bool reading_ = false;
     std::chrono::steady_clock::time_point start_;
     std::string method_, target_;
     unsigned status_ = 0;
@@ -125,8 +184,8 @@ private:
 
 class Listener : public std::enable_shared_from_this<Listener> {
 public:
-    Listener(net::io_context& ioc, const tcp::endpoint& endpoint, RequestHandler& handler, bool quiet)
-        : ioc_(ioc), acceptor_(net::make_strand(ioc)), handler_(handler), quiet_(quiet) {
+    Listener(net::io_context& ioc, const tcp::endpoint& endpoint, ServerContext& ctx)
+        : ioc_(ioc), acceptor_(net::make_strand(ioc)), ctx_(ctx) {
         beast::error_code ec;
         acceptor_.open(endpoint.protocol(), ec);
         if (!ec) acceptor_.set_option(net::socket_base::reuse_address(true), ec);
@@ -155,15 +214,18 @@ private:
 
     void on_accept(beast::error_code ec, tcp::socket socket) {
         if (ec == net::error::operation_aborted || !acceptor_.is_open()) return;
-        if (ec) std::fprintf(stderr, "tessera-serve: accept failed: %s\n", ec.message().c_str());
-        else std::make_shared<Session>(std::move(socket), handler_, quiet_)->run();
+        if (ec) {
+            std::fprintf(stderr, "tessera-serve: accept failed: %s\n", ec.message().c_str());
+        } else {
+            socket.set_option(tcp::no_delay(true), ec);
+            std::make_shared<Session>(std::move(socket), ctx_)->run();
+        }
         do_accept();
     }
 
     net::io_context& ioc_;
     tcp::acceptor acceptor_;
-    RequestHandler& handler_;
-    const bool quiet_;
+    ServerContext& ctx_;
 };
 
 tcp::endpoint resolve_endpoint(net::io_context& ioc, const std::string& host, std::uint16_t port) {
@@ -187,12 +249,36 @@ void run_server(const ServerOptions& options) {
 
     const unsigned threads = options.threads ? options.threads : std::max(1u, std::thread::hardware_concurrency());
     net::io_context ioc{static_cast<int>(threads)};
-    auto listener = std::make_shared<Listener>(ioc, resolve_endpoint(ioc, options.host, options.port), handler, options.quiet);
+    net::thread_pool api_workers(kApiWorkers);
+    ServerContext ctx{handler, api_workers, options.quiet, std::chrono::seconds(options.request_timeout)};
+    auto listener = std::make_shared<Listener>(ioc, resolve_endpoint(ioc, options.host, options.port), ctx);
 
+    // Graceful stop: no new connections, idle ones closed, in-flight requests answered (with
+    // Connection: close); run() returns when the last session ends. A watchdog stops the loop
+    // if that takes longer than --shutdown-timeout.
+    std::mutex stop_mutex;
+    std::condition_variable stop_cv;
+    bool finished = false;
+    std::thread watchdog;
     net::signal_set signals(ioc, SIGINT, SIGTERM);
-    signals.async_wait([&](beast::error_code, int) {
+    signals.async_wait([&](beast::error_code ec, int) {
+        if (ec) return;
+        ctx.stopping = true;
         listener->stop();
-        ioc.stop();
+        std::vector<std::shared_ptr<Session>> open;
+        {
+            std::lock_guard lock(ctx.sessions_mutex);
+            for (auto& [_, weak] : ctx.sessions)
+                if (auto s = weak.lock()) open.push_back(std::move(s));
+        }
+        for (auto& s : open) s->shut_down();
+        watchdog = std::thread([&, timeout = std::chrono::seconds(options.shutdown_timeout)] {
+            std::unique_lock lock(stop_mutex);
+            if (!stop_cv.wait_for(lock, timeout, [&] { return finished; })) {
+                std::fputs("tessera-serve: in-flight requests did not finish in time; stopping\n", stderr);
+                ioc.stop();
+            }
+        });
     });
     listener->start();
 
@@ -206,6 +292,15 @@ void run_server(const ServerOptions& options) {
     for (unsigned i = 1; i < threads; ++i) pool.emplace_back([&ioc] { ioc.run(); });
     ioc.run();
     for (auto& t : pool) t.join();
+    {
+        std::lock_guard lock(stop_mutex);
+        finished = true;
+    }
+    stop_cv.notify_all();
+    if (watchdog.joinable()) watchdog.join();
+    // Requests still on a worker (only after the watchdog fired) finish their writes before the
+    // database closes; their answers have no connection left to go to.
+    api_workers.join();
 }
 
 }  // namespace tessera::server

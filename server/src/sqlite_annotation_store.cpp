@@ -44,6 +44,11 @@ public:
         if (rc == SQLITE_DONE) return false;
         throw std::runtime_error(std::string("annotation store: ") + sqlite3_errmsg(db_));
     }
+    // Ready to bind and step again (a statement reused for many rows).
+    void reset() {
+        sqlite3_reset(stmt_);
+        sqlite3_clear_bindings(stmt_);
+    }
     std::int64_t integer(int col) const { return sqlite3_column_int64(stmt_, col); }
     double real(int col) const { return sqlite3_column_double(stmt_, col); }
     std::string text(int col) const {
@@ -54,23 +59,6 @@ public:
 private:
     sqlite3* db_;
     sqlite3_stmt* stmt_ = nullptr;
-};
-
-// Rolls back unless committed, so an exception never leaves a transaction open.
-class Transaction {
-public:
-    explicit Transaction(Database& db) : db_(db) { db_.exec("BEGIN IMMEDIATE"); }
-    ~Transaction() {
-        if (!done_) sqlite3_exec(db_.handle(), "ROLLBACK", nullptr, nullptr, nullptr);
-    }
-    void commit() {
-        db_.exec("COMMIT");
-        done_ = true;
-    }
-
-private:
-    Database& db_;
-    bool done_ = false;
 };
 
 constexpr const char* kColumns =
@@ -106,48 +94,81 @@ std::vector<Value> row_values(const AnnotationRecord& r) {
             r.box.min[2], r.box.max[0], r.box.max[1], r.box.max[2], r.json.dump()};
 }
 
+constexpr const char* kInsertAnnotation =
+    "INSERT INTO annotations(id, tileset, revision, deleted, concept, family, campaign, creator, created, "
+    "modified, severity, continues, search_text, geometry_type, length, area, minx, miny, minz, maxx, "
+    "maxy, maxz, body) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)";
+constexpr const char* kWriteBox =
+    "INSERT OR REPLACE INTO annotation_boxes(seq, minx, maxx, miny, maxy, minz, maxz) VALUES(?,?,?,?,?,?,?)";
+constexpr const char* kAppendRevision =
+    "INSERT INTO revisions(annotation_seq, revision, action, author, at, snapshot) VALUES(?,?,?,?,?,?)";
+
+void write_box(Statement& s, std::int64_t seq, const AnnotationRecord& r) {
+    s.reset();
+    s.bind_all({seq, r.box.min[0], r.box.max[0], r.box.min[1], r.box.max[1], r.box.min[2], r.box.max[2]}).step();
+}
+
+void append_revision(Statement& s, std::int64_t seq, long revision, const std::string& action, const std::string& author,
+                     const std::string& at, const std::string& snapshot) {
+    s.reset();
+    s.bind_all({seq, static_cast<std::int64_t>(revision), action, author, at, snapshot}).step();
+}
+
+// The statements of a create, prepared once for any number of rows in one transaction.
+struct Inserter {
+    explicit Inserter(sqlite3* db) : db(db), annotation(db, kInsertAnnotation), box(db, kWriteBox), revision(db, kAppendRevision) {}
+    void insert(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) {
+        auto values = row_values(rec);
+        values[1] = std::int64_t{1};
+        values.insert(values.begin(), rec.id);
+        annotation.reset();
+        annotation.bind_all(values).step();
+        const auto seq = sqlite3_last_insert_rowid(db);
+        write_box(box, seq, rec);
+        append_revision(revision, seq, 1, "create", author, rec.modified, snapshot);
+    }
+    sqlite3* db;
+    Statement annotation, box, revision;
+};
+
 class SqliteAnnotationStore final : public AnnotationStore {
 public:
     explicit SqliteAnnotationStore(Database& db) : db_(db) {}
 
+    // Writes run on the database's writer thread, batched into group commits; each call returns
+    // once its transaction is durable. The revision check happens inside that transaction.
     void create(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) override {
-        std::lock_guard lock(db_.mutex());
-        Transaction tx(db_);
-        auto values = row_values(rec);
-        values[1] = std::int64_t{1};
-        values.insert(values.begin(), rec.id);
-        Statement insert(db_.handle(),
-                         "INSERT INTO annotations(id, tileset, revision, deleted, concept, family, campaign, creator, created, "
-                         "modified, severity, continues, search_text, geometry_type, length, area, minx, miny, minz, maxx, "
-                         "maxy, maxz, body) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
-        insert.bind_all(values).step();
-        const auto seq = sqlite3_last_insert_rowid(db_.handle());
-        write_box(seq, rec);
-        append_revision(seq, 1, "create", author, rec.modified, snapshot);
-        tx.commit();
+        db_.write([&](sqlite3* db) { Inserter(db).insert(rec, author, snapshot); });
     }
 
     WriteStatus replace(const AnnotationRecord& rec, long expected, const std::string& action, const std::string& author,
                         const std::string& snapshot) override {
-        std::lock_guard lock(db_.mutex());
-        Transaction tx(db_);
-        Statement current(db_.handle(), "SELECT seq, revision FROM annotations WHERE id = ?");
-        current.bind(1, rec.id);
-        if (!current.step()) return WriteStatus::not_found;
-        const auto seq = current.integer(0);
-        if (current.integer(1) != expected) return WriteStatus::conflict;
         auto values = row_values(rec);
         values[1] = static_cast<std::int64_t>(expected + 1);
-        values.push_back(seq);
-        Statement update(db_.handle(),
-                         "UPDATE annotations SET tileset=?, revision=?, deleted=?, concept=?, family=?, campaign=?, creator=?, "
-                         "created=?, modified=?, severity=?, continues=?, search_text=?, geometry_type=?, length=?, area=?, "
-                         "minx=?, miny=?, minz=?, maxx=?, maxy=?, maxz=?, body=? WHERE seq=?");
-        update.bind_all(values).step();
-        write_box(seq, rec);
-        append_revision(seq, expected + 1, action, author, rec.modified, snapshot);
-        tx.commit();
-        return WriteStatus::ok;
+        WriteStatus status = WriteStatus::ok;
+        db_.write([&](sqlite3* db) {
+            Statement current(db, "SELECT seq, revision FROM annotations WHERE id = ?");
+            current.bind(1, rec.id);
+            if (!current.step()) {
+                status = WriteStatus::not_found;
+                return;
+            }
+            const auto seq = current.integer(0);
+            if (current.integer(1) != expected) {
+                status = WriteStatus::conflict;
+                return;
+            }
+            values.push_back(seq);
+            Statement update(db,
+                             "UPDATE annotations SET tileset=?, revision=?, deleted=?, concept=?, family=?, campaign=?, creator=?, "
+                             "created=?, modified=?, severity=?, continues=?, search_text=?, geometry_type=?, length=?, area=?, "
+                             "minx=?, miny=?, minz=?, maxx=?, maxy=?, maxz=?, body=? WHERE seq=?");
+            update.bind_all(values).step();
+            Statement box(db, kWriteBox), revision(db, kAppendRevision);
+            write_box(box, seq, rec);
+            append_revision(revision, seq, expected + 1, action, author, rec.modified, snapshot);
+        });
+        return status;
     }
 
     std::optional<AnnotationRecord> get(const std::string& id) override {
@@ -164,8 +185,10 @@ public:
         std::vector<Value> args{f.tileset};
         std::string from = " FROM annotations a";
         if (f.bbox) {
-            // The R*Tree stores float32 boxes rounded outwards; the exact columns decide.
-            from += " JOIN annotation_boxes b ON b.seq = a.seq";
+            // The R*Tree stores float32 boxes rounded outwards; the exact columns decide. CROSS JOIN
+            // makes the R*Tree drive the query: left to itself, SQLite walks every row of the
+            // tileset through annotations_tileset and probes the R*Tree for each.
+            from = " FROM annotation_boxes b CROSS JOIN annotations a ON a.seq = b.seq";
             where += " AND b.maxx >= ? AND b.minx <= ? AND b.maxy >= ? AND b.miny <= ? AND b.maxz >= ? AND b.minz <= ?"
                      " AND a.maxx >= ? AND a.minx <= ? AND a.maxy >= ? AND a.miny <= ? AND a.maxz >= ? AND a.minz <= ?";
             for (int rep = 0; rep < 2; ++rep)
@@ -239,17 +262,6 @@ public:
     }
 
 private:
-    void write_box(std::int64_t seq, const AnnotationRecord& r) {
-        Statement s(db_.handle(), "INSERT OR REPLACE INTO annotation_boxes(seq, minx, maxx, miny, maxy, minz, maxz) VALUES(?,?,?,?,?,?,?)");
-        s.bind_all({seq, r.box.min[0], r.box.max[0], r.box.min[1], r.box.max[1], r.box.min[2], r.box.max[2]}).step();
-    }
-
-    void append_revision(std::int64_t seq, long revision, const std::string& action, const std::string& author,
-                         const std::string& at, const std::string& snapshot) {
-        Statement s(db_.handle(), "INSERT INTO revisions(annotation_seq, revision, action, author, at, snapshot) VALUES(?,?,?,?,?,?)");
-        s.bind_all({seq, static_cast<std::int64_t>(revision), action, author, at, snapshot}).step();
-    }
-
     Database& db_;
 };
 
@@ -257,6 +269,13 @@ private:
 
 std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db) {
     return std::make_unique<SqliteAnnotationStore>(db);
+}
+
+void create_annotations(Database& db, const std::vector<NewAnnotation>& batch) {
+    db.write([&](sqlite3* handle) {
+        Inserter inserter(handle);
+        for (const auto& a : batch) inserter.insert(a.record, a.author, a.snapshot);
+    });
 }
 
 }  // namespace tessera::server

@@ -1,3 +1,7 @@
 # Benchmarks: built with the project, run by hand (tests/bench/build_bench.sh), never by ctest.
 add_executable(tessera_meshopt_ceiling meshopt_ceiling.cpp)
 target_link_libraries(tessera_meshopt_ceiling PRIVATE tessera_tiles tessera_warnings meshoptimizer::meshoptimizer)
+
+# tests/bench/annotation_bench.sh: the annotation store at 1 M annotations, over real HTTP.
+add_executable(tessera_annotation_bench annotation_bench.cpp)
+target_link_libraries(tessera_annotation_bench PRIVATE tessera_server tessera_warnings Boost::boost Threads::Threads)

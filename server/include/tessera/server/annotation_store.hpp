@@ -55,4 +55,12 @@ public:
 
 std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db);
 
+// Bulk import into the SQLite store (benchmarks, other tools' data): every record becomes
+// revision 1, with the same rows a create writes, all in one transaction.
+struct NewAnnotation {
+    AnnotationRecord record;
+    std::string author, snapshot;
+};
+void create_annotations(Database& db, const std::vector<NewAnnotation>& batch);
+
 }  // namespace tessera::server

@@ -28,6 +28,10 @@ struct ServerOptions {
     bool quiet = false;                 // --quiet: no per-request log lines
     std::vector<std::filesystem::path> vocabulary;  // --vocabulary FILE (repeatable): extends the built-in one
     std::vector<ApiToken> tokens;       // config "tokens" and --tokens FILE
+    double rate_read = 0;               // --rate-read R: API reads per second per token/address (0 = no limit)
+    double rate_write = 0;              // --rate-write R: API writes per second per token/address (0 = no limit)
+    unsigned request_timeout = 30;      // --request-timeout S: to receive one request (headers and body), idle included
+    unsigned shutdown_timeout = 10;     // --shutdown-timeout S: on SIGTERM/SIGINT, wait this long for in-flight requests
 };
 
 // Result of parsing: either options to run with, or text to print and an exit code

@@ -5,12 +5,17 @@
 #include "tessera/server/database.hpp"
 #include "tessera/server/file_span_body.hpp"
 #include "tessera/server/options.hpp"
+#include "tessera/server/shared_buffer_body.hpp"
 
 #include <boost/beast/http.hpp>
 
+#include <algorithm>
+
 #include <filesystem>
 #include <memory>
+#include <ctime>
 #include <mutex>
+#include <shared_mutex>
 #include <optional>
 #include <string>
 #include <unordered_map>
@@ -24,7 +29,8 @@ using Request = http::request<http::string_body>;
 using StringResponse = http::response<http::string_body>;
 using SpanResponse = http::response<FileSpanBody>;
 using EmptyResponse = http::response<http::empty_body>;
-using Response = std::variant<StringResponse, SpanResponse, EmptyResponse>;
+using SharedResponse = http::response<SharedBufferBody>;
+using Response = std::variant<StringResponse, SpanResponse, EmptyResponse, SharedResponse>;
 
 // Limits the session applies while reading, and the handler for the target.
 inline constexpr std::size_t kHeaderLimit = 16 * 1024;
@@ -48,12 +54,65 @@ private:
     std::size_t bytes_ = 0;
 };
 
+// What a static file's answer needs, kept per URL path: the resolved file, its validators and,
+// for files up to kMaxBytes, the bytes. Every request stat()s the file and compares inode, size
+// and mtime, so a rebuilt or replaced file is re-resolved and re-read, never served stale.
+struct CachedFile {
+    std::filesystem::path file;
+    std::string cache_control, type, etag, last_modified;
+    bool compressible = false;
+    std::uint64_t size = 0;
+    std::int64_t mtime_ns = 0;
+    std::time_t mtime_s = 0;
+    std::uint64_t inode = 0, device = 0;
+    std::shared_ptr<const std::string> data;  // null for large files (streamed from disk)
+};
+
+class FileCache {
+public:
+    static constexpr std::size_t kMaxBytes = 4 * 1024 * 1024;
+    std::shared_ptr<const CachedFile> get(const std::string& key);
+    void put(const std::string& key, std::shared_ptr<const CachedFile> entry);
+
+private:
+    static constexpr std::size_t kBudget = 512 * 1024 * 1024;
+    std::shared_mutex mutex_;
+    std::unordered_map<std::string, std::shared_ptr<const CachedFile>> entries_;
+    std::size_t bytes_ = 0;
+};
+
+// Token buckets keyed by client (bearer token, else address): `rate` requests per second, bursts
+// of up to max(rate, 1). Idle full buckets are dropped when the table grows large.
+class RateLimiter {
+public:
+    explicit RateLimiter(double rate) : rate_(rate), capacity_(std::max(rate, 1.0)) {}
+    bool enabled() const { return rate_ > 0; }
+    // 0 if the request may go ahead, else the seconds until it could (for Retry-After).
+    double take(const std::string& client);
+
+private:
+    struct Bucket {
+        double tokens;
+        double at;  // seconds on the steady clock
+    };
+    const double rate_, capacity_;
+    std::mutex mutex_;
+    std::unordered_map<std::string, Bucket> buckets_;
+};
+
 class RequestHandler {
 public:
     // Throws std::runtime_error if the tilesets folder does not exist.
     RequestHandler(const ServerOptions& options, Database& db);
 
     Response handle(const Request& req);
+
+    // API requests wait for SQLite (and the group commit): sessions run them on worker threads.
+    static bool is_blocking(const Request& req);
+
+    // 429 with Retry-After if the client (its bearer token, else `address`) is over its API read or
+    // write rate; nullopt to go ahead. Static files are not limited.
+    std::optional<Response> rate_limited(const Request& req, const std::string& address);
 
     // Error reply for requests that could not be parsed (no request to look at).
     StringResponse bad_request_response(http::status status, const std::string& message) const;
@@ -64,7 +123,9 @@ public:
 private:
     Response handle_api(const Request& req, std::string_view path, std::string_view query);
     Response handle_static(const Request& req, std::string_view path);
-    Response serve_file(const Request& req, const std::filesystem::path& file, const std::string& cache_control);
+    Response serve_file(const Request& req, const std::string& key, const std::filesystem::path& file,
+                        const std::string& cache_control);
+    Response serve_cached(const Request& req, const CachedFile& file);
     StringResponse error(const Request& req, http::status status, const std::string& message, bool api) const;
     StringResponse json_response(const Request& req, http::status status, std::string body) const;
     EmptyResponse options_response(const Request& req, const char* allow) const;
@@ -75,8 +136,10 @@ private:
     std::string cors_origin_;
     std::string asset_cache_control_;
     Database& db_;
+    RateLimiter read_limit_, write_limit_;
     AnnotationApi annotations_;
     GzipCache gzip_cache_;
+    FileCache file_cache_;
 };
 
 }  // namespace tessera::server
