@@ -279,6 +279,7 @@ int main(int argc, char** argv) {
         std::mt19937_64 rng(7);
         Client reader(server.port);
         std::vector<double> ms;
+        std::vector<Box3> boxes;
         std::size_t matched = 0;
         for (int q = -queries / 10; q < queries; ++q) {  // the first tenth warms the caches, unmeasured
             Point p, u, v;
@@ -292,6 +293,7 @@ int main(int argc, char** argv) {
             if (status != 200) throw std::runtime_error("bbox query answered " + std::to_string(status) + ": " + reader.last_body);
             if (q < 0) continue;
             ms.push_back(dt);
+            boxes.push_back({{p.x - h, p.y - h, p.z - h}, {p.x + h, p.y + h, p.z + h}});
             matched += json::parse(reader.last_body)["partOf"]["total"].get<std::size_t>();
         }
         const auto total = json::parse((reader.send(http::verb::get, container + "?limit=1"), reader.last_body))["partOf"]["total"].get<std::size_t>();
@@ -300,6 +302,24 @@ int main(int argc, char** argv) {
                     "max %.2f ms, mean matches %.0f\n",
                     queries, percentile(ms, 0.5), percentile(ms, 0.99), percentile(ms, 1.0),
                     static_cast<double>(matched) / queries);
+
+        // The same boxes straight through the store (no HTTP, no JSON): what SQLite itself costs.
+        {
+            Database direct(db);
+            auto store = make_sqlite_annotation_store(direct);
+            std::vector<double> store_ms;
+            for (const auto& box : boxes) {
+                AnnotationFilter f;
+                f.tileset = tileset;
+                f.bbox = box;
+                std::size_t found = 0;
+                const auto t0 = Clock::now();
+                store->find(f, 0, 100, &found);
+                store_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+            }
+            std::printf("bbox query in the store alone (find: count + first 100 rows): p50 %.2f ms, p99 %.2f ms\n",
+                        percentile(store_ms, 0.5), percentile(store_ms, 0.99));
+        }
 
         // Durable creates: every 201 comes after its group commit (WAL, synchronous=FULL).
         std::atomic<std::size_t> created{0}, failed{0};
