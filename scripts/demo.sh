@@ -24,10 +24,11 @@ fi
 if [ -f "$DEMO_DIR/serve.pid" ] && kill -0 "$(cat "$DEMO_DIR/serve.pid")" 2>/dev/null; then
   kill "$(cat "$DEMO_DIR/serve.pid")"; sleep 0.5
 fi
-# An editor token for this demo, so annotations can be drawn (the server keeps only its hash).
-if [ ! -f "$DEMO_DIR/tokens.json" ]; then
+# A surveyor token for this demo, so annotations can be drawn (the server keeps only its hash);
+# a tokens file from before the roles were renamed (editor) is replaced.
+if [ ! -f "$DEMO_DIR/tokens.json" ] || grep -q '"role": "editor"' "$DEMO_DIR/tokens.json"; then
   token=$(head -c 16 /dev/urandom | od -An -tx1 | tr -d ' \n')
-  echo "[{\"token\": \"$token\", \"user\": \"demo\", \"role\": \"editor\"}]" > "$DEMO_DIR/tokens.json"
+  echo "[{\"token\": \"$token\", \"user\": \"demo\", \"role\": \"surveyor\"}]" > "$DEMO_DIR/tokens.json"
   chmod 600 "$DEMO_DIR/tokens.json"
 fi
 nohup "$SERVE" --tilesets "$DEMO_DIR/tilesets" --db "$DEMO_DIR/tessera.sqlite" --port "$PORT" --web web/dist \
@@ -42,4 +43,4 @@ url=$(grep -o "http://[^ ]*" "$DEMO_DIR/serve.log" | head -1)
 echo
 echo "Tessera is running (pid $(cat "$DEMO_DIR/serve.pid"), log $DEMO_DIR/serve.log; stop with: make stop)"
 echo "Viewer: ${url}?tileset=/tilesets/cave/tileset.json"
-echo "Editor token (sign in to draw annotations): $(grep -o '"token": "[0-9a-f]*"' "$DEMO_DIR/tokens.json" | cut -d'"' -f4)"
+echo "Surveyor token (sign in to draw annotations): $(grep -o '"token": "[0-9a-f]*"' "$DEMO_DIR/tokens.json" | cut -d'"' -f4)"

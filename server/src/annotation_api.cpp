@@ -140,6 +140,12 @@ bool valid_date_prefix(const std::string& s) {
     return true;
 }
 
+// A refused write: the reply names the role it needs and the caller's role.
+struct Forbidden {
+    std::string message;
+    Role needed, role;
+};
+
 std::string base_url(const Req& req) {
     const auto host = field(req, http::field::host);
     return host.empty() ? std::string() : "http://" + std::string(host);
@@ -150,6 +156,7 @@ std::string base_url(const Req& req) {
 AnnotationApi::AnnotationApi(const ServerOptions& options, Database& db, std::filesystem::path tilesets_root)
     : vocabulary_(Vocabulary::builtin()),
       tokens_(options.tokens),
+      public_read_(options.public_read),
       tilesets_root_(std::move(tilesets_root)),
       store_(make_sqlite_annotation_store(db)) {
     for (const auto& file : options.vocabulary) {
@@ -166,7 +173,7 @@ AnnotationApi::AnnotationApi(const ServerOptions& options, Database& db, std::fi
 }
 
 const char* AnnotationApi::allow(const std::vector<std::string>& s) {
-    if (s.size() == 2 && s[1] == "vocabulary") return "GET, HEAD, OPTIONS";
+    if (s.size() == 2 && (s[1] == "vocabulary" || s[1] == "me")) return "GET, HEAD, OPTIONS";
     if (s.size() == 4 && s[1] == "tilesets") {
         if (s[3] == "annotations") return "GET, HEAD, POST, OPTIONS";
         if (s[3] == "statistics" || s[3] == "compare" || s[3] == "export" || s[3] == "distance") return "GET, HEAD, OPTIONS";
@@ -186,8 +193,18 @@ AnnotationApi::Caller AnnotationApi::authenticate(const Req& req) const {
     // Only digests are kept; comparing digests leaks nothing useful about the token through timing.
     const auto digest = sha256_hex(auth.substr(7));
     for (const auto& t : tokens_)
-        if (t.token_sha256 == digest) return {t.user, t.role == "admin" ? 3 : t.role == "editor" ? 2 : 1};
+        if (t.token_sha256 == digest) return {t.user, t.role};
     fail(http::status::unauthorized, "unknown or revoked token");
+}
+
+void AnnotationApi::require(const Caller& caller, Role needed, const std::string& action) const {
+    if (caller.role >= needed) return;
+    if (caller.role == Role::none)
+        fail(http::status::unauthorized, action + " needs a token with role " + role_name(needed) +
+                                             " or above: Authorization: Bearer <token>");
+    throw Forbidden{action + " needs the " + std::string(role_name(needed)) + " role or above; " + caller.user + " is a " +
+                        role_name(caller.role),
+                    needed, caller.role};
 }
 
 std::optional<AnnotationApi::OnSurface> AnnotationApi::on_surface(const std::string& tileset, const Geometry& g) const {
@@ -233,13 +250,34 @@ void AnnotationApi::require_tileset(const std::string& name) const {
 }
 
 ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s, std::string_view query_text) {
-    const auto caller = authenticate(req);
-    const bool write = req.method() != http::verb::get && req.method() != http::verb::head;
-    if (write && caller.level == 0) {
-        ApiError e(http::status::unauthorized, "writing needs a token: Authorization: Bearer <token>");
-        throw e;
+    try {
+        return dispatch(req, s, query_text);
+    } catch (const Forbidden& f) {
+        const json body{{"error", f.message}, {"status", 403}, {"requiredRole", role_name(f.needed)}, {"role", role_name(f.role)}};
+        return ApiReply{http::status::forbidden, body.dump(), "application/json", {}};
     }
-    if (write && caller.level < 2) fail(http::status::forbidden, "writing needs the editor or admin role; " + caller.user + " is a reader");
+}
+
+ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>& s, std::string_view query_text) {
+    const auto caller = authenticate(req);
+    if (s[1] == "me") {
+        const bool signed_in = caller.role != Role::none;
+        const bool read = signed_in || public_read_;
+        json role = signed_in ? json(role_name(caller.role)) : public_read_ ? json("viewer") : json(nullptr);
+        return ApiReply{http::status::ok,
+                        json{{"authenticated", signed_in},
+                             {"user", signed_in ? json(caller.user) : json(nullptr)},
+                             {"role", role},
+                             {"can", {{"read", read}, {"create", caller.role >= Role::surveyor}, {"editOwn", caller.role >= Role::surveyor},
+                                      {"editAny", caller.role >= Role::reviewer}, {"restore", caller.role >= Role::reviewer},
+                                      {"admin", caller.role >= Role::admin}}}}
+                            .dump(),
+                        "application/json",
+                        {}};
+    }
+    const bool write = req.method() != http::verb::get && req.method() != http::verb::head;
+    if (!write && !public_read_) require(caller, Role::viewer, "reading (public-read is off)");
+    if (write) require(caller, Role::surveyor, "writing");
     const auto query = parse_query(query_text);
     const auto base = base_url(req);
     auto json_reply = [](http::status st, const json& j, const char* type = "application/json") {
@@ -478,6 +516,8 @@ ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s
     // Writes: If-Match is required (428) and must name the current version (412).
     const auto if_match = field(req, http::field::if_match);
     const bool restore = s.size() == 4;
+    if (restore) require(caller, Role::reviewer, "restoring an annotation");
+    else if (current->creator != caller.user) require(caller, Role::reviewer, "changing another user's annotation");
     if (if_match.empty() && !restore)
         fail(http::status::precondition_required, "If-Match with the annotation's current ETag is required");
     if (!if_match.empty() && if_match != "*" && !if_none_match_matches(if_match, etag_of(*current))) {

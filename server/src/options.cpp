@@ -30,7 +30,9 @@ po::options_description make_description() {
         ("max-age", po::value<unsigned>(), "Cache-Control max-age in seconds for tiles and static assets (default 3600)")
         ("quiet", "do not log one line per request on stderr")
         ("vocabulary", po::value<std::vector<std::string>>(), "extra vocabulary JSON extending the built-in one (repeatable)")
-        ("tokens", po::value<std::string>(), "JSON file of API tokens: [{\"sha256\" (or \"token\"), \"user\", \"role\": reader|editor|admin}]")
+        ("tokens", po::value<std::string>(), "JSON file of API tokens: [{\"sha256\" (or \"token\"), \"user\", \"role\": viewer|surveyor|reviewer|admin}]")
+        ("public-read", po::value<bool>(), "read the annotation API without a token: true (default) or false")
+        ("zones", po::value<std::string>(), "JSON file of named zones per tileset (default: each tileset's top-level tiles)")
         ("rate-read", po::value<double>(), "API reads per second per token (or client address), bursts of as many; 0 = no limit (default)")
         ("rate-write", po::value<double>(), "API writes per second per token (or client address), bursts of as many; 0 = no limit (default)")
         ("request-timeout", po::value<unsigned>(), "seconds to receive one whole request, idle keep-alive time included (default 30)")
@@ -64,10 +66,15 @@ std::vector<ApiToken> parse_tokens(const nlohmann::json& j, const std::string& w
         } else {
             digest = sha256_hex(text("token"));
         }
-        ApiToken tok{digest, text("user"), text("role")};
-        if (tok.role != "reader" && tok.role != "editor" && tok.role != "admin")
-            throw std::runtime_error(at + ": role must be reader, editor or admin, not \"" + tok.role + "\"");
-        out.push_back(std::move(tok));
+        const auto role_text = text("role");
+        const auto role = role_from_name(role_text);
+        if (!role || *role == Role::none) {
+            const std::string renamed = role_text == "reader"   ? " (reader is now viewer)"
+                                        : role_text == "editor" ? " (editor is now surveyor, or reviewer to edit anyone's)"
+                                                                : "";
+            throw std::runtime_error(at + ": role must be viewer, surveyor, reviewer or admin, not \"" + role_text + "\"" + renamed);
+        }
+        out.push_back(ApiToken{digest, text("user"), *role});
     }
     return out;
 }
@@ -123,6 +130,8 @@ void apply_config(const std::filesystem::path& file, ServerOptions& o, bool& hav
                 o.vocabulary.emplace_back(v.get<std::string>());
             }
         }
+        else if (key == "public-read") { need(value.is_boolean(), "true or false"); o.public_read = value.get<bool>(); }
+        else if (key == "zones") { need(value.is_string(), "a file name"); o.zones = value.get<std::string>(); }
         else if (key == "tokens") {
             need(value.is_string() || value.is_array(), "a tokens file name or an array of {token, user, role}");
             auto tokens = value.is_string() ? read_tokens_file(value.get<std::string>()) : parse_tokens(value, where);
@@ -133,6 +142,23 @@ void apply_config(const std::filesystem::path& file, ServerOptions& o, bool& hav
 }
 
 }  // namespace
+
+const char* role_name(Role role) {
+    switch (role) {
+        case Role::none: return "";
+        case Role::viewer: return "viewer";
+        case Role::surveyor: return "surveyor";
+        case Role::reviewer: return "reviewer";
+        case Role::admin: return "admin";
+    }
+    return "";
+}
+
+std::optional<Role> role_from_name(const std::string& name) {
+    for (auto r : {Role::viewer, Role::surveyor, Role::reviewer, Role::admin})
+        if (name == role_name(r)) return r;
+    return std::nullopt;
+}
 
 ParseResult parse_options(const std::vector<std::string>& args) {
     const auto desc = make_description();
@@ -173,6 +199,8 @@ ParseResult parse_options(const std::vector<std::string>& args) {
             }
         if (vm.count("vocabulary"))
             for (const auto& v : vm["vocabulary"].as<std::vector<std::string>>()) o.vocabulary.emplace_back(v);
+        if (vm.count("public-read")) o.public_read = vm["public-read"].as<bool>();
+        if (vm.count("zones")) o.zones = vm["zones"].as<std::string>();
         if (vm.count("tokens")) {
             auto tokens = read_tokens_file(vm["tokens"].as<std::string>());
             o.tokens.insert(o.tokens.end(), tokens.begin(), tokens.end());

@@ -2,6 +2,7 @@
 // SQLite file and a tokens file; each test uses its own tileset so the figures are its own.
 #include "server_process.hpp"
 
+#include "tessera/server/options.hpp"
 #include "tessera/server/sha256.hpp"
 
 #include <nlohmann/json.hpp>
@@ -23,9 +24,12 @@ using namespace tessera::test;
 using nlohmann::json;
 using Headers = std::vector<std::pair<std::string, std::string>>;
 
+// alice and dana are surveyors, chen a reviewer, bob a viewer, root an admin.
 const Headers kEditor{{"Authorization", "Bearer editor-secret"}, {"Content-Type", "application/ld+json"}};
 const Headers kSecondEditor{{"Authorization", "Bearer editor2-secret"}};
 const Headers kReader{{"Authorization", "Bearer reader-secret"}};
+const Headers kOtherSurveyor{{"Authorization", "Bearer surveyor2-secret"}};
+const Headers kAdmin{{"Authorization", "Bearer admin-secret"}};
 
 json annotation(const std::string& concept_id, const json& selector, const std::string& campaign, int severity = 0,
                 const std::string& description = "", const std::string& continues = "") {
@@ -68,9 +72,11 @@ protected:
                              n * std::cos(lat) * std::cos(lon), n * std::cos(lat) * std::sin(lon), n * (1 - e2) * std::sin(lat), 1};
         write_file(dir_ / "tilesets/geo/tileset.json",
                    json{{"asset", {{"version", "1.1"}}}, {"geometricError", 1}, {"root", {{"transform", transform}}}}.dump());
-        write_file(dir_ / "tokens.json", json{{"tokens", {{{"token", "editor-secret"}, {"user", "alice"}, {"role", "editor"}},
-                                                          {{"token", "editor2-secret"}, {"user", "chen"}, {"role", "editor"}},
-                                                          {{"sha256", tessera::server::sha256_hex("reader-secret")}, {"user", "bob"}, {"role", "reader"}}}}}
+        write_file(dir_ / "tokens.json", json{{"tokens", {{{"token", "editor-secret"}, {"user", "alice"}, {"role", "surveyor"}},
+                                                          {{"token", "editor2-secret"}, {"user", "chen"}, {"role", "reviewer"}},
+                                                          {{"token", "surveyor2-secret"}, {"user", "dana"}, {"role", "surveyor"}},
+                                                          {{"token", "admin-secret"}, {"user", "root"}, {"role", "admin"}},
+                                                          {{"sha256", tessera::server::sha256_hex("reader-secret")}, {"user", "bob"}, {"role", "viewer"}}}}}
                                              .dump());
         write_file(dir_ / "site-vocabulary.json", R"({"schemes": [{"id": "site"}], "concepts": [
             {"id": "site:bat-guano", "inScheme": "site", "prefLabel": {"en": "Bat guano", "zh": "蝙蝠粪"},
@@ -212,23 +218,24 @@ TEST_F(Atlas, RevisionLogSoftDeleteAndRestore) {
     EXPECT_EQ(get_json("/api/tilesets/history/statistics")["total"]["count"], 0);
     EXPECT_EQ(call(http::verb::put, location, with_if_match(kEditor, "*"), bigger.dump()).result_int(), 410);
 
-    auto restored = call(http::verb::post, location + "/restore", kEditor);
+    EXPECT_EQ(call(http::verb::post, location + "/restore", kEditor).result_int(), 403);  // restoring is the reviewer's
+    auto restored = call(http::verb::post, location + "/restore", kSecondEditor);
     ASSERT_EQ(restored.result_int(), 200) << restored.body();
     EXPECT_DOUBLE_EQ(json::parse(restored.body())["measurement"]["area"].get<double>(), 9.0);
     EXPECT_EQ(get_json("/api/tilesets/history/annotations")["items"].size(), 1u);
     // Restoring an undeleted annotation needs a revision to go back to.
-    EXPECT_EQ(call(http::verb::post, location + "/restore", kEditor).result_int(), 409);
-    auto back = call(http::verb::post, location + "/restore", kEditor, R"({"revision": 1})");
+    EXPECT_EQ(call(http::verb::post, location + "/restore", kSecondEditor).result_int(), 409);
+    auto back = call(http::verb::post, location + "/restore", kSecondEditor, R"({"revision": 1})");
     ASSERT_EQ(back.result_int(), 200) << back.body();
     auto bj = json::parse(back.body());
     EXPECT_DOUBLE_EQ(bj["measurement"]["area"].get<double>(), 1.0);
     EXPECT_EQ(bj["body"][1]["severity"], 2);
-    EXPECT_EQ(call(http::verb::post, location + "/restore", kEditor, R"({"revision": 99})").result_int(), 400);
+    EXPECT_EQ(call(http::verb::post, location + "/restore", kSecondEditor, R"({"revision": 99})").result_int(), 400);
 
     auto log = get_json(location + "/revisions");
     ASSERT_EQ(log["total"], 5);
     const std::vector<std::string> actions{"create", "update", "delete", "restore", "restore"};
-    const std::vector<std::string> authors{"alice", "chen", "alice", "alice", "alice"};
+    const std::vector<std::string> authors{"alice", "chen", "alice", "chen", "chen"};
     for (std::size_t i = 0; i < actions.size(); ++i) {
         EXPECT_EQ(log["items"][i]["revision"], i + 1);
         EXPECT_EQ(log["items"][i]["action"], actions[i]);
@@ -423,17 +430,117 @@ TEST_F(Atlas, TokensAndRoles) {
     auto anonymous = call(http::verb::post, container, {}, a);
     EXPECT_EQ(anonymous.result_int(), 401);
     EXPECT_NE(header(anonymous, http::field::www_authenticate).find("Bearer"), std::string::npos);
-    EXPECT_EQ(call(http::verb::post, container, kReader, a).result_int(), 403);
+    auto refused = call(http::verb::post, container, kReader, a);
+    ASSERT_EQ(refused.result_int(), 403);
+    EXPECT_EQ(json::parse(refused.body())["requiredRole"], "surveyor");
+    EXPECT_EQ(json::parse(refused.body())["role"], "viewer");
+    EXPECT_NE(json::parse(refused.body())["error"].get<std::string>().find("bob is a viewer"), std::string::npos);
     EXPECT_EQ(call(http::verb::post, container, {{"Authorization", "Bearer wrong"}}, a).result_int(), 401);
     EXPECT_EQ(call(http::verb::post, container, {{"Authorization", "Basic abc"}}, a).result_int(), 401);
-    const auto location = create("auth", annotation("iscs:crack", point(0, 0, 0), "2024"));
+    const auto location = create("auth", annotation("iscs:crack", point(0, 0, 0), "2024"));  // alice's
     EXPECT_EQ(get(port(), location).result_int(), 200);             // reading needs no token
-    EXPECT_EQ(get(port(), container, kReader).result_int(), 200);   // nor is a reader refused
-    const auto etag = header(get(port(), location), http::field::etag);
+    EXPECT_EQ(get(port(), container, kReader).result_int(), 200);   // nor is a viewer refused
+    auto etag = header(get(port(), location), http::field::etag);
     EXPECT_EQ(call(http::verb::delete_, location, with_if_match({}, etag)).result_int(), 401);
     EXPECT_EQ(call(http::verb::delete_, location, with_if_match(kReader, etag)).result_int(), 403);
     EXPECT_EQ(call(http::verb::post, location + "/restore", kReader).result_int(), 403);
-    EXPECT_EQ(call(http::verb::delete_, location, with_if_match(kSecondEditor, etag)).result_int(), 200);
+    // Another surveyor may not touch alice's annotation, whatever the method; alice and a reviewer may.
+    const std::string severity3 = R"({"body": [{"purpose": "classifying", "source": "iscs:crack"}, {"purpose": "assessing", "severity": 3}]})";
+    for (auto verb : {http::verb::patch, http::verb::delete_}) {
+        auto r = call(verb, location, with_if_match(kOtherSurveyor, etag), severity3);
+        ASSERT_EQ(r.result_int(), 403) << r.body();
+        EXPECT_EQ(json::parse(r.body())["requiredRole"], "reviewer");
+        EXPECT_EQ(json::parse(r.body())["role"], "surveyor");
+    }
+    auto own = call(http::verb::patch, location, with_if_match(kEditor, etag), severity3);
+    ASSERT_EQ(own.result_int(), 200) << own.body();
+    etag = header(own, http::field::etag);
+    auto reviewed = call(http::verb::patch, location, with_if_match(kSecondEditor, etag), R"({"target": {"state": {"campaign": "2025"}}})");
+    ASSERT_EQ(reviewed.result_int(), 200) << reviewed.body();
+    EXPECT_EQ(json::parse(reviewed.body())["creator"]["name"], "alice");  // the creator stays
+    etag = header(reviewed, http::field::etag);
+    // A surveyor deletes its own, but only a reviewer restores.
+    ASSERT_EQ(call(http::verb::delete_, location, with_if_match(kEditor, etag)).result_int(), 200);
+    auto restore = call(http::verb::post, location + "/restore", kEditor);
+    EXPECT_EQ(restore.result_int(), 403);
+    EXPECT_EQ(json::parse(restore.body())["requiredRole"], "reviewer");
+    EXPECT_EQ(call(http::verb::post, location + "/restore", kAdmin).result_int(), 200);
+    auto log = get_json(location + "/revisions");
+    ASSERT_EQ(log["total"], 5);
+    EXPECT_EQ(log["items"][2]["author"], "chen");
+    EXPECT_EQ(log["items"][4]["author"], "root");
+}
+
+TEST_F(Atlas, WhoAmI) {
+    auto me = [&](const Headers& h, unsigned short p = 0) {
+        auto r = call(http::verb::get, "/api/me", h, std::nullopt, p);
+        EXPECT_EQ(r.result_int(), 200) << r.body();
+        return json::parse(r.body());
+    };
+    auto can = [](const json& j) {
+        std::string out;
+        for (const char* k : {"read", "create", "editOwn", "editAny", "restore", "admin"}) out += j["can"][k].get<bool>() ? '1' : '0';
+        return out;
+    };
+    const auto nobody = me({});
+    EXPECT_EQ(nobody["authenticated"], false);
+    EXPECT_TRUE(nobody["user"].is_null());
+    EXPECT_EQ(nobody["role"], "viewer");
+    EXPECT_EQ(can(nobody), "100000");
+    EXPECT_EQ(me(kReader)["role"], "viewer");
+    EXPECT_EQ(can(me(kReader)), "100000");
+    const auto alice = me(kEditor);
+    EXPECT_EQ(alice["authenticated"], true);
+    EXPECT_EQ(alice["user"], "alice");
+    EXPECT_EQ(alice["role"], "surveyor");
+    EXPECT_EQ(can(alice), "111000");
+    EXPECT_EQ(me(kSecondEditor)["role"], "reviewer");
+    EXPECT_EQ(can(me(kSecondEditor)), "111110");
+    EXPECT_EQ(me(kAdmin)["role"], "admin");
+    EXPECT_EQ(can(me(kAdmin)), "111111");
+    EXPECT_EQ(call(http::verb::get, "/api/me", {{"Authorization", "Bearer wrong"}}).result_int(), 401);
+
+    // With public-read off, reading needs a token (of any role), and /api/me says so.
+    auto private_args = args("private.db");
+    private_args.insert(private_args.end(), {"--public-read", "false"});
+    ServerProcess server(private_args);
+    ASSERT_NE(server.port(), 0) << server.line();
+    const auto closed = me({}, server.port());
+    EXPECT_EQ(closed["authenticated"], false);
+    EXPECT_TRUE(closed["role"].is_null());
+    EXPECT_EQ(can(closed), "000000");
+    EXPECT_EQ(can(me(kReader, server.port())), "100000");
+    EXPECT_EQ(call(http::verb::get, "/api/tilesets/auth/annotations", {}, std::nullopt, server.port()).result_int(), 401);
+    EXPECT_EQ(call(http::verb::get, "/api/tilesets/auth/statistics", {}, std::nullopt, server.port()).result_int(), 401);
+    EXPECT_EQ(call(http::verb::get, "/api/tilesets/auth/annotations", kReader, std::nullopt, server.port()).result_int(), 200);
+}
+
+TEST(AtlasOptions, RolesAndPublicReadFromFilesAndFlags) {
+    const auto dir = fs::temp_directory_path() / ("tessera-roles-test-" + std::to_string(getpid()));
+    auto parse = [&](const std::string& tokens, std::vector<std::string> extra = {}) {
+        write_file(dir / "tokens.json", tokens);
+        std::vector<std::string> a{"--tilesets", dir.string(), "--db", (dir / "x.db").string(), "--port", "0", "--tokens",
+                                   (dir / "tokens.json").string()};
+        a.insert(a.end(), extra.begin(), extra.end());
+        return tessera::server::parse_options(a);
+    };
+    using tessera::server::Role;
+    const auto ok = parse(R"([{"token": "a", "user": "li", "role": "surveyor"}, {"token": "b", "user": "wang", "role": "reviewer"}])");
+    ASSERT_TRUE(ok.options) << ok.message;
+    EXPECT_EQ(ok.options->tokens.at(0).role, Role::surveyor);
+    EXPECT_EQ(ok.options->tokens.at(1).role, Role::reviewer);
+    EXPECT_TRUE(ok.options->public_read);
+    const auto closed = parse(R"([{"token": "a", "user": "li", "role": "viewer"}])", {"--public-read", "false"});
+    ASSERT_TRUE(closed.options) << closed.message;
+    EXPECT_FALSE(closed.options->public_read);
+    // The old names are refused with the new ones, so a stale tokens file is fixed, not half-read.
+    const auto editor = parse(R"([{"token": "a", "user": "li", "role": "editor"}])");
+    EXPECT_FALSE(editor.options);
+    EXPECT_EQ(editor.exit_code, 2);
+    EXPECT_NE(editor.message.find("token 1: role must be viewer, surveyor, reviewer or admin, not \"editor\" (editor is now surveyor"),
+              std::string::npos) << editor.message;
+    EXPECT_NE(parse(R"([{"token": "a", "user": "li", "role": "reader"}])").message.find("reader is now viewer"), std::string::npos);
+    fs::remove_all(dir);
 }
 
 TEST_F(Atlas, BadInputGetsClearErrors) {

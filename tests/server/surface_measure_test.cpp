@@ -149,7 +149,7 @@ TEST(SurfaceMeasureHttp, AnnotationsAreMeasuredOnTheLeafTiles) {
     fs::remove_all(dir);
     const double r = 5, a = 30 * kPi / 180;
     write_cylinder_tileset(dir / "tilesets/wall", r);
-    write_file(dir / "tokens.json", R"([{"token": "t", "user": "surveyor", "role": "editor"}])");
+    write_file(dir / "tokens.json", R"([{"token": "t", "user": "surveyor", "role": "surveyor"}])");
     ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", (dir / "m.db").string(), "--port", "0",
                           "--tokens", (dir / "tokens.json").string()});
     ASSERT_NE(server.port(), 0) << server.line();

@@ -49,9 +49,13 @@ public:
 private:
     struct Caller {
         std::string user;
-        int level = 0;  // 0 anonymous, 1 reader, 2 editor, 3 admin
+        Role role = Role::none;  // none: no token
     };
     Caller authenticate(const boost::beast::http::request<boost::beast::http::string_body>& req) const;
+    // Throws 401 without a token, 403 (naming the role needed and the caller's) below `needed`.
+    void require(const Caller& caller, Role needed, const std::string& action) const;
+    ApiReply dispatch(const boost::beast::http::request<boost::beast::http::string_body>& req,
+                      const std::vector<std::string>& segments, std::string_view query);
     void require_tileset(const std::string& name) const;
     struct OnSurface {
         SurfaceMeasurement measurement;
@@ -64,6 +68,7 @@ private:
 
     Vocabulary vocabulary_;
     std::vector<ApiToken> tokens_;
+    bool public_read_ = true;
     std::filesystem::path tilesets_root_;
     std::unique_ptr<AnnotationStore> store_;
 };

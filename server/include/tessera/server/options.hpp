@@ -8,12 +8,22 @@
 
 namespace tessera::server {
 
-// An API token from the config file or --tokens: writes need role editor or admin. Files give
-// either "sha256" (hex digest of the token; preferred) or the plain "token".
+// Roles of the annotation API, each allowed what the one before it is:
+// viewer reads (needed only when public-read is off); surveyor creates annotations and edits or
+// deletes its own; reviewer edits, deletes and restores anyone's; admin also recomputes measurements.
+enum class Role { none = 0, viewer, surveyor, reviewer, admin };
+
+// "viewer", "surveyor", "reviewer", "admin" ("" for none).
+const char* role_name(Role role);
+// nullopt for a name that is no role.
+std::optional<Role> role_from_name(const std::string& name);
+
+// An API token from the config file or --tokens. Files give either "sha256" (hex digest of the
+// token; preferred) or the plain "token".
 struct ApiToken {
     std::string token_sha256;  // lower-case hex
     std::string user;
-    std::string role;  // reader, editor or admin
+    Role role = Role::viewer;
 };
 
 struct ServerOptions {
@@ -32,6 +42,8 @@ struct ServerOptions {
     double rate_write = 0;              // --rate-write R: API writes per second per token/address (0 = no limit)
     unsigned request_timeout = 30;      // --request-timeout S: to receive one request (headers and body), idle included
     unsigned shutdown_timeout = 10;     // --shutdown-timeout S: on SIGTERM/SIGINT, wait this long for in-flight requests
+    bool public_read = true;            // --public-read: reading the annotation API needs no token
+    std::filesystem::path zones;        // --zones FILE: named zones per tileset (empty = top-level tiles)
 };
 
 // Result of parsing: either options to run with, or text to print and an exit code
