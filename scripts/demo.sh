@@ -31,8 +31,44 @@ if [ ! -f "$DEMO_DIR/tokens.json" ] || grep -q '"role": "editor"' "$DEMO_DIR/tok
   echo "[{\"token\": \"$token\", \"user\": \"demo\", \"role\": \"surveyor\"}]" > "$DEMO_DIR/tokens.json"
   chmod 600 "$DEMO_DIR/tokens.json"
 fi
+# Zones of the demo cave from the generator's ground truth (cave.json): its walls, floor and dome,
+# and a box around each niche it carved. Zones are in the tileset's frame: cave.json's frame minus
+# the offset the root transform adds back.
+node -e '
+const fs = require("fs");
+const [cavePath, tilesetPath, out] = process.argv.slice(1);
+const cave = JSON.parse(fs.readFileSync(cavePath, "utf8"));
+const t = JSON.parse(fs.readFileSync(tilesetPath, "utf8")).root.transform || [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1];
+const o = [t[12], t[13], t[14]];
+const at = (p) => p.map((v, k) => v - o[k]);
+const [lo, hi] = cave.extent;
+const box = (name, min, max) => ({ name, box: { min: at(min), max: at(max) } });
+const wallTop = 8, slab = 1;
+const zones = [
+  box("north wall", [lo[0], hi[1] - slab, 0.3], [hi[0], hi[1], wallTop]),
+  box("south wall", [lo[0], lo[1], 0.3], [hi[0], lo[1] + slab, wallTop]),
+  box("east wall", [hi[0] - slab, lo[1], 0.3], [hi[0], hi[1], wallTop]),
+  box("west wall", [lo[0], lo[1], 0.3], [lo[0] + slab, hi[1], wallTop]),
+  box("floor", [lo[0], lo[1], lo[2]], [hi[0], hi[1], 0.3]),
+  box("dome", [lo[0], lo[1], wallTop], [hi[0], hi[1], hi[2]]),
+];
+const side = (n) => Math.abs(n[0]) > Math.abs(n[1]) ? (n[0] > 0 ? "west" : "east") : (n[1] > 0 ? "south" : "north");
+cave.niches.forEach((n, i) => {
+  // The niche from its back wall to 0.3 m in front of its mouth, plus 0.1 m all round.
+  const tangent = [-n.normal[1], n.normal[0]];
+  const min = [Infinity, Infinity, n.center[2] - n.height / 2 - 0.1], max = [-Infinity, -Infinity, n.center[2] + n.height / 2 + 0.1];
+  for (const along of [-n.depth - 0.1, 0.3]) for (const across of [-n.width / 2 - 0.1, n.width / 2 + 0.1])
+    for (const k of [0, 1]) {
+      const v = n.center[k] + n.normal[k] * along + tangent[k] * across;
+      min[k] = Math.min(min[k], v); max[k] = Math.max(max[k], v);
+    }
+  zones.push(box(`niche ${i + 1} (${side(n.normal)} wall)`, min, max));
+});
+fs.writeFileSync(out + ".tmp", JSON.stringify({ cave: zones }, null, 1) + "\n");
+fs.renameSync(out + ".tmp", out);
+' "$DEMO_DIR/source/cave.json" "$DEMO_DIR/tilesets/cave/tileset.json" "$DEMO_DIR/zones.json"
 nohup "$SERVE" --tilesets "$DEMO_DIR/tilesets" --db "$DEMO_DIR/tessera.sqlite" --port "$PORT" --web web/dist \
-  --tokens "$DEMO_DIR/tokens.json" --quiet > "$DEMO_DIR/serve.log" 2>&1 &
+  --tokens "$DEMO_DIR/tokens.json" --zones "$DEMO_DIR/zones.json" --quiet > "$DEMO_DIR/serve.log" 2>&1 &
 echo $! > "$DEMO_DIR/serve.pid"
 for _ in $(seq 1 50); do
   grep -q "listening on" "$DEMO_DIR/serve.log" 2>/dev/null && break

@@ -23,6 +23,7 @@ add_library(tessera_server STATIC
   src/atlas_reports.cpp
   src/annotation_api.cpp
   src/surface_measure.cpp
+  src/tile_index.cpp
   src/sha256.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_vocabulary.cpp)
 target_include_directories(tessera_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

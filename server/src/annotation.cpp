@@ -198,6 +198,13 @@ void read_annotation(const json& in, const Vocabulary& vocabulary, AnnotationRec
     rec.json = std::move(out);
 }
 
+Geometry stored_geometry(const json& annotation) {
+    const auto& sel = annotation.at("target").at("selector");
+    if (sel.at("type") == "PointSelector")
+        return Geometry{Geometry::Kind::point, {{Point3{sel.at("x").get<double>(), sel.at("y").get<double>(), sel.at("z").get<double>()}}}};
+    return parse_wkt(sel.at("value").get<std::string>());
+}
+
 std::string annotation_id_from_reference(const std::string& ref) {
     const std::string marker = "/api/annotations/";
     auto pos = ref.rfind(marker);

@@ -140,6 +140,14 @@ bool valid_date_prefix(const std::string& s) {
     return true;
 }
 
+// The revision log's copy of an annotation after a write.
+std::string snapshot_of(const AnnotationRecord& rec) {
+    auto j = present_annotation(rec, "");
+    j["revision"] = rec.revision + 1;  // the revision this snapshot becomes
+    if (rec.deleted) j["deleted"] = true;
+    return j.dump();
+}
+
 // A refused write: the reply names the role it needs and the caller's role.
 struct Forbidden {
     std::string message;
@@ -170,6 +178,60 @@ AnnotationApi::AnnotationApi(const ServerOptions& options, Database& db, std::fi
         }
         vocabulary_.extend(doc, "vocabulary file " + file.string());
     }
+    if (!options.zones.empty()) {
+        const std::string where = "zones file " + options.zones.string();
+        std::ifstream in(options.zones);
+        if (!in) throw std::runtime_error("cannot read " + where);
+        json doc;
+        try {
+            in >> doc;
+        } catch (const json::parse_error& e) {
+            throw std::runtime_error(where + " is not valid JSON: " + e.what());
+        }
+        if (!doc.is_object()) throw std::runtime_error(where + ": expected {\"<tileset>\": [zones], ...}");
+        for (const auto& [tileset, list] : doc.items()) zones_[tileset] = parse_zones(list, where + ", tileset \"" + tileset + "\"");
+    }
+}
+
+std::shared_ptr<const TileIndex> AnnotationApi::tile_index(const std::string& tileset) const {
+    const auto file = tilesets_root_ / tileset / "tileset.json";
+    struct stat st {};
+    if (::stat(file.c_str(), &st) != 0) fail(http::status::not_found, "no such tileset: " + tileset);
+    const std::string key = std::to_string(st.st_ino) + ":" + std::to_string(st.st_size) + ":" + std::to_string(st.st_mtim.tv_sec) +
+                            "." + std::to_string(st.st_mtim.tv_nsec);
+    const auto now = std::chrono::steady_clock::now();
+    {
+        std::lock_guard lock(tile_mutex_);
+        const auto it = tile_indexes_.find(tileset);
+        if (it != tile_indexes_.end() && it->second.stat_key == key && now - it->second.read_at < std::chrono::seconds(2))
+            return it->second.index;
+    }
+    std::shared_ptr<const TileIndex> index;
+    try {
+        index = std::make_shared<const TileIndex>(read_tile_index(file));
+    } catch (const std::exception& e) {
+        fail(http::status::internal_server_error, std::string("tileset ") + tileset + ": " + e.what());
+    }
+    std::lock_guard lock(tile_mutex_);
+    tile_indexes_[tileset] = {key, now, index};
+    return index;
+}
+
+std::vector<Zone> AnnotationApi::zones_of(const std::string& tileset) const {
+    if (const auto it = zones_.find(tileset); it != zones_.end()) return it->second;
+    // Default: the top-level tiles, named by their block folder (Data/Tile_3/...) when they have one.
+    const auto index = tile_index(tileset);
+    std::vector<Zone> out;
+    int top = index->tiles.size() > 1 ? 1 : 0;
+    for (const auto& t : index->tiles) {
+        if (t.depth != top || !t.volume) continue;
+        const auto folder = std::filesystem::path(t.uri).parent_path().filename().string();
+        std::string name = folder.empty() ? t.path : folder;
+        for (const auto& z : out)
+            if (z.name == name) name = t.path;
+        out.push_back({name, *t.volume});
+    }
+    return out;
 }
 
 const char* AnnotationApi::allow(const std::vector<std::string>& s) {
@@ -177,6 +239,7 @@ const char* AnnotationApi::allow(const std::vector<std::string>& s) {
     if (s.size() == 4 && s[1] == "tilesets") {
         if (s[3] == "annotations") return "GET, HEAD, POST, OPTIONS";
         if (s[3] == "statistics" || s[3] == "compare" || s[3] == "export" || s[3] == "distance") return "GET, HEAD, OPTIONS";
+        if (s[3] == "recompute") return "POST, OPTIONS";
     }
     if (s.size() == 3 && s[1] == "annotations") return "GET, HEAD, PUT, PATCH, DELETE, OPTIONS";
     if (s.size() == 4 && s[1] == "annotations") {
@@ -207,26 +270,28 @@ void AnnotationApi::require(const Caller& caller, Role needed, const std::string
                     needed, caller.role};
 }
 
-std::optional<AnnotationApi::OnSurface> AnnotationApi::on_surface(const std::string& tileset, const Geometry& g) const {
-    const auto tileset_json = tilesets_root_ / tileset / "tileset.json";
-    struct stat st {};
-    if (::stat(tileset_json.c_str(), &st) != 0) return std::nullopt;
+std::string AnnotationApi::tileset_version(const std::string& tileset) const {
+    try {
+        return tile_index(tileset)->version;
+    } catch (const std::exception&) {
+        return {};
+    }
+}
+
+AnnotationApi::OnSurface AnnotationApi::on_surface(const std::string& tileset, const Geometry& g) const {
     OnSurface out;
-    out.tileset_version = make_etag(static_cast<std::uint64_t>(st.st_size),
-                                    static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec);
+    out.tileset_version = tileset_version(tileset);
+    if (out.tileset_version.empty()) return out;
     // Tiles a little beyond the geometry's box still carry surface inside the polygon's slab.
     const auto b = bounding_box(g);
     const double margin = 0.25 * std::hypot(b.max[0] - b.min[0], b.max[1] - b.min[1], b.max[2] - b.min[2]) + 1e-3;
     try {
-        const auto surface = load_leaf_surface(tileset_json, b, margin);
+        const auto surface = load_leaf_surface(tilesets_root_ / tileset / "tileset.json", b, margin);
         out.tiles = surface.tiles;
-        auto m = measure_on_surface(g, surface);
-        if (!m) return std::nullopt;
-        out.measurement = *m;
+        out.measurement = measure_on_surface(g, surface);
     } catch (const std::exception& e) {
         // A broken tile must not block mapping: the vertex measure stays, and the log says why.
         std::fprintf(stderr, "tessera-serve: measuring on %s: %s\n", tileset.c_str(), e.what());
-        return std::nullopt;
     }
     return out;
 }
@@ -234,14 +299,63 @@ std::optional<AnnotationApi::OnSurface> AnnotationApi::on_surface(const std::str
 void AnnotationApi::measure(AnnotationRecord& rec) const {
     if (rec.geometry.kind == Geometry::Kind::point) return;
     const auto m = on_surface(rec.tileset, rec.geometry);
-    if (!m) return;
+    if (!m.measurement) {
+        if (!m.tileset_version.empty()) rec.json["measurement"]["tilesetVersion"] = m.tileset_version;
+        return;
+    }
     const bool polygon = rec.geometry.kind == Geometry::Kind::polygon;
-    if (polygon) rec.area = m->measurement.area;
-    else rec.length = m->measurement.length;
+    if (polygon) rec.area = m.measurement->area;
+    else rec.length = m.measurement->length;
     rec.json["measurement"] = {{"method", polygon ? "surface-draped-area" : "surface-draped-length"},
                                {"area", rec.area}, {"length", rec.length}, {"unit", "m"},
                                {"vertexArea", vertex_area(rec.geometry)}, {"vertexLength", vertex_length(rec.geometry)},
-                               {"tiles", m->tiles}, {"triangles", m->measurement.triangles}, {"tilesetVersion", m->tileset_version}};
+                               {"tiles", m.tiles}, {"triangles", m.measurement->triangles}, {"tilesetVersion", m.tileset_version}};
+}
+
+AnnotationRecord AnnotationApi::rebuild(const json& doc, const AnnotationRecord& current) const {
+    AnnotationRecord next;
+    next.tileset = current.tileset;
+    try {
+        read_annotation(doc, vocabulary_, next);
+    } catch (const ValidationError& e) {
+        fail(http::status::bad_request, e.what());
+    }
+    measure(next);
+    next.id = current.id;
+    next.creator = current.creator;
+    next.created = current.created;
+    next.modified = now_iso();
+    next.revision = current.revision;
+    return next;
+}
+
+std::size_t AnnotationApi::refresh(std::vector<AnnotationRecord>& records, bool force) {
+    std::map<std::string, std::string> versions;
+    std::size_t count = 0;
+    for (auto& r : records) {
+        if (r.deleted || r.json["target"]["selector"].value("type", "") == "PointSelector") continue;
+        auto v = versions.find(r.tileset);
+        if (v == versions.end()) v = versions.emplace(r.tileset, tileset_version(r.tileset)).first;
+        if (v->second.empty()) continue;
+        if (!force && r.json["measurement"].value("tilesetVersion", "") == v->second) continue;
+        try {
+            auto next = rebuild(present_annotation(r, ""), r);
+            switch (store_->replace(next, r.revision, "recompute", "system", snapshot_of(next))) {
+                case WriteStatus::ok:
+                    next.revision = r.revision + 1;
+                    r = std::move(next);
+                    ++count;
+                    break;
+                case WriteStatus::conflict:  // written meanwhile, and measured by that write
+                    if (auto fresh = store_->get(r.id)) r = std::move(*fresh);
+                    break;
+                case WriteStatus::not_found: break;
+            }
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "tessera-serve: recomputing annotation %s: %s\n", r.id.c_str(), e.what());
+        }
+    }
+    return count;
 }
 
 void AnnotationApi::require_tileset(const std::string& name) const {
@@ -286,23 +400,6 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
 
     if (s[1] == "vocabulary") return json_reply(http::status::ok, vocabulary_.to_json());
 
-    // Builds the record of a new version from a client document, keeping server-managed fields.
-    auto rebuild = [&](const json& doc, const AnnotationRecord& current) {
-        AnnotationRecord next;
-        next.tileset = current.tileset;
-        try {
-            read_annotation(doc, vocabulary_, next);
-        } catch (const ValidationError& e) {
-            fail(http::status::bad_request, e.what());
-        }
-        measure(next);
-        next.id = current.id;
-        next.creator = current.creator;
-        next.created = current.created;
-        next.modified = now_iso();
-        next.revision = current.revision;
-        return next;
-    };
     auto check_continues = [&](const AnnotationRecord& rec) {
         if (rec.continues.empty()) return;
         if (rec.continues == rec.id) fail(http::status::bad_request, "continues: an annotation cannot continue itself");
@@ -315,12 +412,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         r.headers.emplace_back(http::field::etag, etag_of(rec));
         return r;
     };
-    auto snapshot = [&](const AnnotationRecord& rec) {
-        auto j = present_annotation(rec, "");
-        j["revision"] = rec.revision + 1;  // the revision this snapshot becomes
-        if (rec.deleted) j["deleted"] = true;
-        return j.dump();
-    };
+    auto snapshot = [](const AnnotationRecord& rec) { return snapshot_of(rec); };
 
     if (s[1] == "tilesets") {
         const auto& tileset = s[2];
@@ -339,6 +431,22 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             auto r = reply_for(http::status::created, rec);
             r.headers.emplace_back(http::field::location, "/api/annotations/" + rec.id);
             return r;
+        }
+        if (s[3] == "recompute") {
+            require(caller, Role::admin, "recomputing measurements");
+            bool all = false;
+            if (!req.body().empty()) {
+                const auto body = parse_body(req);
+                if (!body.is_object() || (body.contains("all") && !body["all"].is_boolean()))
+                    fail(http::status::bad_request, "all: must be true or false");
+                all = body.value("all", false);
+            }
+            AnnotationFilter every;
+            every.tileset = tileset;
+            auto records = store_->find(every, 0, static_cast<std::size_t>(-1) / 2, nullptr);
+            const auto count = refresh(records, all);
+            return json_reply(http::status::ok, {{"tileset", tileset}, {"tilesetVersion", tileset_version(tileset)},
+                                                 {"checked", records.size()}, {"recomputed", count}});
         }
         if (s[3] == "distance") {
             // Point to point: the straight distance, and the one along the surface between them.
@@ -365,10 +473,10 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             const auto a = point_of("from"), b = point_of("to");
             const Geometry line{Geometry::Kind::line, {{a, b}}};
             json out{{"from", a}, {"to", b}, {"straight", vertex_length(line)}, {"unit", "m"}, {"alongSurface", nullptr}};
-            if (const auto m = on_surface(tileset, line)) {
-                out["alongSurface"] = m->measurement.length;
+            if (const auto m = on_surface(tileset, line); m.measurement) {
+                out["alongSurface"] = m.measurement->length;
                 out["method"] = "surface-draped-length";
-                out["tilesetVersion"] = m->tileset_version;
+                out["tilesetVersion"] = m.tileset_version;
             }
             return json_reply(http::status::ok, out);
         }
@@ -412,6 +520,25 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                 f.severity_max = dash == std::string::npos ? f.severity_min
                                                            : static_cast<int>(parse_integer(value.substr(dash + 1), "severity", 1, 5));
                 if (f.severity_min > f.severity_max) fail(http::status::bad_request, "query parameter severity: empty range " + value);
+            } else if (key == "tile") {
+                const auto index = tile_index(tileset);
+                const auto* tile = find_tile(*index, tileset, value);
+                if (!tile)
+                    fail(http::status::bad_request, "query parameter tile: no tile \"" + value + "\" in tileset " + tileset +
+                                                        " (give a content URI such as Data/Tile_0/Tile_0_L1.glb or a path such as root/0/1)");
+                if (!tile->volume)
+                    fail(http::status::bad_request, "query parameter tile: tile " + tile->path + " has no box or sphere bounding volume");
+                f.within.push_back(*tile->volume);
+            } else if (key == "zone") {
+                const auto zones = zones_of(tileset);
+                const auto it = std::find_if(zones.begin(), zones.end(), [&](const Zone& z) { return z.name == value; });
+                if (it == zones.end()) {
+                    std::string names;
+                    for (const auto& z : zones) names += (names.empty() ? "" : ", ") + z.name;
+                    fail(http::status::bad_request, "query parameter zone: no zone \"" + value + "\" in tileset " + tileset +
+                                                        " (zones: " + (names.empty() ? "none" : names) + ")");
+                }
+                f.within.push_back(it->region);
             } else if (key == "campaign") f.campaign = value;
             else if (key == "creator") f.creator = value;
             else if (key == "q") {
@@ -421,14 +548,15 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                 (key == "since" ? f.created_from : f.created_to) = value;
             } else {
                 fail(http::status::bad_request, "unknown query parameter " + key +
-                                                    " (filters: bbox, concept, family, severity, campaign, creator, since, until, q; page, limit)");
+                                                    " (filters: bbox, tile, zone, concept, family, severity, campaign, creator, since, until, q; page, limit)");
             }
         }
         if (s[3] == "annotations") {
             const auto limit = query.count("limit") ? static_cast<std::size_t>(parse_integer(query.at("limit"), "limit", 1, kMaxPageSize)) : kDefaultPageSize;
             const auto page = query.count("page") ? static_cast<std::size_t>(parse_integer(query.at("page"), "page", 0, 1'000'000'000)) : 0;
             std::size_t total = 0;
-            const auto records = store_->find(f, page * limit, limit, &total);
+            auto records = store_->find(f, page * limit, limit, &total);
+            refresh(records);
             const std::string container = base + "/api/tilesets/" + encode(tileset) + "/annotations";
             auto page_url = [&](std::size_t p) {
                 return container + "?" + (filter_query.empty() ? "" : filter_query + "&") + "limit=" + std::to_string(limit) + "&page=" + std::to_string(p);
@@ -447,9 +575,10 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             if (page > 0) out["prev"] = page_url(std::min(page - 1, last));
             return json_reply(http::status::ok, out, kJsonLd);
         }
-        const auto all = store_->find(f, 0, static_cast<std::size_t>(-1) / 2, nullptr);
+        auto all = store_->find(f, 0, static_cast<std::size_t>(-1) / 2, nullptr);
+        refresh(all);
         if (s[3] == "statistics") {
-            auto stats = atlas_statistics(all, vocabulary_);
+            auto stats = atlas_statistics(all, vocabulary_, zones_of(tileset));
             stats["tileset"] = tileset;
             return json_reply(http::status::ok, stats);
         }
@@ -511,7 +640,9 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     if (req.method() == http::verb::get || req.method() == http::verb::head) {
         if (current->deleted)
             fail(http::status::gone, "annotation " + id + " was deleted; POST /api/annotations/" + id + "/restore brings it back");
-        return reply_for(http::status::ok, *current);
+        std::vector<AnnotationRecord> one{std::move(*current)};
+        refresh(one);
+        return reply_for(http::status::ok, one[0]);
     }
     // Writes: If-Match is required (428) and must name the current version (412).
     const auto if_match = field(req, http::field::if_match);

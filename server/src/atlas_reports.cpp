@@ -1,9 +1,11 @@
 #include "tessera/server/atlas_reports.hpp"
 
 #include <cmath>
+#include <algorithm>
 #include <functional>
 #include <map>
 #include <set>
+#include <stdexcept>
 
 namespace tessera::server {
 namespace {
@@ -77,8 +79,56 @@ std::string number_text(double v) {
 
 }  // namespace
 
-json atlas_statistics(const std::vector<AnnotationRecord>& records, const Vocabulary& vocabulary) {
-    Tally total;
+std::vector<Zone> parse_zones(const json& list, const std::string& where) {
+    if (!list.is_array()) throw std::runtime_error(where + ": expected an array of zones");
+    std::vector<Zone> out;
+    auto point = [](const json& p, std::size_t n) {
+        if (!p.is_array() || p.size() != n) return false;
+        for (const auto& v : p)
+            if (!v.is_number() || !std::isfinite(v.get<double>())) return false;
+        return true;
+    };
+    for (std::size_t i = 0; i < list.size(); ++i) {
+        const auto& z = list[i];
+        const std::string at = where + ", zone " + std::to_string(i + 1);
+        if (!z.is_object() || !z.contains("name") || !z["name"].is_string() || z["name"].get<std::string>().empty())
+            throw std::runtime_error(at + ": \"name\" must be a non-empty string");
+        const auto name = z["name"].get<std::string>();
+        const std::string zat = where + ", zone \"" + name + "\"";
+        for (const auto& other : out)
+            if (other.name == name) throw std::runtime_error(zat + ": a second zone of that name");
+        if (z.contains("box") == z.contains("prism")) throw std::runtime_error(zat + ": give either \"box\" or \"prism\"");
+        if (z.contains("box")) {
+            const auto& b = z["box"];
+            if (!b.is_object() || !b.contains("min") || !b.contains("max") || !point(b["min"], 3) || !point(b["max"], 3))
+                throw std::runtime_error(zat + ": \"box\" must be {\"min\": [x, y, z], \"max\": [x, y, z]}");
+            Box3 box{{b["min"][0].get<double>(), b["min"][1].get<double>(), b["min"][2].get<double>()},
+                     {b["max"][0].get<double>(), b["max"][1].get<double>(), b["max"][2].get<double>()}};
+            for (int k = 0; k < 3; ++k)
+                if (box.min[k] > box.max[k]) throw std::runtime_error(zat + ": box min must be <= max on every axis");
+            out.push_back({name, box_region(box)});
+            continue;
+        }
+        const auto& p = z["prism"];
+        if (!p.is_object() || !p.contains("polygon") || !p["polygon"].is_array() || !p.contains("z") || !point(p["z"], 2))
+            throw std::runtime_error(zat + ": \"prism\" must be {\"polygon\": [[x, y], ...], \"z\": [zmin, zmax]}");
+        std::vector<std::array<double, 2>> footprint;
+        for (const auto& v : p["polygon"]) {
+            if (!point(v, 2)) throw std::runtime_error(zat + ": prism polygon points must be [x, y]");
+            footprint.push_back({v[0].get<double>(), v[1].get<double>()});
+        }
+        try {
+            out.push_back({name, prism_region(std::move(footprint), p["z"][0].get<double>(), p["z"][1].get<double>())});
+        } catch (const GeometryError& e) {
+            throw std::runtime_error(zat + ": " + e.what());
+        }
+    }
+    return out;
+}
+
+json atlas_statistics(const std::vector<AnnotationRecord>& records, const Vocabulary& vocabulary, const std::vector<Zone>& zones) {
+    Tally total, unzoned;
+    std::vector<Tally> by_zone(zones.size());
     std::map<std::string, Tally> by_concept, by_family, by_campaign;
     std::map<int, Tally> by_severity;
     for (const auto& r : records) {
@@ -87,6 +137,26 @@ json atlas_statistics(const std::vector<AnnotationRecord>& records, const Vocabu
         by_family[r.family].add(r);
         by_campaign[r.campaign].add(r);
         by_severity[r.severity].add(r);
+        if (zones.empty()) continue;
+        const auto g = stored_geometry(r.json);
+        bool in_any = false;
+        for (std::size_t z = 0; z < zones.size(); ++z)
+            if (intersects(zones[z].region, g)) {
+                by_zone[z].add(r);
+                in_any = true;
+            }
+        if (!in_any) unzoned.add(r);
+    }
+    json zone_rows = json::array();
+    for (std::size_t z = 0; z < zones.size(); ++z) {
+        json row = by_zone[z].to_json();
+        row["zone"] = zones[z].name;
+        zone_rows.push_back(std::move(row));
+    }
+    if (unzoned.count) {
+        json row = unzoned.to_json();
+        row["zone"] = nullptr;
+        zone_rows.push_back(std::move(row));
     }
     auto group = [&](const auto& map, const char* key, bool labels) {
         json out = json::array();
@@ -108,28 +178,74 @@ json atlas_statistics(const std::vector<AnnotationRecord>& records, const Vocabu
             {"byConcept", group(by_concept, "concept", true)},
             {"byFamily", group(by_family, "family", true)},
             {"byCampaign", group(by_campaign, "campaign", false)},
-            {"bySeverity", group(by_severity, "severity", false)}};
+            {"bySeverity", group(by_severity, "severity", false)},
+            {"byZone", std::move(zone_rows)}};
+}
+
+double box_overlap(const Box3& a, const Box3& b) {
+    double common = 1, va = 1, vb = 1;
+    for (int k = 0; k < 3; ++k) {
+        const double alo = a.min[k] - kOverlapMargin, ahi = a.max[k] + kOverlapMargin;
+        const double blo = b.min[k] - kOverlapMargin, bhi = b.max[k] + kOverlapMargin;
+        common *= std::max(0.0, std::min(ahi, bhi) - std::max(alo, blo));
+        va *= ahi - alo;
+        vb *= bhi - blo;
+    }
+    return common / std::min(va, vb);
 }
 
 json compare_campaigns(const std::vector<AnnotationRecord>& from, const std::vector<AnnotationRecord>& to,
                        const std::string& base) {
-    std::map<std::string, const AnnotationRecord*> earlier;
-    for (const auto& r : from) earlier[r.id] = &r;
+    std::map<std::string, std::size_t> earlier;
+    for (std::size_t i = 0; i < from.size(); ++i) earlier[from[i].id] = i;
     auto url = [&](const std::string& id) { return base + "/api/annotations/" + id; };
+    // Pairs: continues links first, then the best overlaps among what is left.
+    std::vector<std::ptrdiff_t> match(to.size(), -1);  // index into `from`
+    std::vector<double> ratio(to.size(), 0);
+    std::vector<bool> taken(from.size(), false), linked(to.size(), false);
+    for (std::size_t j = 0; j < to.size(); ++j) {
+        const auto it = to[j].continues.empty() ? earlier.end() : earlier.find(to[j].continues);
+        if (it == earlier.end() || taken[it->second]) continue;
+        match[j] = static_cast<std::ptrdiff_t>(it->second);
+        taken[it->second] = true;
+        linked[j] = true;
+    }
+    struct Candidate {
+        double ratio;
+        std::size_t to, from;
+    };
+    std::vector<Candidate> candidates;
+    for (std::size_t j = 0; j < to.size(); ++j) {
+        if (match[j] >= 0 || !to[j].continues.empty()) continue;  // a link elsewhere is the surveyor's word
+        for (std::size_t i = 0; i < from.size(); ++i) {
+            if (taken[i] || from[i].family != to[j].family) continue;
+            const double r = box_overlap(from[i].box, to[j].box);
+            if (r >= kOverlapThreshold) candidates.push_back({r, j, i});
+        }
+    }
+    std::stable_sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) { return a.ratio > b.ratio; });
+    for (const auto& c : candidates) {
+        if (match[c.to] >= 0 || taken[c.from]) continue;
+        match[c.to] = static_cast<std::ptrdiff_t>(c.from);
+        ratio[c.to] = c.ratio;
+        taken[c.from] = true;
+    }
+
     json added = json::array(), continued = json::array(), resolved = json::array();
     std::map<std::string, std::size_t> counts{{"new", 0}, {"continued", 0}, {"grown", 0}, {"shrunk", 0},
-                                              {"unchanged", 0}, {"resolved", 0}};
-    std::set<std::string> followed;
-    double area_change = 0, length_change = 0;
-    for (const auto& r : to) {
-        auto it = r.continues.empty() ? earlier.end() : earlier.find(r.continues);
-        if (it == earlier.end()) {
+                                              {"unchanged", 0}, {"resolved", 0}, {"byContinues", 0}, {"byOverlap", 0}};
+    double area_change = 0, length_change = 0;  // over matched pairs
+    double net_area = 0, net_length = 0;         // also new (+) and resolved (-)
+    for (std::size_t j = 0; j < to.size(); ++j) {
+        const auto& r = to[j];
+        if (match[j] < 0) {
             added.push_back({{"id", url(r.id)}, {"concept", r.concept_id}, {"area", r.area}, {"length", r.length}});
             ++counts["new"];
+            net_area += r.area;
+            net_length += r.length;
             continue;
         }
-        const auto& old = *it->second;
-        followed.insert(old.id);
+        const auto& old = from[static_cast<std::size_t>(match[j])];
         const bool by_area = old.area > 0 || r.area > 0;
         const double before = by_area ? old.area : old.length, after = by_area ? r.area : r.length;
         std::string change = "unchanged";
@@ -137,18 +253,33 @@ json compare_campaigns(const std::vector<AnnotationRecord>& from, const std::vec
         else if (after < before * 0.99 - 1e-12) change = "shrunk";
         ++counts["continued"];
         ++counts[change];
+        ++counts[linked[j] ? "byContinues" : "byOverlap"];
         area_change += r.area - old.area;
         length_change += r.length - old.length;
-        continued.push_back({{"from", url(old.id)}, {"to", url(r.id)}, {"concept", r.concept_id}, {"change", change},
-                             {"areaChange", r.area - old.area}, {"lengthChange", r.length - old.length}});
+        json pair{{"from", url(old.id)}, {"to", url(r.id)}, {"concept", r.concept_id}, {"fromConcept", old.concept_id},
+                  {"change", change}, {"matchedBy", linked[j] ? "continues" : "overlap"},
+                  {"areaBefore", old.area}, {"areaAfter", r.area}, {"areaChange", r.area - old.area},
+                  {"lengthBefore", old.length}, {"lengthAfter", r.length}, {"lengthChange", r.length - old.length}};
+        if (!linked[j]) pair["overlap"] = ratio[j];
+        continued.push_back(std::move(pair));
     }
-    for (const auto& r : from)
-        if (!followed.count(r.id)) {
+    for (std::size_t i = 0; i < from.size(); ++i)
+        if (!taken[i]) {
+            const auto& r = from[i];
             resolved.push_back({{"id", url(r.id)}, {"concept", r.concept_id}, {"area", r.area}, {"length", r.length}});
             ++counts["resolved"];
+            net_area -= r.area;
+            net_length -= r.length;
         }
-    return {{"counts", counts},       {"areaChange", area_change}, {"lengthChange", length_change},
-            {"new", added},           {"continued", continued},    {"resolved", resolved}};
+    return {{"counts", counts},
+            {"areaChange", area_change},
+            {"lengthChange", length_change},
+            {"netAreaChange", net_area + area_change},
+            {"netLengthChange", net_length + length_change},
+            {"overlap", {{"margin", kOverlapMargin}, {"threshold", kOverlapThreshold}, {"sameFamily", true}}},
+            {"new", added},
+            {"continued", continued},
+            {"resolved", resolved}};
 }
 
 Point3 ecef_to_geodetic(const Point3& ecef) {

@@ -186,4 +186,219 @@ double vertex_area(const Geometry& g) {
     return std::max(0.0, area);
 }
 
+namespace {
+
+using Vec = Point3;
+Vec sub(const Vec& a, const Vec& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+Vec add_scaled(const Vec& a, const Vec& d, double t) { return {a[0] + d[0] * t, a[1] + d[1] * t, a[2] + d[2] * t}; }
+double dot(const Vec& a, const Vec& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+Vec cross(const Vec& a, const Vec& b) { return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; }
+double norm(const Vec& a) { return std::sqrt(dot(a, a)); }
+
+using P2 = std::array<double, 2>;
+
+double orient(const P2& a, const P2& b, const P2& c) { return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]); }
+
+bool on_segment(const P2& a, const P2& b, const P2& p) {
+    return std::min(a[0], b[0]) <= p[0] && p[0] <= std::max(a[0], b[0]) && std::min(a[1], b[1]) <= p[1] &&
+           p[1] <= std::max(a[1], b[1]);
+}
+
+// Closed segments ab and cd share a point.
+bool segments_meet(const P2& a, const P2& b, const P2& c, const P2& d) {
+    const double d1 = orient(c, d, a), d2 = orient(c, d, b), d3 = orient(a, b, c), d4 = orient(a, b, d);
+    if (((d1 > 0 && d2 < 0) || (d1 < 0 && d2 > 0)) && ((d3 > 0 && d4 < 0) || (d3 < 0 && d4 > 0))) return true;
+    return (d1 == 0 && on_segment(c, d, a)) || (d2 == 0 && on_segment(c, d, b)) || (d3 == 0 && on_segment(a, b, c)) ||
+           (d4 == 0 && on_segment(a, b, d));
+}
+
+// Even-odd rule over every ring, so holes count as outside.
+template <class Rings, class Get>
+bool inside_rings(const Rings& rings, const P2& p, Get get) {
+    bool in = false;
+    for (const auto& ring : rings) {
+        const std::size_t n = ring.size();
+        for (std::size_t i = 0, j = n - 1; i < n; j = i++) {
+            const P2 a = get(ring[i]), b = get(ring[j]);
+            if ((a[1] > p[1]) != (b[1] > p[1]) && p[0] < (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0]) in = !in;
+        }
+    }
+    return in;
+}
+
+bool inside_footprint(const Region& r, const P2& p) {
+    const std::vector<std::vector<P2>> rings{r.footprint};
+    return inside_rings(rings, p, [](const P2& q) { return q; });
+}
+
+// The part [t0, t1] of a + t (b - a) inside the box, by slabs in the box's own coordinates.
+bool clip_to_box(const Region& r, const Vec& a, const Vec& b, double& t0, double& t1) {
+    const Vec d = sub(b, a), o = sub(a, r.center);
+    for (const auto& h : r.half_axes) {
+        const double hh = dot(h, h);
+        const double lo = -hh * (1 + 1e-12) - 1e-15, hi = hh * (1 + 1e-12) + 1e-15;  // rounding must not drop a touching point
+        const double s = dot(o, h), v = dot(d, h);
+        if (v == 0) {
+            if (s < lo || s > hi) return false;
+            continue;
+        }
+        double ta = (lo - s) / v, tb = (hi - s) / v;
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+        if (t0 > t1) return false;
+    }
+    return true;
+}
+
+bool segment_meets(const Region& r, const Vec& a, const Vec& b) {
+    double t0 = 0, t1 = 1;
+    if (r.kind == Region::Kind::box) return clip_to_box(r, a, b, t0, t1);
+    const double dz = b[2] - a[2];
+    if (dz == 0) {
+        if (a[2] < r.zmin || a[2] > r.zmax) return false;
+    } else {
+        double ta = (r.zmin - a[2]) / dz, tb = (r.zmax - a[2]) / dz;
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+        if (t0 > t1) return false;
+    }
+    const Vec p = add_scaled(a, sub(b, a), t0), q = add_scaled(a, sub(b, a), t1);
+    const P2 p2{p[0], p[1]}, q2{q[0], q[1]};
+    if (inside_footprint(r, p2)) return true;
+    const auto& f = r.footprint;
+    for (std::size_t i = 0, j = f.size() - 1; i < f.size(); j = i++)
+        if (segments_meet(p2, q2, f[j], f[i])) return true;
+    return false;
+}
+
+bool contains(const Region& r, const Vec& p) { return segment_meets(r, p, p); }
+
+std::vector<std::pair<Vec, Vec>> region_edges(const Region& r) {
+    std::vector<std::pair<Vec, Vec>> out;
+    if (r.kind == Region::Kind::box) {
+        const auto& h = r.half_axes;
+        for (int axis = 0; axis < 3; ++axis) {
+            const auto& u = h[(axis + 1) % 3];
+            const auto& v = h[(axis + 2) % 3];
+            for (double su : {-1.0, 1.0})
+                for (double sv : {-1.0, 1.0}) {
+                    const Vec mid = add_scaled(add_scaled(r.center, u, su), v, sv);
+                    out.emplace_back(add_scaled(mid, h[axis], -1), add_scaled(mid, h[axis], 1));
+                }
+        }
+        return out;
+    }
+    const auto& f = r.footprint;
+    for (std::size_t i = 0, j = f.size() - 1; i < f.size(); j = i++) {
+        out.push_back({{f[i][0], f[i][1], r.zmin}, {f[i][0], f[i][1], r.zmax}});
+        for (double z : {r.zmin, r.zmax}) out.push_back({{f[j][0], f[j][1], z}, {f[i][0], f[i][1], z}});
+    }
+    return out;
+}
+
+}  // namespace
+
+Region box_region(const Point3& center, const std::array<Point3, 3>& half_axes) {
+    Region r;
+    r.center = center;
+    r.half_axes = half_axes;
+    double scale = 0;
+    for (const auto& h : half_axes) scale = std::max(scale, norm(h));
+    const double thin = std::max(scale, 1.0) * 1e-9;
+    for (int k = 0; k < 3; ++k) {
+        if (norm(r.half_axes[k]) > thin) continue;
+        Vec n = cross(r.half_axes[(k + 1) % 3], r.half_axes[(k + 2) % 3]);
+        if (norm(n) == 0) {  // two or three degenerate axes: fall back on a coordinate axis
+            n = {0, 0, 0};
+            n[static_cast<std::size_t>(k)] = 1;
+        }
+        const double len = norm(n);
+        for (auto& c : n) c *= thin / len;
+        r.half_axes[k] = n;
+    }
+    return r;
+}
+
+Region box_region(const Box3& b) {
+    const Point3 c{(b.min[0] + b.max[0]) / 2, (b.min[1] + b.max[1]) / 2, (b.min[2] + b.max[2]) / 2};
+    return box_region(c, {Point3{(b.max[0] - b.min[0]) / 2, 0, 0}, Point3{0, (b.max[1] - b.min[1]) / 2, 0},
+                          Point3{0, 0, (b.max[2] - b.min[2]) / 2}});
+}
+
+Region prism_region(std::vector<std::array<double, 2>> footprint, double zmin, double zmax) {
+    if (footprint.size() >= 2 && footprint.front() == footprint.back()) footprint.pop_back();
+    if (footprint.size() < 3) throw GeometryError("a prism's footprint needs at least 3 points");
+    for (const auto& p : footprint)
+        if (!std::isfinite(p[0]) || !std::isfinite(p[1])) throw GeometryError("a prism's footprint has a non-finite coordinate");
+    if (!std::isfinite(zmin) || !std::isfinite(zmax) || zmin > zmax) throw GeometryError("a prism's z range must be finite, min <= max");
+    Region r;
+    r.kind = Region::Kind::prism;
+    r.footprint = std::move(footprint);
+    r.zmin = zmin;
+    r.zmax = zmax;
+    return r;
+}
+
+Box3 bounds(const Region& r) {
+    Box3 b;
+    if (r.kind == Region::Kind::box) {
+        for (int k = 0; k < 3; ++k) {
+            double e = 0;
+            for (const auto& h : r.half_axes) e += std::abs(h[static_cast<std::size_t>(k)]);
+            b.min[k] = r.center[k] - e;
+            b.max[k] = r.center[k] + e;
+        }
+        return b;
+    }
+    b.min = {HUGE_VAL, HUGE_VAL, r.zmin};
+    b.max = {-HUGE_VAL, -HUGE_VAL, r.zmax};
+    for (const auto& p : r.footprint)
+        for (int k = 0; k < 2; ++k) {
+            b.min[k] = std::min(b.min[k], p[static_cast<std::size_t>(k)]);
+            b.max[k] = std::max(b.max[k], p[static_cast<std::size_t>(k)]);
+        }
+    return b;
+}
+
+bool overlaps(const Box3& a, const Box3& b) {
+    for (int k = 0; k < 3; ++k)
+        if (a.max[k] < b.min[k] || b.max[k] < a.min[k]) return false;
+    return true;
+}
+
+bool intersects(const Region& r, const Geometry& g) {
+    if (g.parts.empty() || g.parts[0].empty()) return false;
+    if (!overlaps(bounds(r), bounding_box(g))) return false;
+    if (g.kind == Geometry::Kind::point) return contains(r, g.parts[0][0]);
+    for (const auto& part : g.parts)
+        for (std::size_t i = 0; i + 1 < part.size(); ++i)
+            if (segment_meets(r, part[i], part[i + 1])) return true;
+    if (g.kind == Geometry::Kind::line) return false;
+    // No ring edge meets the solid: the polygon meets it only if the solid crosses its inside, and
+    // then some edge of the solid pierces the polygon's plane inside the polygon.
+    const auto& outer = g.parts[0];
+    Vec n{0, 0, 0}, c{0, 0, 0};
+    for (std::size_t i = 0; i + 1 < outer.size(); ++i) {
+        const Vec x = cross(outer[i], outer[i + 1]);
+        for (int k = 0; k < 3; ++k) n[k] += x[k];
+        for (int k = 0; k < 3; ++k) c[k] += outer[i][k] / static_cast<double>(outer.size() - 1);
+    }
+    if (norm(n) == 0) return false;
+    // Project along the normal's largest component.
+    int drop = 0;
+    for (int k = 1; k < 3; ++k)
+        if (std::abs(n[k]) > std::abs(n[drop])) drop = k;
+    const int i0 = drop == 0 ? 1 : 0, i1 = drop == 2 ? 1 : 2;
+    auto flat = [&](const Vec& p) { return P2{p[i0], p[i1]}; };
+    for (const auto& [a, b] : region_edges(r)) {
+        const double da = dot(sub(a, c), n), db = dot(sub(b, c), n);
+        if ((da > 0 && db > 0) || (da < 0 && db < 0) || (da == 0 && db == 0)) continue;
+        const Vec p = add_scaled(a, sub(b, a), da / (da - db));
+        if (inside_rings(g.parts, flat(p), flat)) return true;
+    }
+    return false;
+}
+
 }  // namespace tessera::server

@@ -184,7 +184,22 @@ public:
         std::string where = " WHERE a.tileset = ? AND a.deleted = 0";
         std::vector<Value> args{f.tileset};
         std::string from = " FROM annotations a";
-        if (f.bbox) {
+        // Regions (tiles, zones) narrow the box the R*Tree is asked for; the exact test follows.
+        std::optional<Box3> box = f.bbox;
+        for (const auto& region : f.within) {
+            const auto b = bounds(region);
+            if (!box) box = b;
+            else
+                for (int k = 0; k < 3; ++k) {
+                    box->min[k] = std::max(box->min[k], b.min[k]);
+                    box->max[k] = std::min(box->max[k], b.max[k]);
+                }
+        }
+        if (box && (box->min[0] > box->max[0] || box->min[1] > box->max[1] || box->min[2] > box->max[2])) {
+            if (total) *total = 0;
+            return {};
+        }
+        if (box) {
             // The R*Tree stores float32 boxes rounded outwards; the exact columns decide. CROSS JOIN
             // makes the R*Tree drive the query: left to itself, SQLite walks every row of the
             // tileset through annotations_tileset and probes the R*Tree for each.
@@ -193,8 +208,8 @@ public:
                      " AND a.maxx >= ? AND a.minx <= ? AND a.maxy >= ? AND a.miny <= ? AND a.maxz >= ? AND a.minz <= ?";
             for (int rep = 0; rep < 2; ++rep)
                 for (int k = 0; k < 3; ++k) {
-                    args.push_back(f.bbox->min[k]);
-                    args.push_back(f.bbox->max[k]);
+                    args.push_back(box->min[k]);
+                    args.push_back(box->max[k]);
                 }
         }
         if (f.concepts) {
@@ -235,6 +250,24 @@ public:
             args.push_back(f.text);
         }
         std::lock_guard lock(db_.mutex());
+        if (!f.within.empty()) {
+            // Candidates from the index, then the geometry against each region, then the page.
+            Statement s(db_.handle(), std::string("SELECT ") + kColumns + from + where + " ORDER BY a.seq");
+            s.bind_all(args);
+            std::vector<AnnotationRecord> out;
+            std::size_t matched = 0;
+            while (s.step()) {
+                auto r = read_row(s);
+                const auto g = stored_geometry(r.json);
+                bool in = true;
+                for (const auto& region : f.within) in = in && intersects(region, g);
+                if (!in) continue;
+                if (matched >= offset && out.size() < limit) out.push_back(std::move(r));
+                ++matched;
+            }
+            if (total) *total = matched;
+            return out;
+        }
         if (total) {
             Statement count(db_.handle(), "SELECT count(*)" + from + where);
             count.bind_all(args);

@@ -1,6 +1,7 @@
 #include "tessera/server/surface_measure.hpp"
 
 #include "tessera/readers.hpp"
+#include "tessera/server/tile_index.hpp"
 
 #include <Eigen/Dense>
 #include <boost/geometry.hpp>
@@ -23,51 +24,12 @@ using MultiPolygon2 = bg::model::multi_polygon<Polygon2>;
 using Eigen::Vector3d;
 using nlohmann::json;
 
-Eigen::Matrix4d node_transform(const json& node) {
-    Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
-    if (node.contains("transform") && node["transform"].is_array() && node["transform"].size() == 16)
-        for (int i = 0; i < 16; ++i) m(i % 4, i / 4) = node["transform"][static_cast<std::size_t>(i)].get<double>();  // column-major
-    return m;
-}
-
-// Axis-aligned box of a bounding volume under `m`; nullopt for forms we do not bound (region).
-std::optional<Box3> volume_box(const json& bv, const Eigen::Matrix4d& m) {
-    Vector3d center, half[3];
-    if (bv.contains("box") && bv["box"].size() == 12) {
-        const auto& b = bv["box"];
-        center = {b[0].get<double>(), b[1].get<double>(), b[2].get<double>()};
-        for (int k = 0; k < 3; ++k)
-            half[k] = {b[3 + 3 * k].get<double>(), b[4 + 3 * k].get<double>(), b[5 + 3 * k].get<double>()};
-    } else if (bv.contains("sphere") && bv["sphere"].size() == 4) {
-        const auto& s = bv["sphere"];
-        center = {s[0].get<double>(), s[1].get<double>(), s[2].get<double>()};
-        const double r = s[3].get<double>();
-        half[0] = {r, 0, 0};
-        half[1] = {0, r, 0};
-        half[2] = {0, 0, r};
-    } else {
-        return std::nullopt;
-    }
-    const Eigen::Matrix3d r = m.topLeftCorner<3, 3>();
-    const Vector3d c = r * center + m.topRightCorner<3, 1>();
-    Vector3d extent = Vector3d::Zero();
-    for (const auto& h : half) extent += (r * h).cwiseAbs();
-    return Box3{{c.x() - extent.x(), c.y() - extent.y(), c.z() - extent.z()},
-                {c.x() + extent.x(), c.y() + extent.y(), c.z() + extent.z()}};
-}
-
-bool overlaps(const Box3& a, const Box3& b) {
-    for (int k = 0; k < 3; ++k)
-        if (a.max[k] < b.min[k] || b.max[k] < a.min[k]) return false;
-    return true;
-}
-
 void collect(const json& node, const Eigen::Matrix4d& parent, const std::filesystem::path& dir, const Box3& query,
              SurfacePatch& out, bool root) {
     // The root transform places the tileset in ECEF; the annotation frame is below it.
     const Eigen::Matrix4d m = root ? parent : Eigen::Matrix4d(parent * node_transform(node));
     if (node.contains("boundingVolume"))
-        if (auto box = volume_box(node["boundingVolume"], m); box && !overlaps(*box, query)) return;
+        if (auto volume = bounding_region(node["boundingVolume"], m); volume && !overlaps(bounds(*volume), query)) return;
     const bool leaf = !node.contains("children") || node["children"].empty();
     if (!leaf) {
         for (const auto& child : node["children"]) collect(child, m, dir, query, out, false);

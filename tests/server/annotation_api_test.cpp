@@ -2,6 +2,7 @@
 // SQLite file and a tokens file; each test uses its own tileset so the figures are its own.
 #include "server_process.hpp"
 
+#include "tessera/server/atlas_reports.hpp"
 #include "tessera/server/options.hpp"
 #include "tessera/server/sha256.hpp"
 
@@ -15,6 +16,7 @@
 #include <future>
 #include <mutex>
 #include <thread>
+#include <map>
 #include <set>
 #include <sstream>
 
@@ -61,7 +63,7 @@ protected:
     static void SetUpTestSuite() {
         dir_ = fs::temp_directory_path() / ("tessera-atlas-test-" + std::to_string(getpid()));
         fs::remove_all(dir_);
-        for (const char* t : {"crud", "race", "history", "filters", "paging", "stats", "compare", "export", "auth", "errors"})
+        for (const char* t : {"crud", "race", "history", "filters", "paging", "stats", "compare", "overlap", "export", "auth", "errors"})
             write_file(dir_ / "tilesets" / t / "tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
         // Georeferenced: local east-north-up at lon 116°, lat 40° on the ellipsoid (column-major ENU -> ECEF).
         const double lon = 116 * M_PI / 180, lat = 40 * M_PI / 180, a = 6378137.0, e2 = 6.69437999014e-3;
@@ -81,12 +83,26 @@ protected:
         write_file(dir_ / "site-vocabulary.json", R"({"schemes": [{"id": "site"}], "concepts": [
             {"id": "site:bat-guano", "inScheme": "site", "prefLabel": {"en": "Bat guano", "zh": "蝙蝠粪"},
              "broader": ["wwt0001:surface"], "closeMatch": ["iscs:deposit"]}]})");
+        // Tiles: root/0 is a box turned 45° about z (Tile_0), root/0/0 a small one inside it, root/1 (Tile_1) at x = 10.
+        const json tiles{{"asset", {{"version", "1.1"}}}, {"geometricError", 1},
+                         {"root", {{"boundingVolume", {{"box", {4, 0, 0, 9, 0, 0, 0, 6, 0, 0, 0, 3}}}}, {"geometricError", 1}, {"refine", "REPLACE"},
+                                   {"children", {{{"boundingVolume", {{"box", {0, 0, 0, 1, 1, 0, -0.5, 0.5, 0, 0, 0, 1}}}}, {"geometricError", 0.5},
+                                                  {"content", {{"uri", "Data/Tile_0/Tile_0_L1.glb"}}},
+                                                  {"children", {{{"boundingVolume", {{"box", {0.5, 0.5, 0, 0.2, 0, 0, 0, 0.2, 0, 0, 0, 0.2}}}},
+                                                                 {"geometricError", 0}, {"content", {{"uri", "Data/Tile_0/Tile_0_L2_0.glb"}}}}}}},
+                                                 {{"boundingVolume", {{"box", {10, 0, 0, 2, 0, 0, 0, 2, 0, 0, 0, 2}}}}, {"geometricError", 0},
+                                                  {"content", {{"uri", "Data/Tile_1/Tile_1_L1.glb"}}}}}}}}};
+        write_file(dir_ / "tilesets/tiles/tileset.json", tiles.dump());
+        write_file(dir_ / "tilesets/zoned/tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
+        write_file(dir_ / "zones.json", R"({"zoned": [
+            {"name": "east-wall", "box": {"min": [4, -1, 0], "max": [5, 1, 3]}},
+            {"name": "niche", "prism": {"polygon": [[0, 0], [2, 0], [0, 2]], "z": [1, 2]}}]})");
         server_ = new ServerProcess(args("atlas.db"));
     }
     static std::vector<std::string> args(const std::string& db) {
         return {"--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", (dir_ / db).string(), "--port", "0",
                 "--threads", "2", "--tokens", (dir_ / "tokens.json").string(), "--vocabulary",
-                (dir_ / "site-vocabulary.json").string(), "--cors-origin", "*"};
+                (dir_ / "site-vocabulary.json").string(), "--cors-origin", "*", "--zones", (dir_ / "zones.json").string()};
     }
     static void TearDownTestSuite() {
         delete server_;
@@ -294,6 +310,90 @@ TEST_F(Atlas, EveryFilter) {
     EXPECT_NE(get(port(), base + "concept=nope:x").body().find("nope:x"), std::string::npos);
 }
 
+// The campaigns of the items of a listing (the tests name their annotations by campaign).
+std::set<std::string> campaigns_in(const json& page) {
+    std::set<std::string> out;
+    for (const auto& item : page["items"]) out.insert(item["target"]["state"]["campaign"].get<std::string>());
+    return out;
+}
+
+TEST_F(Atlas, TileFilterTakesTheTilesBoundingVolume) {
+    create("tiles", annotation("iscs:crack", point(0.9, 0.9, 0.5), "A"));
+    create("tiles", annotation("iscs:crack", point(1.2, -1.2, 0), "B"));  // inside Tile_0's bounds, not its box
+    create("tiles", annotation("iscs:crack", wkt("LINESTRING Z (-3 0 0.5, 3 0 0.5)"), "C"));
+    create("tiles", annotation("iscs:crack", wkt("POLYGON Z ((-5 -5 0, 5 -5 0, 5 5 0, -5 5 0, -5 -5 0))"), "D"));
+    create("tiles", annotation("iscs:crack", wkt("POLYGON Z ((-5 -5 0, 5 -5 0, 5 5 0, -5 5 0, -5 -5 0), (-2 -2 0, 2 -2 0, 2 2 0, -2 2 0, -2 -2 0))"), "E"));
+    create("tiles", annotation("iscs:crack", wkt("POLYGON Z ((10 -1 0, 11 -1 0, 11 1 0, 10 1 0, 10 -1 0))"), "F"));
+    const std::string base = "/api/tilesets/tiles/annotations?tile=";
+    const std::set<std::string> tile0{"A", "C", "D"};
+    EXPECT_EQ(campaigns_in(get_json(base + "Data/Tile_0/Tile_0_L1.glb")), tile0);
+    EXPECT_EQ(campaigns_in(get_json(base + "root/0")), tile0);
+    EXPECT_EQ(campaigns_in(get_json(base + "/tilesets/tiles/Data/Tile_0/Tile_0_L1.glb")), tile0);
+    EXPECT_EQ(campaigns_in(get_json(base + "http%3A%2F%2F127.0.0.1%2Ftilesets%2Ftiles%2FData%2FTile_0%2FTile_0_L1.glb")), tile0);
+    EXPECT_EQ(campaigns_in(get_json(base + "root/0/0")), (std::set<std::string>{"D"}));
+    EXPECT_EQ(campaigns_in(get_json(base + "Data/Tile_1/Tile_1_L1.glb")), (std::set<std::string>{"F"}));
+    auto page = get_json(base + "root&limit=2&page=1");
+    EXPECT_EQ(page["partOf"]["total"], 6);
+    EXPECT_EQ(campaigns_in(page), (std::set<std::string>{"C", "D"}));  // paging after the exact test
+    EXPECT_NE(page["next"].get<std::string>().find("tile=root"), std::string::npos);
+    EXPECT_EQ(campaigns_in(get_json(base + "root/0&bbox=-4,-0.1,0,4,0.1,1")), (std::set<std::string>{"C", "D"}));
+    EXPECT_EQ(get_json("/api/tilesets/tiles/statistics?tile=root/0")["total"]["count"], 3);
+    auto bad = get(port(), base + "Data/nope.glb");
+    EXPECT_EQ(bad.result_int(), 400);
+    EXPECT_NE(json::parse(bad.body())["error"].get<std::string>().find("no tile \"Data/nope.glb\""), std::string::npos);
+}
+
+TEST_F(Atlas, ZonesFromConfigOrTheTopLevelTiles) {
+    // Without configured zones, the top-level tiles are the zones, named by their block folder.
+    create("tiles", annotation("iscs:crack", point(0.1, 0.1, 0.1), "zones-default"));
+    create("tiles", annotation("iscs:crack", point(10, 1, 1), "zones-default"));
+    create("tiles", annotation("iscs:crack", point(-4, 5, 0), "zones-default"));
+    auto rows = [](const json& s) {
+        std::map<std::string, int> out;
+        for (const auto& r : s["byZone"]) out[r["zone"].is_null() ? "(none)" : r["zone"].get<std::string>()] = r["count"].get<int>();
+        return out;
+    };
+    EXPECT_EQ(rows(get_json("/api/tilesets/tiles/statistics?campaign=zones-default")),
+              (std::map<std::string, int>{{"Tile_0", 1}, {"Tile_1", 1}, {"(none)", 1}}));
+    EXPECT_EQ(get_json("/api/tilesets/tiles/annotations?campaign=zones-default&zone=Tile_1")["partOf"]["total"], 1);
+
+    create("zoned", annotation("wwt0001:qijia", wkt("POLYGON Z ((4.5 0 0, 5.5 0 0, 5.5 0 1, 4.5 0 1, 4.5 0 0))"), "2024"));  // 1 m², half in
+    create("zoned", annotation("iscs:crack", point(0.5, 0.5, 1.5), "2024"));
+    create("zoned", annotation("iscs:crack", point(1.5, 1.5, 1.5), "2024"));  // beyond the niche's hypotenuse
+    create("zoned", annotation("iscs:crack", wkt("LINESTRING Z (0.2 0.2 0, 0.2 0.2 3)"), "2024"));  // 3 m, through the niche
+    const auto s = get_json("/api/tilesets/zoned/statistics");
+    EXPECT_EQ(rows(s), (std::map<std::string, int>{{"east-wall", 1}, {"niche", 2}, {"(none)", 1}}));
+    ASSERT_EQ(s["byZone"].size(), 3u);
+    EXPECT_EQ(s["byZone"][0]["zone"], "east-wall");  // in the configured order
+    EXPECT_NEAR(s["byZone"][0]["area"].get<double>(), 1.0, 1e-9);
+    EXPECT_NEAR(s["byZone"][1]["length"].get<double>(), 3.0, 1e-9);
+    EXPECT_EQ(campaigns_in(get_json("/api/tilesets/zoned/annotations?zone=niche")).size(), 1u);
+    EXPECT_EQ(get_json("/api/tilesets/zoned/annotations?zone=niche")["partOf"]["total"], 2);
+    auto bad = get(port(), "/api/tilesets/zoned/annotations?zone=west");
+    EXPECT_EQ(bad.result_int(), 400);
+    EXPECT_NE(json::parse(bad.body())["error"].get<std::string>().find("zones: east-wall, niche"), std::string::npos);
+}
+
+TEST(AtlasZones, BadZonesAreNamed) {
+    using tessera::server::parse_zones;
+    auto message = [](const std::string& text) {
+        try {
+            parse_zones(json::parse(text), "zones file z.json, tileset \"cave\"");
+        } catch (const std::runtime_error& e) {
+            return std::string(e.what());
+        }
+        return std::string();
+    };
+    EXPECT_EQ(parse_zones(json::parse(R"([{"name": "a", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}}])"), "x").size(), 1u);
+    EXPECT_NE(message(R"([{"box": {}}])").find("zone 1: \"name\""), std::string::npos);
+    EXPECT_NE(message(R"([{"name": "a", "box": {"min": [0, 0], "max": [1, 1, 1]}}])").find("zone \"a\": \"box\" must be"), std::string::npos);
+    EXPECT_NE(message(R"([{"name": "a", "box": {"min": [2, 0, 0], "max": [1, 1, 1]}}])").find("min must be <= max"), std::string::npos);
+    EXPECT_NE(message(R"([{"name": "a", "prism": {"polygon": [[0, 0], [1, 0]], "z": [0, 1]}}])").find("at least 3 points"), std::string::npos);
+    EXPECT_NE(message(R"([{"name": "a", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}}, {"name": "a", "box": {"min": [0, 0, 0], "max": [1, 1, 1]}}])")
+                  .find("a second zone"), std::string::npos);
+    EXPECT_NE(message(R"([{"name": "a"}])").find("either \"box\" or \"prism\""), std::string::npos);
+}
+
 TEST_F(Atlas, PagingFollowsNext) {
     for (int i = 0; i < 7; ++i) create("paging", annotation("iscs:crack", point(i, 0, 0), "2024"));
     std::string next = "/api/tilesets/paging/annotations?limit=3";
@@ -377,6 +477,53 @@ TEST_F(Atlas, CompareTwoCampaigns) {
                     annotation("wwt0001:liexi", point(0, 0, 0), "2024", 0, "", "nosuchannotation").dump());
     EXPECT_EQ(bad.result_int(), 400);
     EXPECT_NE(bad.body().find("continues"), std::string::npos);
+}
+
+TEST_F(Atlas, CompareMatchesByOverlapWithoutLinks) {
+    const auto flaking = create("overlap", annotation("wwt0001:qijia", square(0, 0, 2), "2023"));               // 4 m²
+    const auto crack = create("overlap", annotation("wwt0001:liexi", wkt("LINESTRING Z (10 0 0, 12 0 0)"), "2023"));
+    const auto salt = create("overlap", annotation("wwt0001:yanshuang", square(20, 0, 1), "2023"));
+    const auto gone = create("overlap", annotation("wwt0001:qijia", square(30, 0, 1), "2023"));
+    // Same family (detachment), another concept, larger, no link: matched by overlap, grown by 5 m².
+    const auto powdering = create("overlap", annotation("wwt0001:fenhua", square(0, 0, 3), "2024"));
+    const auto shorter = create("overlap", annotation("wwt0001:liexi", wkt("LINESTRING Z (10 0 0, 11.5 0 0)"), "2024"));
+    // Moss where the salt was: another family, so new; the salt itself is continued by a link.
+    const auto moss = create("overlap", annotation("iscs:moss", square(20, 0, 1), "2024"));
+    create("overlap", annotation("wwt0001:yanshuang", square(20.2, 0, 0.5), "2024", 0, "", salt));
+    // Overlaps the flaking at x = 30 by 42 % of its box only: below the threshold, so new.
+    const auto beside = create("overlap", annotation("wwt0001:qijia", square(30.6, 0, 1), "2024"));
+    auto c = get_json("/api/tilesets/overlap/compare?from=2023&to=2024");
+    EXPECT_EQ(c["counts"]["continued"], 3);
+    EXPECT_EQ(c["counts"]["byOverlap"], 2);
+    EXPECT_EQ(c["counts"]["byContinues"], 1);
+    EXPECT_EQ(c["counts"]["new"], 2);
+    EXPECT_EQ(c["counts"]["resolved"], 1);
+    EXPECT_EQ(c["counts"]["grown"], 1);
+    EXPECT_EQ(c["counts"]["shrunk"], 2);
+    EXPECT_EQ(c["overlap"]["threshold"], 0.5);
+    std::map<std::string, json> pairs;
+    for (const auto& p : c["continued"]) pairs[p["to"].get<std::string>().substr(std::string("http://127.0.0.1").size())] = p;
+    ASSERT_EQ(pairs.size(), 3u);
+    EXPECT_EQ(pairs[powdering]["from"], "http://127.0.0.1" + flaking);
+    EXPECT_EQ(pairs[powdering]["matchedBy"], "overlap");
+    EXPECT_EQ(pairs[powdering]["change"], "grown");
+    EXPECT_EQ(pairs[powdering]["fromConcept"], "wwt0001:qijia");
+    EXPECT_NEAR(pairs[powdering]["areaChange"].get<double>(), 5.0, 1e-9);
+    EXPECT_NEAR(pairs[powdering]["overlap"].get<double>(), 1.0, 1e-9);
+    EXPECT_EQ(pairs[shorter]["from"], "http://127.0.0.1" + crack);
+    EXPECT_EQ(pairs[shorter]["change"], "shrunk");
+    EXPECT_NEAR(pairs[shorter]["lengthChange"].get<double>(), -0.5, 1e-9);
+    std::set<std::string> added, resolved;
+    for (const auto& a : c["new"]) added.insert(a["id"].get<std::string>().substr(std::string("http://127.0.0.1").size()));
+    for (const auto& a : c["resolved"]) resolved.insert(a["id"].get<std::string>().substr(std::string("http://127.0.0.1").size()));
+    EXPECT_EQ(added, (std::set<std::string>{moss, beside}));
+    EXPECT_EQ(resolved, (std::set<std::string>{gone}));
+    for (const auto& [to, p] : pairs)
+        if (p["from"] == "http://127.0.0.1" + salt) {
+            EXPECT_EQ(p["matchedBy"], "continues");
+        }
+    // Net change: the pairs' change plus what is new, minus what is resolved.
+    EXPECT_NEAR(c["netAreaChange"].get<double>(), c["areaChange"].get<double>() + 1.0 + 1.0 - 1.0, 1e-9);
 }
 
 TEST_F(Atlas, ExportFormatsParse) {

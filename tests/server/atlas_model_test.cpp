@@ -145,3 +145,36 @@ TEST(Sha256, KnownVectors) {
     EXPECT_EQ(tessera::server::sha256_hex(std::string(1000000, 'a')),
               "cdc76e5c9914fb9281a1c7e284d73e67f1809a48a497200e046d39ccc7112cd0");
 }
+
+TEST(Region, OrientedBoxMeetsPointsLinesAndPolygonsExactly) {
+    // A box turned 45° about z: its axis-aligned bounds are larger than it is.
+    const auto box = box_region({0, 0, 0}, {Point3{1, 1, 0}, Point3{-0.5, 0.5, 0}, Point3{0, 0, 1}});
+    EXPECT_TRUE(intersects(box, parse_wkt("POINT Z (0.9 0.9 0.5)")));
+    EXPECT_FALSE(intersects(box, parse_wkt("POINT Z (1.2 -1.2 0)")));  // inside the bounds only
+    EXPECT_TRUE(intersects(box, parse_wkt("LINESTRING Z (-3 0 0.5, 3 0 0.5)")));  // no vertex inside
+    EXPECT_FALSE(intersects(box, parse_wkt("LINESTRING Z (1.2 -1.2 0, 1.5 -0.5 0)")));
+    // A polygon the box pierces, with no vertex or edge inside the box; and one whose hole holds it.
+    EXPECT_TRUE(intersects(box, parse_wkt("POLYGON Z ((-5 -5 0, 5 -5 0, 5 5 0, -5 5 0, -5 -5 0))")));
+    EXPECT_FALSE(intersects(box, parse_wkt("POLYGON Z ((-5 -5 0, 5 -5 0, 5 5 0, -5 5 0, -5 -5 0), (-2 -2 0, 2 -2 0, 2 2 0, -2 2 0, -2 -2 0))")));
+    EXPECT_FALSE(intersects(box, parse_wkt("POLYGON Z ((-5 -5 2, 5 -5 2, 5 5 2, -5 5 2, -5 -5 2))")));  // above it
+    const auto b = bounds(box);
+    EXPECT_DOUBLE_EQ(b.max[0], 1.5);
+    EXPECT_DOUBLE_EQ(b.min[2], -1.0);
+    // A flat tile (one zero half axis) still holds what lies in its plane.
+    const auto flat = box_region({0, 0, 0}, {Point3{1, 0, 0}, Point3{0, 1, 0}, Point3{0, 0, 0}});
+    EXPECT_TRUE(intersects(flat, parse_wkt("POINT Z (0.5 0.5 0)")));
+    EXPECT_FALSE(intersects(flat, parse_wkt("POINT Z (0.5 0.5 0.01)")));
+}
+
+TEST(Region, PrismOverAFootprint) {
+    const auto niche = prism_region({{0, 0}, {2, 0}, {0, 2}}, 1, 2);
+    EXPECT_TRUE(intersects(niche, parse_wkt("POINT Z (0.5 0.5 1.5)")));
+    EXPECT_FALSE(intersects(niche, parse_wkt("POINT Z (1.5 1.5 1.5)")));  // beyond the hypotenuse
+    EXPECT_FALSE(intersects(niche, parse_wkt("POINT Z (0.5 0.5 2.5)")));  // above
+    EXPECT_TRUE(intersects(niche, parse_wkt("LINESTRING Z (0.2 0.2 0, 0.2 0.2 3)")));  // straight through
+    EXPECT_TRUE(intersects(niche, parse_wkt("LINESTRING Z (-1 1 1.5, 3 1 1.5)")));
+    EXPECT_TRUE(intersects(niche, parse_wkt("POLYGON Z ((-5 -5 1.5, 5 -5 1.5, 5 5 1.5, -5 5 1.5, -5 -5 1.5))")));
+    EXPECT_FALSE(intersects(niche, parse_wkt("POLYGON Z ((3 3 0, 4 3 0, 4 3 3, 3 3 3, 3 3 0))")));
+    EXPECT_THROW(prism_region({{0, 0}, {1, 0}}, 0, 1), GeometryError);
+    EXPECT_THROW(prism_region({{0, 0}, {1, 0}, {0, 1}}, 2, 1), GeometryError);
+}

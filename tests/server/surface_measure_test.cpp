@@ -187,4 +187,105 @@ TEST(SurfaceMeasureHttp, AnnotationsAreMeasuredOnTheLeafTiles) {
     fs::remove_all(dir);
 }
 
+// A corrugated wall y = amplitude * sin(pi x) over x in [-0.5, 2.5], z in [0, 3], one Draco leaf.
+void write_relief_tileset(const fs::path& dir, double amplitude) {
+    const int columns = 300, rows = 30;
+    tessera::TileContent content;
+    for (int i = 0; i <= columns; ++i)
+        for (int j = 0; j <= rows; ++j) {
+            const double x = -0.5 + 3.0 * i / columns;
+            content.positions.insert(content.positions.end(),
+                                     {static_cast<float>(x), static_cast<float>(amplitude * std::sin(kPi * x)), static_cast<float>(3.0 * j / rows)});
+        }
+    for (int i = 0; i < columns; ++i)
+        for (int j = 0; j < rows; ++j) {
+            const auto a = static_cast<std::uint32_t>(i * (rows + 1) + j), b = a + static_cast<std::uint32_t>(rows + 1);
+            content.indices.insert(content.indices.end(), {a, b, a + 1, a + 1, b, b + 1});
+        }
+    const auto glb = tessera::write_glb(content);
+    write_file(dir / "tiles/wall.glb", std::string(glb.begin(), glb.end()));
+    const json box{1, 0, 1.5, 1.5, 0, 0, 0, 1, 0, 0, 0, 1.5};
+    write_file(dir / "tileset.json", json{{"asset", {{"version", "1.1"}}}, {"geometricError", 1.0},
+                                          {"root", {{"boundingVolume", {{"box", box}}}, {"geometricError", 0.0}, {"refine", "REPLACE"},
+                                                    {"content", {{"uri", "tiles/wall.glb"}}}}}}
+                                         .dump());
+}
+
+// The area of that wall over x in [0, 2], z in [0.5, 2.5]: 2 * integral of sqrt(1 + (a pi cos pi x)^2) dx.
+double relief_area(double amplitude) {
+    const int n = 20000;
+    double sum = 0;
+    for (int i = 0; i <= n; ++i) {
+        const double x = 2.0 * i / n, w = i == 0 || i == n ? 1 : i % 2 ? 4 : 2;
+        sum += w * std::sqrt(1 + std::pow(amplitude * kPi * std::cos(kPi * x), 2));
+    }
+    return 2 * sum * (2.0 / n) / 3;
+}
+
+TEST(SurfaceMeasureHttp, MeasurementsFollowARebuiltTileset) {
+    const auto dir = fs::temp_directory_path() / ("tessera-recompute-test-" + std::to_string(getpid()));
+    fs::remove_all(dir);
+    const auto wall = dir / "tilesets/relief";
+    write_relief_tileset(wall, 0.2);
+    write_file(dir / "tokens.json", R"([{"token": "s", "user": "li", "role": "surveyor"}, {"token": "a", "user": "root", "role": "admin"}])");
+    ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", (dir / "m.db").string(), "--port", "0",
+                          "--tokens", (dir / "tokens.json").string()});
+    ASSERT_NE(server.port(), 0) << server.line();
+    auto call = [&](http::verb verb, const std::string& target, const std::string& token = "", const std::optional<std::string>& body = std::nullopt) {
+        std::vector<std::pair<std::string, std::string>> h;
+        if (!token.empty()) h.emplace_back("Authorization", "Bearer " + token);
+        return Connection(server.port()).send(verb, target, h, body);
+    };
+    const json a{{"body", {{{"purpose", "classifying"}, {"source", "wwt0001:qijia"}}}},
+                 {"target", {{"selector", {{"type", "WktSelector"}, {"value", "POLYGON Z ((0 0 0.5, 2 0 0.5, 2 0 2.5, 0 0 2.5, 0 0 0.5))"}}},
+                             {"state", {{"type", "TimeState"}, {"campaign", "2024"}}}}}};
+    auto created = call(http::verb::post, "/api/tilesets/relief/annotations", "s", a.dump());
+    ASSERT_EQ(created.result_int(), 201) << created.body();
+    const auto location = header(created, http::field::location);
+    const auto first = json::parse(created.body())["measurement"];
+    EXPECT_EQ(first["method"], "surface-draped-area");
+    EXPECT_NEAR(first["area"].get<double>() / relief_area(0.2), 1.0, 0.005) << first;
+
+    // Rebuilt into the same folder with 2.5 times the relief: the next read measures again.
+    auto rebuild = [&](double amplitude) {
+        const auto next = dir / "tilesets/relief.partial";
+        write_relief_tileset(next, amplitude);
+        fs::remove_all(wall);
+        fs::rename(next, wall);
+    };
+    rebuild(0.5);
+    auto read = call(http::verb::get, location);
+    ASSERT_EQ(read.result_int(), 200);
+    const auto second = json::parse(read.body())["measurement"];
+    EXPECT_NEAR(second["area"].get<double>() / relief_area(0.5), 1.0, 0.005) << second;
+    EXPECT_GT(second["area"].get<double>(), 1.2 * first["area"].get<double>());
+    EXPECT_NE(second["tilesetVersion"], first["tilesetVersion"]);
+    EXPECT_NE(header(read, http::field::etag), header(created, http::field::etag));
+    auto log = json::parse(call(http::verb::get, location + "/revisions").body());
+    ASSERT_EQ(log["total"], 2);
+    EXPECT_EQ(log["items"][1]["action"], "recompute");
+    EXPECT_EQ(log["items"][1]["author"], "system");
+    EXPECT_EQ(log["items"][1]["snapshot"]["measurement"]["area"], second["area"]);
+    EXPECT_EQ(json::parse(call(http::verb::get, location).body())["measurement"], second);  // measured once per version
+
+    // Again, recomputed by an admin before anyone reads it.
+    rebuild(0.35);
+    auto refused = call(http::verb::post, "/api/tilesets/relief/recompute", "s");
+    EXPECT_EQ(refused.result_int(), 403);
+    EXPECT_EQ(json::parse(refused.body())["requiredRole"], "admin");
+    auto recomputed = call(http::verb::post, "/api/tilesets/relief/recompute", "a");
+    ASSERT_EQ(recomputed.result_int(), 200) << recomputed.body();
+    EXPECT_EQ(json::parse(recomputed.body())["recomputed"], 1);
+    EXPECT_EQ(json::parse(call(http::verb::post, "/api/tilesets/relief/recompute", "a").body())["recomputed"], 0);  // up to date
+    EXPECT_EQ(json::parse(call(http::verb::post, "/api/tilesets/relief/recompute", "a", R"({"all": true})").body())["recomputed"], 1);
+    log = json::parse(call(http::verb::get, location + "/revisions").body());
+    EXPECT_EQ(log["total"], 4);
+    const auto third = log["items"][2]["snapshot"]["measurement"];
+    EXPECT_NEAR(third["area"].get<double>() / relief_area(0.35), 1.0, 0.005) << third;
+    auto stats = json::parse(call(http::verb::get, "/api/tilesets/relief/statistics").body());
+    EXPECT_NEAR(stats["total"]["area"].get<double>(), third["area"].get<double>(), 1e-9);
+    server.stop();
+    fs::remove_all(dir);
+}
+
 }  // namespace

@@ -40,6 +40,9 @@ const nlohmann::json& annotation_context();
 // Throws ValidationError naming the field.
 void read_annotation(const nlohmann::json& in, const Vocabulary& vocabulary, AnnotationRecord& rec);
 
+// The geometry of a stored (canonical) annotation, from its target's selector.
+Geometry stored_geometry(const nlohmann::json& annotation);
+
 // The short id of an annotation given as an id or as a URL ending in /api/annotations/<id>.
 std::string annotation_id_from_reference(const std::string& ref);
 

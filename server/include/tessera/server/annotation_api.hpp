@@ -3,14 +3,19 @@
 // per tileset, single annotations with ETag / If-Match, revisions and restore, statistics,
 // campaign comparison, export and the vocabulary. Bearer tokens gate every write.
 #include "tessera/server/annotation_store.hpp"
+#include "tessera/server/atlas_reports.hpp"
 #include "tessera/server/options.hpp"
 #include "tessera/server/surface_measure.hpp"
+#include "tessera/server/tile_index.hpp"
 #include "tessera/server/vocabulary.hpp"
 
 #include <boost/beast/http.hpp>
 
+#include <chrono>
 #include <filesystem>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -58,19 +63,40 @@ private:
                       const std::vector<std::string>& segments, std::string_view query);
     void require_tileset(const std::string& name) const;
     struct OnSurface {
-        SurfaceMeasurement measurement;
+        std::optional<SurfaceMeasurement> measurement;  // nullopt: no surface under the geometry
         std::size_t tiles = 0;
-        std::string tileset_version;  // ETag of tileset.json when measured
+        std::string tileset_version;  // TileIndex::version when measured ("" without a readable tileset)
     };
-    std::optional<OnSurface> on_surface(const std::string& tileset, const Geometry& g) const;
-    // Replaces the vertex measures by ones on the leaf tiles' surface when tiles lie under it.
+    OnSurface on_surface(const std::string& tileset, const Geometry& g) const;
+    // Replaces the vertex measures by ones on the leaf tiles' surface when tiles lie under it, and
+    // records the tileset version it looked at (also when there was nothing to drape on).
     void measure(AnnotationRecord& rec) const;
+    // The record of a new version from a client document: validated, measured, server fields kept.
+    AnnotationRecord rebuild(const nlohmann::json& doc, const AnnotationRecord& current) const;
+    // "" when the tileset cannot be read.
+    std::string tileset_version(const std::string& tileset) const;
+    // Measures again, in place, the records measured on another version of their tileset (all of
+    // them with `force`); each is a revision with action "recompute" by "system". Returns the count.
+    std::size_t refresh(std::vector<AnnotationRecord>& records, bool force = false);
+
+    // The tileset's tiles and version, re-read when tileset.json changes or the entry is 2 s old.
+    std::shared_ptr<const TileIndex> tile_index(const std::string& tileset) const;
+    // The configured zones of the tileset, else its top-level tiles.
+    std::vector<Zone> zones_of(const std::string& tileset) const;
 
     Vocabulary vocabulary_;
     std::vector<ApiToken> tokens_;
     bool public_read_ = true;
     std::filesystem::path tilesets_root_;
     std::unique_ptr<AnnotationStore> store_;
+    std::map<std::string, std::vector<Zone>> zones_;
+    struct CachedIndex {
+        std::string stat_key;
+        std::chrono::steady_clock::time_point read_at;
+        std::shared_ptr<const TileIndex> index;
+    };
+    mutable std::mutex tile_mutex_;
+    mutable std::map<std::string, CachedIndex> tile_indexes_;
 };
 
 }  // namespace tessera::server

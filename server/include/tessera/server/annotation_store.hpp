@@ -23,6 +23,7 @@ struct AnnotationFilter {
     int severity_min = 1, severity_max = 5;   // annotations without assessment only when unrestricted
     std::string created_from, created_to;     // ISO 8601 prefixes compared as text, inclusive
     std::string text;                         // substring of descriptions, labels, campaign
+    std::vector<Region> within;               // the geometry meets every one of these (tile, zone)
 };
 
 struct Revision {

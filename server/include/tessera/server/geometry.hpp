@@ -39,4 +39,26 @@ double vertex_length(const Geometry& g);
 // Area of the outer ring minus holes, each ring's vector area (Newell) — exact for planar rings.
 double vertex_area(const Geometry& g);
 
+// A solid of the tileset frame that annotations are filtered and counted by: an oriented box (a
+// tile's bounding volume, a box zone) or a vertical prism over a polygon footprint (a zone).
+struct Region {
+    enum class Kind { box, prism };
+    Kind kind = Kind::box;
+    Point3 center{};                     // box: centre and three orthogonal half axes
+    std::array<Point3, 3> half_axes{};
+    std::vector<std::array<double, 2>> footprint;  // prism: polygon in x, y (not closed)
+    double zmin = 0, zmax = 0;           // prism: height range
+};
+
+// An oriented box; zero half axes (a flat tile) get a tiny thickness so the box stays a solid.
+Region box_region(const Point3& center, const std::array<Point3, 3>& half_axes);
+Region box_region(const Box3& box);
+// Throws GeometryError for fewer than 3 points, non-finite values or zmin > zmax.
+Region prism_region(std::vector<std::array<double, 2>> footprint, double zmin, double zmax);
+Box3 bounds(const Region& r);
+// Whether the geometry (point, polyline, or polygon as a surface with its holes) meets the solid.
+bool intersects(const Region& r, const Geometry& g);
+// Whether two axis-aligned boxes meet (touching counts).
+bool overlaps(const Box3& a, const Box3& b);
+
 }  // namespace tessera::server
