@@ -467,13 +467,13 @@ describe('annotating in the web viewer', () => {
     const extent = rootExtent(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
     const [x, y, z] = [0, 1, 2].map((axis) => (extent.min[axis] + extent.max[axis]) / 2);
     const auth = { Authorization: `Bearer ${EDITOR_TOKEN}`, 'Content-Type': 'application/ld+json' };
-    const square = (h) => `POLYGON Z ((${x} ${y} ${z}, ${x + h} ${y} ${z}, ${x + h} ${y} ${z + h}, ${x} ${y} ${z + h}, ${x} ${y} ${z}))`;
-    const post = async (campaign, side, continues) => {
+    const square = (h, dx) => `POLYGON Z ((${x + dx} ${y} ${z}, ${x + dx + h} ${y} ${z}, ${x + dx + h} ${y} ${z + h}, ${x + dx} ${y} ${z + h}, ${x + dx} ${y} ${z}))`;
+    const post = async (campaign, side, continues, dx = 0) => {
       const response = await fetch(`${base}/api/tilesets/cave/annotations`, {
         method: 'POST', headers: auth, body: JSON.stringify({
           type: 'Annotation', motivation: 'assessing', ...(continues ? { continues } : {}),
           body: [{ purpose: 'classifying', source: 'iscs:flaking' }],
-          target: { selector: { type: 'WktSelector', value: square(side) }, state: { type: 'TimeState', campaign } },
+          target: { selector: { type: 'WktSelector', value: square(side, dx) }, state: { type: 'TimeState', campaign } },
         }),
       });
       assert.equal(response.status, 201, await response.text());
@@ -481,7 +481,7 @@ describe('annotating in the web viewer', () => {
     };
     const earlier = await post('c1', 0.2);
     await post('c2', 0.4, earlier);   // grown
-    await post('c2', 0.1);            // new
+    await post('c2', 0.1, null, 1);   // new (1 m away: where it overlaps nothing of c1, the server does not pair it)
     await post('c1', 0.1);            // resolved
 
     const { page, errors } = await browser.openPage();
