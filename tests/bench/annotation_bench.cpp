@@ -266,7 +266,7 @@ int main(int argc, char** argv) {
         fs::copy_file(cached, db);
         {
             std::ofstream tokens(work / "tokens.json");
-            tokens << json::array({{{"token", kToken}, {"user", "bench"}, {"role", "editor"}}}).dump();
+            tokens << json::array({{{"token", kToken}, {"user", "bench"}, {"role", "surveyor"}}}).dump();
         }
         Server server({opt["serve"], "--tilesets", tilesets.string(), "--db", db.string(), "--port", "0", "--quiet",
                        "--tokens", (work / "tokens.json").string()});

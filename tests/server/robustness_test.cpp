@@ -36,8 +36,8 @@ protected:
         dir_ = fs::temp_directory_path() / ("tessera-robust-test-" + std::to_string(getpid()));
         fs::remove_all(dir_);
         write_file(dir_ / "tilesets/wall/tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
-        write_file(dir_ / "tokens.json", json{{{"token", "editor-secret"}, {"user", "alice"}, {"role", "editor"}},
-                                              {{"token", "editor2-secret"}, {"user", "chen"}, {"role", "editor"}}}
+        write_file(dir_ / "tokens.json", json{{{"token", "editor-secret"}, {"user", "alice"}, {"role", "surveyor"}},
+                                              {{"token", "editor2-secret"}, {"user", "chen"}, {"role", "reviewer"}}}
                                              .dump());
     }
     static void TearDownTestSuite() { fs::remove_all(dir_); }
