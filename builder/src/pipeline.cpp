@@ -15,6 +15,8 @@
 
 #include "tessera/builder/partition.hpp"
 #include "tessera/builder/progress.hpp"
+#include "tessera/builder/skirt.hpp"
+#include "tessera/builder/tile_report.hpp"
 #include "tessera/builder/texture_atlas.hpp"
 #include "tessera/builder/tile_builder.hpp"
 #include "tessera/georeference.hpp"
@@ -34,7 +36,8 @@ struct NodeResult {
     double measured_error = 0;   // sampled two-sided distance to the surface it was measured against
     OrientedBox box;
     std::string uri;
-    std::size_t triangles = 0, bytes = 0;
+    std::size_t triangles = 0, bytes = 0;  // written: skirts included
+    std::size_t skirt_triangles = 0;
     AtlasStats atlas;
     int height = 0;  // 0 for leaves
 };
@@ -73,7 +76,8 @@ nlohmann::json tile_record(const std::string& uri, int depth, bool leaf, const N
     return {{"uri", uri}, {"depth", depth}, {"triangles", r.triangles}, {"geometric_error", leaf ? 0.0 : r.geometric_error},
             {"bytes", r.bytes}, {"measured_error", r.measured_error}, {"texel_size", r.atlas.texel_size},
             {"atlas", {r.atlas.width, r.atlas.height}}, {"atlas_used", r.atlas.used_fraction},
-            {"texture_shift", r.atlas.shift}};
+            {"texture_shift", r.atlas.shift}, {"skirt_triangles", r.skirt_triangles}, {"baked", r.atlas.baked},
+            {"baked_texels", r.atlas.baked_texels}, {"bake_misses", r.atlas.bake_misses}};
 }
 
 nlohmann::json tile_to_json(const Tile& t) {
@@ -105,6 +109,7 @@ TileOptions tile_options_of(const BuildOptions& options) {
     t.jpeg_quality = options.jpeg_quality;
     t.max_texture_size = options.max_texture_size;
     t.error_samples = options.error_samples;
+    t.tile_triangles = options.tile_triangles;
     return t;
 }
 
@@ -168,7 +173,8 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
             r.atlas = tile.atlas;
             r.uri = tile_name(node.path, node.depth);
             write_file_atomic(partial / r.uri, tile.glb);
-            r.triangles = node.indices.size() / 3;
+            r.triangles = tile.triangles;
+            r.skirt_triangles = tile.skirt_triangles;
             r.bytes = tile.glb.size();
             progress.advance(node.children.empty() ? r.triangles : 0);
         });
@@ -605,7 +611,8 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             StageTimer lod_timer("lod");
             TextureCache texture_cache(mesh);
             const std::vector<std::uint32_t> vertex_material = vertex_materials(mesh);
-            const TileSource source{mesh, vertex_material, texture_cache};
+            const std::vector<std::uint8_t> open_boundary = open_boundary_vertices(mesh);
+            const TileSource source{mesh, vertex_material, texture_cache, open_boundary};
             nlohmann::json lod_timings = nlohmann::json::array();
             std::vector<NodeResult> results;
             {
@@ -771,7 +778,8 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                     t.r.uri = tile_name(n.path, n.depth);
                     fs::create_directories((partial / t.r.uri).parent_path());
                     write_file_atomic(partial / t.r.uri, tile.glb);
-                    t.r.triangles = t.indices.size() / 3;
+                    t.r.triangles = tile.triangles;
+                    t.r.skirt_triangles = tile.skirt_triangles;
                     t.r.bytes = tile.glb.size();
                 });
                 for (int id : level) {
@@ -827,10 +835,11 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             l["geometric_error_min"] = std::min(l["geometric_error_min"].get<double>(), error);
             l["geometric_error_max"] = std::max(l["geometric_error_max"].get<double>(), error);
             l["texture_shift_max"] = std::max(l["texture_shift_max"].get<int>(), t["texture_shift"].get<int>());
+            add_fidelity_figures(l, t);
             total_bytes += t["bytes"].get<std::size_t>();
             total_triangles += t["triangles"].get<std::size_t>();
         }
-        for (auto& [depth, l] : per_depth) levels.push_back(l);
+        for (auto& [depth, l] : per_depth) levels.push_back(finish_fidelity_figures(l));
         report["levels"] = levels;
         report["tile_count"] = tile_count;
         report["triangles_output"] = total_triangles;

@@ -5,6 +5,8 @@
 
 #include <meshoptimizer.h>
 
+#include "tessera/builder/skirt.hpp"
+
 namespace tessera {
 
 LocalMesh make_local(const Mesh& mesh, std::span<const std::uint32_t> indices) {
@@ -23,19 +25,62 @@ LocalMesh make_local(const Mesh& mesh, std::span<const std::uint32_t> indices) {
     return local;
 }
 
+std::vector<std::uint32_t> weld_by_position(std::span<const float> positions) {
+    const std::size_t nv = positions.size() / 3;
+    if (nv == 0) return {};
+    // meshopt wants whole triangles: the identity list is padded with its last vertex.
+    std::vector<std::uint32_t> identity((nv + 2) / 3 * 3, std::uint32_t(nv - 1)), shadow(identity.size());
+    for (std::size_t i = 0; i < nv; ++i) identity[i] = std::uint32_t(i);
+    meshopt_generateShadowIndexBuffer(shadow.data(), identity.data(), identity.size(), positions.data(), nv,
+                                      sizeof(float) * 3, sizeof(float) * 3);
+    shadow.resize(nv);
+    return shadow;
+}
+
 std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                         std::size_t target_triangles) {
+                                         std::size_t target_triangles, Seams seams) {
     // meshopt_simplify asserts target ≤ input: a tile already within its target stays as it is.
     if (target_triangles * 3 >= indices.size()) return {indices.begin(), indices.end()};
     LocalMesh local = make_local(mesh, indices);
+    if (seams == Seams::ignore) {
+        // One vertex per position, and only those: meshopt reads unused duplicates as seams.
+        const std::vector<std::uint32_t> weld = weld_by_position(local.positions);
+        std::vector<std::uint32_t> compact(weld.size(), ~0u);
+        LocalMesh welded;
+        for (std::size_t v = 0; v < weld.size(); ++v) {
+            if (weld[v] != v) continue;
+            compact[v] = std::uint32_t(welded.source_vertex.size());
+            welded.source_vertex.push_back(local.source_vertex[v]);
+            welded.positions.insert(welded.positions.end(), &local.positions[3 * v], &local.positions[3 * v] + 3);
+        }
+        welded.indices.reserve(local.indices.size());
+        for (std::uint32_t v : local.indices) welded.indices.push_back(compact[weld[v]]);
+        local = std::move(welded);
+    }
     std::vector<std::uint32_t> out(local.indices.size());
     // The triangle count drives the simplification; the measured error is what gets declared.
     const float no_error_limit = 1.0f;
     std::size_t count = meshopt_simplify(out.data(), local.indices.data(), local.indices.size(), local.positions.data(),
                                          local.source_vertex.size(), sizeof(float) * 3, target_triangles * 3,
-                                         no_error_limit, meshopt_SimplifyLockBorder, nullptr);
+                                         no_error_limit, 0, nullptr);
     out.resize(count);
     for (auto& v : out) v = local.source_vertex[v];
+    return out;
+}
+
+std::vector<std::uint32_t> simplify_within_budget(const Mesh& mesh, std::span<const std::uint32_t> indices,
+                                                  std::size_t target_triangles, std::size_t budget, Seams seams) {
+    std::size_t target = std::max<std::size_t>(1, std::min(target_triangles, budget));
+    std::vector<std::uint32_t> out;
+    // The skirt grows with the border, which shrinks as the surface does: two rounds settle it.
+    for (int round = 0; round < 4; ++round) {
+        out = simplify_tile(mesh, indices, target, seams);
+        const LocalMesh local = make_local(mesh, out);
+        const std::size_t skirt = 2 * border_edges(local.positions, local.indices).size();
+        if (out.size() / 3 + skirt <= budget || target == 1) break;
+        const std::size_t over = out.size() / 3 + skirt - budget;
+        target = target > over + 1 ? target - over : 1;
+    }
     return out;
 }
 

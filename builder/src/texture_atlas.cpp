@@ -78,19 +78,30 @@ constexpr int solid_patch = 4;
 
 // Packs the charts' rectangles into the smallest atlas found; false when it exceeds max_size.
 bool pack(std::vector<Chart>& charts, int max_size, int& width, int& height) {
+    std::vector<std::array<int, 2>> sizes(charts.size()), at;
+    for (std::size_t i = 0; i < charts.size(); ++i) sizes[i] = {charts[i].w, charts[i].h};
+    if (!pack_rectangles(sizes, max_size, at, width, height)) return false;
+    for (std::size_t i = 0; i < charts.size(); ++i) charts[i].ax = at[i][0], charts[i].ay = at[i][1];
+    return true;
+}
+
+}  // namespace
+
+bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, std::vector<std::array<int, 2>>& at,
+                     int& width, int& height) {
     double area = 0;
     int widest = 0;
-    for (const auto& c : charts) {
-        area += double(c.w) * c.h;
-        widest = std::max({widest, c.w, c.h});
+    for (const auto& s : sizes) {
+        area += double(s[0]) * s[1];
+        widest = std::max({widest, s[0], s[1]});
     }
     if (widest > max_size) return false;
     // The growing side is capped at max_size and max_size itself is tried last: charts that fit
     // it exactly must not be downsampled.
     int side = std::min(max_size, std::max(widest, int(std::ceil(std::sqrt(area * 1.1)))));
     for (;; side = std::min(max_size, std::max(side + 4, int(side * 1.15)))) {
-        std::vector<stbrp_rect> rects(charts.size());
-        for (std::size_t i = 0; i < charts.size(); ++i) rects[i] = stbrp_rect{int(i), charts[i].w, charts[i].h, 0, 0, 0};
+        std::vector<stbrp_rect> rects(sizes.size());
+        for (std::size_t i = 0; i < sizes.size(); ++i) rects[i] = stbrp_rect{int(i), sizes[i][0], sizes[i][1], 0, 0, 0};
         std::vector<stbrp_node> nodes(static_cast<std::size_t>(side), stbrp_node{});
         stbrp_context ctx;
         stbrp_init_target(&ctx, side, side, nodes.data(), side);
@@ -99,17 +110,15 @@ bool pack(std::vector<Chart>& charts, int max_size, int& width, int& height) {
             continue;
         }
         width = height = 0;
+        at.assign(sizes.size(), {0, 0});
         for (const auto& r : rects) {
-            charts[std::size_t(r.id)].ax = r.x;
-            charts[std::size_t(r.id)].ay = r.y;
+            at[std::size_t(r.id)] = {r.x, r.y};
             width = std::max(width, r.x + r.w);
             height = std::max(height, r.y + r.h);
         }
         return true;
     }
 }
-
-}  // namespace
 
 TextureCache::TextureCache(const Mesh& mesh) : mesh_(mesh) {
     for (std::size_t i = 0; i < mesh.materials.size(); ++i) entries_.push_back(std::make_unique<Entry>());
@@ -150,6 +159,34 @@ std::vector<std::uint32_t> vertex_materials(const Mesh& mesh) {
     for (std::size_t t = 0; t < mesh.triangle_count() && t < mesh.triangle_material.size(); ++t)
         for (int c = 0; c < 3; ++c) material[mesh.indices[3 * t + c]] = mesh.triangle_material[t];
     return material;
+}
+
+double source_texel_size(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material, const LocalMesh& local,
+                         TextureCache& textures) {
+    if (!mesh.has_uvs()) return 0;
+    double surface_area = 0, texel_area = 0;
+    const float* p = local.positions.data();
+    for (std::size_t t = 0; t + 2 < local.indices.size(); t += 3) {
+        const std::uint32_t i0 = local.indices[t], i1 = local.indices[t + 1], i2 = local.indices[t + 2];
+        const std::uint32_t material = source_vertex_material[local.source_vertex[i0]];
+        if (!mesh.materials[material].has_texture()) continue;
+        const RgbImage& tex = textures.get(material, 0);
+        const float* uv0 = &mesh.uvs[2 * std::size_t(local.source_vertex[i0])];
+        const float* uv1 = &mesh.uvs[2 * std::size_t(local.source_vertex[i1])];
+        const float* uv2 = &mesh.uvs[2 * std::size_t(local.source_vertex[i2])];
+        const double du1 = (uv1[0] - uv0[0]) * tex.width, dv1 = (uv1[1] - uv0[1]) * tex.height;
+        const double du2 = (uv2[0] - uv0[0]) * tex.width, dv2 = (uv2[1] - uv0[1]) * tex.height;
+        const Eigen::Vector3d a(p[3 * i0], p[3 * i0 + 1], p[3 * i0 + 2]), b(p[3 * i1], p[3 * i1 + 1], p[3 * i1 + 2]),
+            c(p[3 * i2], p[3 * i2 + 1], p[3 * i2 + 2]);
+        surface_area += 0.5 * (b - a).cross(c - a).norm();
+        texel_area += 0.5 * std::abs(du1 * dv2 - du2 * dv1);
+    }
+    return texel_area > 0 ? std::sqrt(surface_area / texel_area) : 0.0;
+}
+
+int texture_shift_for_error(double error, double source_texel) {
+    if (!(source_texel > 0) || !(error > 0)) return 0;
+    return std::clamp(int(std::floor(std::log2(2 * error / source_texel))), 0, 16);
 }
 
 TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material,

@@ -76,7 +76,10 @@ struct OutOfCore : ::testing::Test {
 // Per depth: the triangles of the report's levels.
 std::map<int, std::size_t> triangles_per_depth(const json& report) {
     std::map<int, std::size_t> m;
-    for (const auto& l : report["levels"]) m[l["depth"].get<int>()] = l["triangles"].get<std::size_t>();
+    // The surface's triangles: skirts hang along every border, and the top levels' sources (the
+    // buckets' root tiles) have borders where the single build has none.
+    for (const auto& l : report["levels"])
+        m[l["depth"].get<int>()] = l["triangles"].get<std::size_t>() - l["skirt_triangles"].get<std::size_t>();
     return m;
 }
 

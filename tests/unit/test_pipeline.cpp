@@ -131,7 +131,12 @@ TEST_F(Pipeline, BuildsValidTilesetAndConsistentReport) {
         EXPECT_GT(levels[d]["geometric_error_min"].get<double>(), 0.0) << "depth " << d;
     }
     EXPECT_EQ(levels.back()["geometric_error_max"].get<double>(), 0.0);
-    EXPECT_GT(levels[0]["texture_shift_max"].get<int>(), 0) << "coarse levels use downsampled textures";
+    EXPECT_GT(levels[0]["texel_size_min"].get<double>(), levels.back()["texel_size_min"].get<double>())
+        << "coarse levels use coarser texels";
+    EXPECT_GE(levels[0]["texel_size_min"].get<double>(), 0.99 * levels[0]["geometric_error_min"].get<double>())
+        << "texels follow the geometric error";
+    EXPECT_GT(levels[0]["baked_texels"].get<std::size_t>(), 0u) << "coarse levels are baked";
+    EXPECT_GE(levels[0]["atlas_used"].get<double>(), 0.7);
     EXPECT_GT(tileset["geometricError"].get<double>(), tileset["root"]["geometricError"].get<double>());
     EXPECT_TRUE(entries_starting(root, "cave.").empty()) << joined(entries_starting(root, "cave."));
 }

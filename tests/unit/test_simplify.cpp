@@ -1,5 +1,5 @@
-// simplify_tile and make_local: triangle target, locked borders (crack-free neighbours), subset
-// of the input's vertices, UV seams.
+// simplify_tile and make_local: triangle target, borders simplified only along themselves (so
+// skirts can cover the slivers), subset of the input's vertices, UV seams kept or welded.
 #include "tessera/builder/simplify.hpp"
 
 #include <gtest/gtest.h>
@@ -72,24 +72,51 @@ TEST(Simplify, ReachesTargetOnOpenGrid) {
     auto out = tessera::simplify_tile(mesh, mesh.indices, target);
     ASSERT_EQ(out.size() % 3, 0u);
     const std::size_t got = out.size() / 3;
-    EXPECT_LE(got, target * 5 / 4) << "locked border leaves room for a quarter on this grid";
+    EXPECT_LE(got, target * 5 / 4);
     EXPECT_GE(got, target / 2);
 }
 
-TEST(Simplify, KeepsEveryBoundaryEdge) {
+// Points of the boundary edges' end points.
+std::set<Point> boundary_points(const std::set<Edge>& edges) {
+    std::set<Point> out;
+    for (const auto& [a, b] : edges) out.insert({a, b});
+    return out;
+}
+
+TEST(Simplify, BorderMovesOnlyAlongItself) {
     const Mesh mesh = grid(40);
     const auto before = boundary_edges(mesh, mesh.indices);
     ASSERT_EQ(before.size(), 160u);
-    for (std::size_t target : {mesh.triangle_count() / 4, mesh.triangle_count() / 20, std::size_t(1)}) {
+    const auto border = boundary_points(before);
+    for (std::size_t target : {mesh.triangle_count() / 4, mesh.triangle_count() / 20}) {
         SCOPED_TRACE(target);
         auto out = tessera::simplify_tile(mesh, mesh.indices, target);
-        EXPECT_EQ(boundary_edges(mesh, out), before);
+        const auto after = boundary_edges(mesh, out);
+        EXPECT_LT(after.size(), before.size()) << "the border is simplified too";
+        for (const auto& p : boundary_points(after)) EXPECT_TRUE(border.count(p)) << "border vertices stay on the border";
+        // The four corners are where two border lines meet: they stay.
+        for (float x : {0.0f, 1.0f})
+            for (float y : {0.0f, 1.0f}) {
+                bool found = false;
+                for (const auto& p : boundary_points(after)) found |= p[0] == x && p[1] == y;
+                EXPECT_TRUE(found) << x << "," << y;
+            }
+    }
+}
+
+TEST(Simplify, WithinBudgetCountsTheSkirt) {
+    const Mesh mesh = grid(48);
+    for (std::size_t budget : {std::size_t(1000), std::size_t(300)}) {
+        auto out = tessera::simplify_within_budget(mesh, mesh.indices, budget, budget, tessera::Seams::keep);
+        const std::size_t border = boundary_edges(mesh, out).size();
+        EXPECT_LE(out.size() / 3 + 2 * border, budget) << budget;
+        EXPECT_GE(out.size() / 3, budget / 3) << budget;
     }
 }
 
 TEST(Simplify, KeepsBoundaryOfMergedChildren) {
     // Two children concatenated (left and right half): the seam between them is interior and may
-    // go, the outer boundary must stay.
+    // go, the outer boundary stays on the outer boundary.
     const Mesh mesh = grid(32);
     std::vector<std::uint32_t> left, right;
     for (std::size_t t = 0; t < mesh.triangle_count(); ++t) {
@@ -101,7 +128,8 @@ TEST(Simplify, KeepsBoundaryOfMergedChildren) {
     std::vector<std::uint32_t> merged = left;
     merged.insert(merged.end(), right.begin(), right.end());
     auto out = tessera::simplify_tile(mesh, merged, mesh.triangle_count() / 8);
-    EXPECT_EQ(boundary_edges(mesh, out), boundary_edges(mesh, mesh.indices));
+    const auto border = boundary_points(boundary_edges(mesh, mesh.indices));
+    for (const auto& p : boundary_points(boundary_edges(mesh, out))) EXPECT_TRUE(border.count(p));
     EXPECT_LT(out.size(), merged.size() / 4);
 }
 
@@ -127,7 +155,8 @@ TEST(Simplify, WorksAcrossUvSeam) {
     ASSERT_EQ(before.size(), 160u);
     auto out = tessera::simplify_tile(mesh, mesh.indices, mesh.triangle_count() / 4);
     EXPECT_LE(out.size() / 3, mesh.triangle_count() / 2) << "a UV seam must not block simplification";
-    EXPECT_EQ(boundary_edges(mesh, out), before) << "no hole opened along the seam";
+    const auto border = boundary_points(before);
+    for (const auto& p : boundary_points(boundary_edges(mesh, out))) EXPECT_TRUE(border.count(p)) << "no hole opened along the seam";
     // Each triangle keeps vertices of one side of the seam (uvs stay consistent per triangle).
     for (std::size_t t = 0; t + 2 < out.size(); t += 3) {
         bool any_right = false, any_left_of_seam = false;
@@ -138,6 +167,15 @@ TEST(Simplify, WorksAcrossUvSeam) {
         }
         EXPECT_FALSE(any_right && any_left_of_seam) << "triangle " << t / 3 << " mixes both sides of the seam";
     }
+}
+
+TEST(Simplify, IgnoringSeamsWeldsThem) {
+    const Mesh mesh = grid(40, 20);
+    auto kept = tessera::simplify_tile(mesh, mesh.indices, 4, tessera::Seams::keep);
+    auto welded = tessera::simplify_tile(mesh, mesh.indices, 4, tessera::Seams::ignore);
+    EXPECT_LT(welded.size(), kept.size()) << "the seam no longer holds vertices";
+    const auto border = boundary_points(boundary_edges(mesh, mesh.indices));
+    for (const auto& p : boundary_points(boundary_edges(mesh, welded))) EXPECT_TRUE(border.count(p)) << "no hole at the seam";
 }
 
 TEST(Simplify, MakeLocalIsCompactInFirstUseOrder) {

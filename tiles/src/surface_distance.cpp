@@ -50,6 +50,8 @@ struct Query {
     const float* vertices;
     const std::uint32_t* triangles;
     double best_squared;
+    std::uint32_t best_primitive = 0;
+    Eigen::Vector3d best_point = Eigen::Vector3d::Zero();
 };
 
 }  // namespace
@@ -59,6 +61,7 @@ struct SurfaceDistance::Impl {
     const float* vertices = nullptr;          // Embree-owned buffers of the geometry
     const std::uint32_t* triangles = nullptr;
     std::size_t count = 0;
+    std::vector<std::uint32_t> input_triangle;  // Embree primitive → input triangle (degenerate ones are dropped)
     ~Impl() {
         if (scene) rtcReleaseScene(scene);
     }
@@ -73,7 +76,10 @@ SurfaceDistance::SurfaceDistance(std::span<const float> positions, std::span<con
     kept.reserve(indices.size());
     for (std::size_t t = 0; t + 2 < indices.size(); t += 3) {
         const Eigen::Vector3d a = vertex(indices[t]), b = vertex(indices[t + 1]), c = vertex(indices[t + 2]);
-        if ((b - a).cross(c - a).squaredNorm() > 0) kept.insert(kept.end(), {indices[t], indices[t + 1], indices[t + 2]});
+        if ((b - a).cross(c - a).squaredNorm() > 0) {
+            kept.insert(kept.end(), {indices[t], indices[t + 1], indices[t + 2]});
+            impl_->input_triangle.push_back(std::uint32_t(t / 3));
+        }
     }
     impl_->count = kept.size() / 3;
     if (impl_->count == 0) return;
@@ -99,8 +105,10 @@ SurfaceDistance::~SurfaceDistance() = default;
 
 bool SurfaceDistance::empty() const { return impl_->count == 0; }
 
-double SurfaceDistance::distance(const Eigen::Vector3d& point) const {
-    if (empty()) return INFINITY;
+double SurfaceDistance::distance(const Eigen::Vector3d& point) const { return closest(point).distance; }
+
+SurfaceDistance::Closest SurfaceDistance::closest(const Eigen::Vector3d& point) const {
+    if (empty()) return {};
     RTCPointQuery query;
     query.x = float(point.x()), query.y = float(point.y()), query.z = float(point.z());
     query.time = 0.0f;
@@ -118,23 +126,102 @@ double SurfaceDistance::distance(const Eigen::Vector3d& point) const {
             return Eigen::Vector3d(s.vertices[3 * std::size_t(i)], s.vertices[3 * std::size_t(i) + 1], s.vertices[3 * std::size_t(i) + 2]);
         };
         const Eigen::Vector3d& p = *q->second;
-        const double d2 = (closest_point_on_triangle(p, at(tri[0]), at(tri[1]), at(tri[2])) - p).squaredNorm();
+        const Eigen::Vector3d c = closest_point_on_triangle(p, at(tri[0]), at(tri[1]), at(tri[2]));
+        const double d2 = (c - p).squaredNorm();
         if (d2 >= s.best_squared) return false;
         s.best_squared = d2;
+        s.best_primitive = args->primID;
+        s.best_point = c;
         const double margin = 4 * double(FLT_EPSILON) * (p.cwiseAbs().maxCoeff() + std::sqrt(d2));
         args->query->radius = float(std::sqrt(d2) + margin);
         return true;
     };
     std::pair<Query*, const Eigen::Vector3d*> user{&state, &point};
     rtcPointQuery(impl_->scene, &query, &context, callback, &user);
-    return std::sqrt(state.best_squared);
+    Closest result;
+    if (!std::isfinite(state.best_squared)) return result;
+    result.distance = std::sqrt(state.best_squared);
+    result.triangle = impl_->input_triangle[state.best_primitive];
+    // Barycentrics of the closest point (least squares in the triangle's plane).
+    const std::uint32_t* tri = impl_->triangles + 3 * std::size_t(state.best_primitive);
+    auto at = [&](std::uint32_t i) {
+        const float* v = impl_->vertices + 3 * std::size_t(i);
+        return Eigen::Vector3d(v[0], v[1], v[2]);
+    };
+    const Eigen::Vector3d a = at(tri[0]), e1 = at(tri[1]) - a, e2 = at(tri[2]) - a, d = state.best_point - a;
+    const double d11 = e1.dot(e1), d12 = e1.dot(e2), d22 = e2.dot(e2), denom = d11 * d22 - d12 * d12;
+    if (denom > 0) {
+        result.u = std::clamp((d22 * e1.dot(d) - d12 * e2.dot(d)) / denom, 0.0, 1.0);
+        result.v = std::clamp((d11 * e2.dot(d) - d12 * e1.dot(d)) / denom, 0.0, 1.0 - result.u);
+    }
+    return result;
+}
+
+struct RayCaster::Impl {
+    RTCScene scene = nullptr;
+    std::vector<std::uint32_t> triangle;  // Embree primitive → input triangle (degenerate ones are dropped)
+    ~Impl() {
+        if (scene) rtcReleaseScene(scene);
+    }
+};
+
+RayCaster::RayCaster(std::span<const float> positions, std::span<const std::uint32_t> indices)
+    : impl_(std::make_unique<Impl>()) {
+    const std::size_t nv = positions.size() / 3;
+    std::vector<std::uint32_t> kept;
+    kept.reserve(indices.size());
+    for (std::size_t t = 0; t + 2 < indices.size(); t += 3) {
+        const std::uint32_t a = indices[t], b = indices[t + 1], c = indices[t + 2];
+        if (a >= nv || b >= nv || c >= nv) throw std::invalid_argument("RayCaster: index out of range");
+        if (a == b || b == c || c == a) continue;
+        kept.insert(kept.end(), {a, b, c});
+        impl_->triangle.push_back(std::uint32_t(t / 3));
+    }
+    if (kept.empty()) return;
+    impl_->scene = rtcNewScene(device());
+    rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_MEDIUM);
+    RTCGeometry geometry = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
+    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, nv));
+    auto* t = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, kept.size() / 3));
+    if (!v || !t) throw std::runtime_error("Embree could not allocate geometry buffers");
+    std::copy(positions.begin(), positions.begin() + std::ptrdiff_t(3 * nv), v);
+    std::copy(kept.begin(), kept.end(), t);
+    rtcCommitGeometry(geometry);
+    rtcAttachGeometry(impl_->scene, geometry);
+    rtcReleaseGeometry(geometry);
+    rtcCommitScene(impl_->scene);
+}
+
+RayCaster::~RayCaster() = default;
+
+RayCaster::Hit RayCaster::cast(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double t_min,
+                               double t_max) const {
+    Hit hit;
+    if (!impl_->scene) return hit;
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    RTCRayHit rh{};
+    rh.ray.org_x = float(origin.x()), rh.ray.org_y = float(origin.y()), rh.ray.org_z = float(origin.z());
+    rh.ray.dir_x = float(direction.x()), rh.ray.dir_y = float(direction.y()), rh.ray.dir_z = float(direction.z());
+    rh.ray.tnear = float(t_min);
+    rh.ray.tfar = std::isfinite(t_max) ? float(t_max) : INFINITY;
+    rh.ray.mask = 0xFFFFFFFFu;
+    rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+    rtcIntersect1(impl_->scene, &context, &rh);
+    if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return hit;
+    hit.distance = rh.ray.tfar * direction.norm();
+    hit.triangle = impl_->triangle[rh.hit.primID];
+    hit.u = rh.hit.u, hit.v = rh.hit.v;
+    return hit;
 }
 
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,
                                             std::size_t max_samples, Sampling sampling) {
     const std::size_t triangles = indices.size() / 3;
-    const bool corners = sampling != Sampling::interior, interior = sampling != Sampling::vertices;
-    const std::size_t per_triangle = (corners ? 3 : 0) + (interior ? 4 : 0);
+    const bool dense = sampling == Sampling::dense;
+    const bool corners = sampling == Sampling::all || sampling == Sampling::vertices;
+    const bool interior = sampling == Sampling::all || sampling == Sampling::interior;
+    const std::size_t per_triangle = dense ? 12 : (corners ? 3 : 0) + (interior ? 4 : 0);
     // Thin by whole triangles, so that every kind of point survives whatever the stride.
     const std::size_t wanted = std::max<std::size_t>(max_samples, 1);
     const std::size_t stride = std::max<std::size_t>(1, (triangles * per_triangle + wanted - 1) / wanted);
@@ -147,6 +234,10 @@ std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, st
         const Eigen::Vector3d a = vertex(indices[3 * t]), b = vertex(indices[3 * t + 1]), c = vertex(indices[3 * t + 2]);
         if (corners) samples.insert(samples.end(), {a, b, c});
         if (interior) samples.insert(samples.end(), {(a + b + c) / 3.0, (a + b) * 0.5, (b + c) * 0.5, (c + a) * 0.5});
+        if (dense)
+            for (int i = 0; i <= 4; ++i)
+                for (int j = 0; i + j <= 4; ++j)
+                    if (i < 4 && j < 4 && i + j > 0) samples.push_back((a * (4 - i - j) + b * i + c * j) / 4.0);
     }
     if (samples.size() > max_samples) samples.resize(max_samples);
     return samples;

@@ -1,6 +1,7 @@
 // Distances between triangle surfaces: the basis of measured geometric error.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <span>
@@ -22,6 +23,38 @@ public:
     double distance(const Eigen::Vector3d& point) const;
     bool empty() const;
 
+    // The closest point itself: its triangle (index into the constructor's triangles) and the
+    // barycentrics of corners 1 and 2; distance INFINITY when the surface is empty.
+    struct Closest {
+        double distance = INFINITY;
+        std::uint32_t triangle = 0;
+        double u = 0, v = 0;
+    };
+    Closest closest(const Eigen::Vector3d& point) const;
+
+private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+};
+
+// First-hit ray casts against a triangle soup (Embree). Queries are const and thread-safe.
+class RayCaster {
+public:
+    RayCaster(std::span<const float> positions, std::span<const std::uint32_t> indices);
+    ~RayCaster();
+    RayCaster(const RayCaster&) = delete;
+    RayCaster& operator=(const RayCaster&) = delete;
+
+    struct Hit {
+        double distance = INFINITY;  // along the (unit) direction; INFINITY when nothing is hit
+        std::uint32_t triangle = 0;  // index into the constructor's triangles
+        double u = 0, v = 0;         // barycentrics of corners 1 and 2
+        bool found() const { return distance < INFINITY; }
+    };
+    // Nearest hit along origin + t·direction for t in [t_min, t_max].
+    Hit cast(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double t_min = 0,
+             double t_max = INFINITY) const;
+
 private:
     struct Impl;
     std::unique_ptr<Impl> impl_;
@@ -29,8 +62,10 @@ private:
 
 // Where to sample a surface: `all` takes each triangle's corners, centroid and edge midpoints;
 // `vertices` only the corners (for a surface whose deviation peaks at its vertices: the finer one);
-// `interior` only centroids and midpoints (for a surface whose vertices lie on the other one).
-enum class Sampling { all, vertices, interior };
+// `interior` only centroids and midpoints (for a surface whose vertices lie on the other one);
+// `dense` the 12 points of a barycentric lattice of step 1/4 other than the corners (the same, for
+// large triangles whose deviation can peak anywhere inside).
+enum class Sampling { all, vertices, interior, dense };
 
 // Points on the surface, thinned to at most `max_samples` by a fixed stride (deterministic).
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,

@@ -11,10 +11,21 @@ namespace tessera {
 
 // Simplifies the triangles `indices` (indices into mesh's vertices; children concatenated, so
 // shared vertices weld by index) towards `target_triangles` with quadric error
-// (meshopt_simplify). The tile's border is locked: it is the border its neighbours see, kept at
-// the resolution they have. Returns indices into mesh's vertices (a subset of the input's).
+// (meshopt_simplify). The tile's border is simplified too, but only along itself: border vertices
+// collapse onto their neighbours on the border, so the simplified border is a chord polyline
+// through a subset of the original border vertices (the gaps this leaves against finer
+// neighbours are covered by skirts, see skirt.hpp). With Seams::keep, texture seams (vertices
+// split at equal positions) stay where they are, so the source uvs remain valid; Seams::ignore
+// welds them first (for a tile whose texture is baked anew), so they cost no triangles. Returns
+// indices into mesh's vertices (a subset of the input's).
+enum class Seams { keep, ignore };
 std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                         std::size_t target_triangles);
+                                         std::size_t target_triangles, Seams seams = Seams::keep);
+
+// A parent tile: `indices` simplified towards `target_triangles`, and further if needed so that
+// the surface plus its skirt (2 triangles per border edge) stays within `budget` triangles.
+std::vector<std::uint32_t> simplify_within_budget(const Mesh& mesh, std::span<const std::uint32_t> indices,
+                                                  std::size_t target_triangles, std::size_t budget, Seams seams);
 
 // A tile's geometry as a compact mesh: the vertices it uses, in first-use order.
 struct LocalMesh {
@@ -23,5 +34,8 @@ struct LocalMesh {
     std::vector<float> positions;              // 3 per local vertex
 };
 LocalMesh make_local(const Mesh& mesh, std::span<const std::uint32_t> indices);
+
+// Vertex → the first vertex with the same position (texture seams split vertices, not the surface).
+std::vector<std::uint32_t> weld_by_position(std::span<const float> positions);
 
 }  // namespace tessera

@@ -1,6 +1,7 @@
 // Texture: each tile gets its own atlas holding only the texels its triangles use.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -48,6 +49,8 @@ struct AtlasStats {
     double used_fraction = 0;   // chart texels / atlas texels
     std::size_t charts = 0;
     double texel_size = 0;      // metres per atlas texel on the surface (area-weighted), 0 if untextured
+    bool baked = false;         // the atlas was baked from the finer surface (bake.hpp), not cropped
+    std::size_t baked_texels = 0, bake_misses = 0;  // texels baked; of those, filled from the nearest point
 };
 
 // Builds a tile's glTF content: the local vertices, uvs remapped into a new atlas made of the
@@ -58,8 +61,21 @@ TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> s
                               const LocalMesh& local, TextureCache& textures, const AtlasOptions& options,
                               AtlasStats* stats = nullptr);
 
+// Metres per source texel on the tile's textured surface (area-weighted), 0 if untextured.
+double source_texel_size(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material, const LocalMesh& local,
+                         TextureCache& textures);
+
+// The downsampling (2^shift) whose texels are the coarsest at most 2 × `error` long, so that half
+// a texel stays within the geometric error the tile declares anyway.
+int texture_shift_for_error(double error, double source_texel);
+
 // Material of every vertex (vertices are unique per material, see mesh.hpp).
 std::vector<std::uint32_t> vertex_materials(const Mesh& mesh);
+
+// Packs rectangles (w, h) into the smallest square-ish atlas found (stb_rect_pack): their corners
+// in `at`, the atlas extent in width × height. False when it would exceed max_size.
+bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, std::vector<std::array<int, 2>>& at,
+                     int& width, int& height);
 
 std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality);
 

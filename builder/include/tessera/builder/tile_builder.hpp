@@ -20,6 +20,7 @@ struct TileSource {
     const Mesh& mesh;
     std::span<const std::uint32_t> vertex_material;  // vertex_materials(mesh)
     TextureCache& textures;
+    std::span<const std::uint8_t> open_boundary = {};  // open_boundary_vertices(mesh): no skirts there
 };
 
 struct TileOptions {
@@ -27,6 +28,7 @@ struct TileOptions {
     int jpeg_quality = 90;
     int max_texture_size = 4096;
     std::size_t error_samples = 200000;  // per tile and direction
+    std::size_t tile_triangles = 32768;  // budget of every tile, skirts included
 };
 
 struct TileResult {
@@ -35,6 +37,8 @@ struct TileResult {
     double measured_error = 0;           // sampled two-sided distance to the reference surface
     OrientedBox box;
     AtlasStats atlas;
+    std::size_t triangles = 0;           // written: the surface plus its skirt
+    std::size_t skirt_triangles = 0;
     std::vector<std::uint8_t> glb;
 };
 
@@ -44,22 +48,25 @@ TileResult build_leaf_tile(const TileSource& source, std::vector<std::uint32_t> 
 // What an inner tile stands for.
 struct InnerTileInput {
     std::span<const std::uint32_t> merged;      // its children's triangles, concatenated (shared vertices weld by index)
-    std::size_t target_triangles = 1;            // simplification target
-    // The surface its error is measured against: `reference` triangles of the source mesh and a
-    // distance structure containing them. When the reference is not the full resolution itself
-    // (e.g. the children's tiles), `reference_error` bounds its own distance to the full
-    // resolution, and the declared error adds it (triangle inequality).
+    std::size_t target_triangles = 1;            // simplification target (kept within TileOptions::tile_triangles)
+    // The surface it replaces: `reference` triangles of the source mesh (the tile is measured
+    // against them alone, both ways, and its texture is baked from them). When the reference is
+    // not the full resolution itself (e.g. the children's tiles), `reference_error` bounds its own
+    // distance to the full resolution, and the declared error adds it (triangle inequality).
     std::span<const std::uint32_t> reference;
-    const SurfaceDistance* reference_surface = nullptr;
+    const SurfaceDistance* reference_surface = nullptr;  // unused: a structure over `reference` alone is built
     double reference_error = 0;
     double child_error = 0;                      // largest declared error of the children
     std::span<const double> child_box_points;    // corners of the children's boxes (xyz triples)
-    int height = 1;                              // above the leaves: the texture's downsampling shift
+    int height = 1;                              // above the leaves
 };
 
-// An inner tile: the merged children simplified (border locked), measured two-sided against the
-// reference, textured at 2^-height of the source texel density. Its declared error is at least the
-// children's, the measured one (+ reference_error) and half a texel of a downsampled atlas.
+// An inner tile: the merged children simplified (texture seams welded; the border simplified along
+// itself) to a quarter and within the budget, measured two-sided against the reference, given its
+// own atlas baked from the reference with texels as long as the declared error (never finer than
+// the source's), and a skirt along its border (see skirt.hpp). Its declared error is at least the
+// children's, the measured one (+ reference_error) and half a texel of the atlas. Untextured
+// inputs keep their vertex colours.
 TileResult build_inner_tile(const TileSource& source, const InnerTileInput& input, const TileOptions& options);
 
 }  // namespace tessera

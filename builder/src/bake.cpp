@@ -1,0 +1,347 @@
+#include "tessera/builder/bake.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <stdexcept>
+#include <unordered_map>
+
+#include <Eigen/Geometry>
+#include <tbb/parallel_for.h>
+
+#include "tessera/builder/simplify.hpp"
+#include "tessera/surface_distance.hpp"
+
+namespace tessera {
+
+namespace {
+
+using Vec3 = Eigen::Vector3d;
+
+struct ChartLayout {
+    Vec3 normal, t1, t2;
+    double min1 = INFINITY, min2 = INFINITY, max1 = -INFINITY, max2 = -INFINITY;
+    int w = 0, h = 0, ax = 0, ay = 0;
+    std::vector<std::uint32_t> faces;
+};
+
+// Region growing over edge-adjacent faces (positions welded): a face joins the chart when its
+// normal is within the cone of the chart's area-weighted normal so far.
+std::vector<ChartLayout> grow_charts(std::span<const float> positions, std::span<const std::uint32_t> indices,
+                                     std::span<const std::uint32_t> weld, double cone_degrees,
+                                     std::vector<std::uint32_t>& face_chart) {
+    const std::size_t nf = indices.size() / 3;
+    auto at = [&](std::uint32_t v) { return Vec3(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
+    std::vector<Vec3> normal(nf);
+    std::vector<double> area(nf);
+    for (std::size_t f = 0; f < nf; ++f) {
+        const Vec3 n = (at(indices[3 * f + 1]) - at(indices[3 * f])).cross(at(indices[3 * f + 2]) - at(indices[3 * f]));
+        area[f] = 0.5 * n.norm();
+        normal[f] = area[f] > 0 ? Vec3(n.normalized()) : Vec3::Zero();
+    }
+    std::unordered_map<std::uint64_t, std::array<std::uint32_t, 2>> edge_faces;
+    edge_faces.reserve(indices.size());
+    auto key = [&](std::uint32_t a, std::uint32_t b) {
+        a = weld[a], b = weld[b];
+        return a < b ? (std::uint64_t(a) << 32 | b) : (std::uint64_t(b) << 32 | a);
+    };
+    constexpr std::uint32_t none = ~0u;
+    for (std::size_t f = 0; f < nf; ++f)
+        for (int k = 0; k < 3; ++k) {
+            auto [it, inserted] = edge_faces.try_emplace(key(indices[3 * f + k], indices[3 * f + (k + 1) % 3]),
+                                                         std::array<std::uint32_t, 2>{std::uint32_t(f), none});
+            if (!inserted && it->second[1] == none) it->second[1] = std::uint32_t(f);
+        }
+    std::vector<std::uint32_t> order(nf);
+    std::iota(order.begin(), order.end(), 0u);
+    std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return area[a] > area[b]; });
+    const double min_dot = std::cos(cone_degrees * M_PI / 180);
+    face_chart.assign(nf, none);
+    std::vector<ChartLayout> charts;
+    std::vector<std::uint32_t> queue;
+    for (std::uint32_t seed : order) {
+        if (face_chart[seed] != none) continue;
+        const auto id = std::uint32_t(charts.size());
+        charts.emplace_back();
+        Vec3 sum = normal[seed] * area[seed];
+        face_chart[seed] = id;
+        queue.assign(1, seed);
+        for (std::size_t q = 0; q < queue.size(); ++q) {
+            const std::uint32_t f = queue[q];
+            charts[id].faces.push_back(f);
+            const Vec3 axis = sum.squaredNorm() > 0 ? Vec3(sum.normalized()) : normal[seed];
+            for (int k = 0; k < 3; ++k) {
+                const auto& pair = edge_faces[key(indices[3 * f + k], indices[3 * f + (k + 1) % 3])];
+                const std::uint32_t g = pair[0] == f ? pair[1] : pair[0];
+                if (g == none || face_chart[g] != none || normal[g].dot(axis) < min_dot) continue;
+                face_chart[g] = id;
+                sum += normal[g] * area[g];
+                queue.push_back(g);
+            }
+        }
+        ChartLayout& c = charts[id];
+        c.normal = sum.squaredNorm() > 0 ? Vec3(sum.normalized()) : Vec3::UnitZ();
+        c.t1 = c.normal.unitOrthogonal();
+        c.t2 = c.normal.cross(c.t1);
+    }
+    return charts;
+}
+
+struct Lab {
+    double l, a, b;
+};
+
+double srgb_to_linear(double c) {
+    c /= 255.0;
+    return c <= 0.04045 ? c / 12.92 : std::pow((c + 0.055) / 1.055, 2.4);
+}
+
+Lab to_lab(const std::array<double, 3>& srgb) {
+    const double r = srgb_to_linear(srgb[0]), g = srgb_to_linear(srgb[1]), b = srgb_to_linear(srgb[2]);
+    const double x = (0.4124 * r + 0.3576 * g + 0.1805 * b) / 0.95047;
+    const double y = 0.2126 * r + 0.7152 * g + 0.0722 * b;
+    const double z = (0.0193 * r + 0.1192 * g + 0.9505 * b) / 1.08883;
+    auto f = [](double t) { return t > 216.0 / 24389 ? std::cbrt(t) : (24389.0 / 27 * t + 16) / 116; };
+    return {116 * f(y) - 16, 500 * (f(x) - f(y)), 200 * (f(y) - f(z))};
+}
+
+// Fills every texel not in `filled` from the average of the filled ones around it, coarse to
+// fine (push-pull), so that downsampling the atlas never mixes in a background colour.
+void push_pull(RgbImage& image, std::vector<std::uint8_t>& filled) {
+    const int w = image.width, h = image.height;
+    if (w <= 1 && h <= 1) return;
+    const int cw = (w + 1) / 2, ch = (h + 1) / 2;
+    RgbImage coarse{cw, ch, std::vector<std::uint8_t>(std::size_t(cw) * ch * 3, 0)};
+    std::vector<std::uint8_t> coarse_filled(std::size_t(cw) * ch, 0);
+    bool any_empty = false;
+    for (int y = 0; y < ch; ++y)
+        for (int x = 0; x < cw; ++x) {
+            double sum[3] = {0, 0, 0};
+            int n = 0;
+            for (int dy = 0; dy < 2; ++dy)
+                for (int dx = 0; dx < 2; ++dx) {
+                    const int fx = 2 * x + dx, fy = 2 * y + dy;
+                    if (fx >= w || fy >= h || !filled[std::size_t(fy) * w + fx]) continue;
+                    for (int k = 0; k < 3; ++k) sum[k] += image.pixels[(std::size_t(fy) * w + fx) * 3 + k];
+                    ++n;
+                }
+            if (n == 0) continue;
+            coarse_filled[std::size_t(y) * cw + x] = 1;
+            for (int k = 0; k < 3; ++k) coarse.pixels[(std::size_t(y) * cw + x) * 3 + k] = std::uint8_t(sum[k] / n + 0.5);
+        }
+    for (auto f : filled) any_empty |= !f;
+    if (!any_empty) return;
+    push_pull(coarse, coarse_filled);
+    for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+            if (!filled[std::size_t(y) * w + x]) {
+                std::copy_n(&coarse.pixels[(std::size_t(y / 2) * cw + x / 2) * 3], 3, &image.pixels[(std::size_t(y) * w + x) * 3]);
+                filled[std::size_t(y) * w + x] = 1;
+            }
+}
+
+}  // namespace
+
+std::array<double, 3> sample_bilinear(const RgbImage& image, double u, double v) {
+    const double x = u * image.width - 0.5, y = v * image.height - 0.5;
+    const double fx = std::floor(x), fy = std::floor(y);
+    const double ax = x - fx, ay = y - fy;
+    auto texel = [&](long tx, long ty, int k) {
+        tx = ((tx % image.width) + image.width) % image.width;
+        ty = ((ty % image.height) + image.height) % image.height;
+        return double(image.pixels[(std::size_t(ty) * image.width + std::size_t(tx)) * 3 + k]);
+    };
+    std::array<double, 3> out;
+    const long x0 = long(fx), y0 = long(fy);
+    for (int k = 0; k < 3; ++k)
+        out[std::size_t(k)] = (1 - ay) * ((1 - ax) * texel(x0, y0, k) + ax * texel(x0 + 1, y0, k)) +
+                              ay * ((1 - ax) * texel(x0, y0 + 1, k) + ax * texel(x0 + 1, y0 + 1, k));
+    return out;
+}
+
+double delta_e76(const std::array<double, 3>& srgb_a, const std::array<double, 3>& srgb_b) {
+    const Lab a = to_lab(srgb_a), b = to_lab(srgb_b);
+    return std::sqrt((a.l - b.l) * (a.l - b.l) + (a.a - b.a) * (a.a - b.a) + (a.b - b.b) * (a.b - b.b));
+}
+
+BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint32_t> indices,
+                    const SourceSurface& source, const BakeOptions& options, BakeStats* stats) {
+    if (!(options.texel_size > 0)) throw std::invalid_argument("bake_tile: texel size must be positive");
+    if (source.triangle_texture.size() * 3 != source.indices.size())
+        throw std::invalid_argument("bake_tile: one texture index per source triangle expected");
+    const std::size_t nv = positions.size() / 3, nf = indices.size() / 3;
+    auto at = [&](std::uint32_t v) { return Vec3(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
+
+    const std::vector<std::uint32_t> weld = weld_by_position(positions);
+    std::vector<std::uint32_t> face_chart;
+    std::vector<ChartLayout> charts = grow_charts(positions, indices, weld, options.cone_degrees, face_chart);
+
+    // Interpolated normals: area-weighted over welded vertices.
+    std::vector<Vec3> vertex_normal(nv, Vec3::Zero());
+    for (std::size_t f = 0; f < nf; ++f) {
+        const Vec3 n = (at(indices[3 * f + 1]) - at(indices[3 * f])).cross(at(indices[3 * f + 2]) - at(indices[3 * f]));
+        for (int k = 0; k < 3; ++k) vertex_normal[weld[indices[3 * f + k]]] += n;
+    }
+    for (auto& n : vertex_normal) n = n.squaredNorm() > 0 ? Vec3(n.normalized()) : Vec3::Zero();
+
+    // Each chart's axes along its principal directions (tighter rectangles), then its extents on
+    // its plane and texel rectangles; the texel grows until the atlas fits.
+    for (auto& c : charts) {
+        Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+        Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+        for (std::uint32_t f : c.faces)
+            for (int k = 0; k < 3; ++k) mean += Eigen::Vector2d(at(indices[3 * f + k]).dot(c.t1), at(indices[3 * f + k]).dot(c.t2));
+        mean /= double(3 * c.faces.size());
+        for (std::uint32_t f : c.faces)
+            for (int k = 0; k < 3; ++k) {
+                const Eigen::Vector2d d = Eigen::Vector2d(at(indices[3 * f + k]).dot(c.t1), at(indices[3 * f + k]).dot(c.t2)) - mean;
+                cov += d * d.transpose();
+            }
+        const double angle = 0.5 * std::atan2(2 * cov(0, 1), cov(0, 0) - cov(1, 1));
+        const Vec3 t1 = std::cos(angle) * c.t1 + std::sin(angle) * c.t2;
+        c.t2 = c.normal.cross(t1);
+        c.t1 = t1;
+    }
+    for (auto& c : charts)
+        for (std::uint32_t f : c.faces)
+            for (int k = 0; k < 3; ++k) {
+                const Vec3 p = at(indices[3 * f + k]);
+                c.min1 = std::min(c.min1, p.dot(c.t1)), c.max1 = std::max(c.max1, p.dot(c.t1));
+                c.min2 = std::min(c.min2, p.dot(c.t2)), c.max2 = std::max(c.max2, p.dot(c.t2));
+            }
+    double texel = options.texel_size;
+    int width = 0, height = 0;
+    for (int attempt = 0;; ++attempt) {
+        std::vector<std::array<int, 2>> sizes;
+        for (auto& c : charts) {
+            c.w = int(std::ceil((c.max1 - c.min1) / texel)) + 1 + 2 * options.gutter;
+            c.h = int(std::ceil((c.max2 - c.min2) / texel)) + 1 + 2 * options.gutter;
+            sizes.push_back({c.w, c.h});
+        }
+        std::vector<std::array<int, 2>> corner;
+        if (pack_rectangles(sizes, options.max_size, corner, width, height)) {
+            for (std::size_t i = 0; i < charts.size(); ++i) charts[i].ax = corner[i][0], charts[i].ay = corner[i][1];
+            break;
+        }
+        if (attempt > 40) throw std::runtime_error("bake_tile: the charts do not fit a " + std::to_string(options.max_size) + " atlas");
+        texel *= 1.2;
+    }
+
+    // Output vertices: one per (chart, tile vertex), uv = its texel position on the chart's plane.
+    BakedTile out;
+    TileContent& content = out.content;
+    std::unordered_map<std::uint64_t, std::uint32_t> split;
+    std::vector<std::array<double, 2>> texel_xy;  // per output vertex, in atlas texels
+    content.indices.resize(indices.size());
+    for (std::size_t f = 0; f < nf; ++f) {
+        const ChartLayout& c = charts[face_chart[f]];
+        for (int k = 0; k < 3; ++k) {
+            const std::uint32_t v = indices[3 * f + k];
+            auto [it, inserted] = split.try_emplace(std::uint64_t(face_chart[f]) << 32 | v, std::uint32_t(out.tile_vertex.size()));
+            if (inserted) {
+                out.tile_vertex.push_back(v);
+                const Vec3 p = at(v);
+                const double x = c.ax + options.gutter + 0.5 + (p.dot(c.t1) - c.min1) / texel;
+                const double y = c.ay + options.gutter + 0.5 + (p.dot(c.t2) - c.min2) / texel;
+                texel_xy.push_back({x, y});
+                content.positions.insert(content.positions.end(), {positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]});
+                content.uvs.insert(content.uvs.end(), {float(x / width), float(y / height)});
+            }
+            content.indices[3 * f + k] = it->second;
+        }
+    }
+
+    // Every texel of a chart's rectangle is baked from the nearest point of the chart's triangles
+    // (inside them, or their edge within the gutter).
+    struct Target {
+        float distance = INFINITY;  // texels from the triangle (0 inside)
+        std::uint32_t face = 0;
+        float b1 = 0, b2 = 0;       // barycentrics of corners 1 and 2
+    };
+    std::vector<Target> target(std::size_t(width) * height);
+    for (std::size_t f = 0; f < nf; ++f) {
+        const ChartLayout& c = charts[face_chart[f]];
+        Eigen::Vector2d q[3];
+        for (int k = 0; k < 3; ++k) q[k] = {texel_xy[content.indices[3 * f + k]][0], texel_xy[content.indices[3 * f + k]][1]};
+        const double g = options.gutter;
+        const int x0 = std::max(c.ax, int(std::floor(std::min({q[0].x(), q[1].x(), q[2].x()}) - g)));
+        const int x1 = std::min(c.ax + c.w - 1, int(std::ceil(std::max({q[0].x(), q[1].x(), q[2].x()}) + g)));
+        const int y0 = std::max(c.ay, int(std::floor(std::min({q[0].y(), q[1].y(), q[2].y()}) - g)));
+        const int y1 = std::min(c.ay + c.h - 1, int(std::ceil(std::max({q[0].y(), q[1].y(), q[2].y()}) + g)));
+        const Eigen::Vector2d e1 = q[1] - q[0], e2 = q[2] - q[0];
+        const double det = e1.x() * e2.y() - e1.y() * e2.x();
+        if (std::abs(det) < 1e-12) continue;
+        for (int y = y0; y <= y1; ++y)
+            for (int x = x0; x <= x1; ++x) {
+                const Eigen::Vector2d p(x + 0.5, y + 0.5), d = p - q[0];
+                double b1 = (d.x() * e2.y() - d.y() * e2.x()) / det, b2 = (e1.x() * d.y() - e1.y() * d.x()) / det;
+                double dist = 0;
+                if (b1 < 0 || b2 < 0 || b1 + b2 > 1) {
+                    // Clamp to the triangle; distance in texels from there.
+                    b1 = std::clamp(b1, 0.0, 1.0), b2 = std::clamp(b2, 0.0, 1.0);
+                    if (b1 + b2 > 1) b1 /= (b1 + b2), b2 = 1 - b1;
+                    dist = (q[0] + b1 * e1 + b2 * e2 - p).norm();
+                    if (dist > g + 0.5) continue;
+                }
+                Target& t = target[std::size_t(y) * width + x];
+                if (dist < t.distance) t = Target{float(dist), std::uint32_t(f), float(b1), float(b2)};
+            }
+    }
+
+    const RayCaster rays(source.positions, source.indices);
+    const SurfaceDistance nearest(source.positions, source.indices);
+    auto source_colour = [&](std::uint32_t triangle, double u, double v) -> std::array<double, 3> {
+        const std::uint32_t t = source.triangle_texture[triangle];
+        const RgbImage* image = t < source.textures.size() ? source.textures[t] : nullptr;
+        if (!image || source.uvs.empty()) {
+            const auto s = t < source.solid.size() ? source.solid[t] : std::array<std::uint8_t, 3>{128, 128, 128};
+            return {double(s[0]), double(s[1]), double(s[2])};
+        }
+        const std::uint32_t* tri = &source.indices[3 * std::size_t(triangle)];
+        const double w0 = 1 - u - v;
+        const double su = w0 * source.uvs[2 * tri[0]] + u * source.uvs[2 * tri[1]] + v * source.uvs[2 * tri[2]];
+        const double sv = w0 * source.uvs[2 * tri[0] + 1] + u * source.uvs[2 * tri[1] + 1] + v * source.uvs[2 * tri[2] + 1];
+        return sample_bilinear(*image, su, sv);
+    };
+    out.atlas = RgbImage{width, height, std::vector<std::uint8_t>(std::size_t(width) * height * 3, 0)};
+    std::vector<std::uint8_t> filled(std::size_t(width) * height, 0);
+    std::vector<std::uint8_t> missed(std::size_t(width) * height, 0);
+    tbb::parallel_for(0, height, [&](int y) {
+        for (int x = 0; x < width; ++x) {
+            const std::size_t i = std::size_t(y) * width + x;
+            const Target& t = target[i];
+            if (!std::isfinite(t.distance)) continue;
+            const std::uint32_t* tri = &indices[3 * std::size_t(t.face)];
+            const double w0 = 1 - t.b1 - t.b2;
+            const Vec3 p = w0 * at(tri[0]) + t.b1 * at(tri[1]) + t.b2 * at(tri[2]);
+            Vec3 n = w0 * vertex_normal[weld[tri[0]]] + t.b1 * vertex_normal[weld[tri[1]]] + t.b2 * vertex_normal[weld[tri[2]]];
+            n = n.squaredNorm() > 0 ? Vec3(n.normalized()) : Vec3::UnitZ();
+            const RayCaster::Hit front = rays.cast(p, n, 0, options.max_distance);
+            const RayCaster::Hit back = rays.cast(p, -n, 0, options.max_distance);
+            std::array<double, 3> colour;
+            if (front.found() || back.found()) {
+                const RayCaster::Hit& h = front.distance <= back.distance ? front : back;
+                colour = source_colour(h.triangle, h.u, h.v);
+            } else {
+                const SurfaceDistance::Closest c = nearest.closest(p);
+                colour = source_colour(c.triangle, c.u, c.v);
+                missed[i] = 1;
+            }
+            for (int k = 0; k < 3; ++k) out.atlas.pixels[3 * i + k] = std::uint8_t(std::clamp(colour[std::size_t(k)] + 0.5, 0.0, 255.0));
+            filled[i] = 1;
+        }
+    });
+    std::size_t baked = 0, misses = 0;
+    for (std::size_t i = 0; i < filled.size(); ++i) baked += filled[i], misses += missed[i];
+    if (baked > 0) push_pull(out.atlas, filled);
+
+    if (stats) {
+        double used = 0;
+        for (const auto& c : charts) used += double(c.w) * c.h;
+        *stats = BakeStats{width, height, charts.size(), width * height > 0 ? used / (double(width) * height) : 0.0,
+                           texel, baked, misses};
+    }
+    return out;
+}
+
+}  // namespace tessera

@@ -1,0 +1,135 @@
+#include "tessera/builder/skirt.hpp"
+#include "tessera/builder/simplify.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+#include <unordered_map>
+
+#include <Eigen/Geometry>
+
+namespace tessera {
+
+namespace {
+
+std::uint64_t edge_key(std::uint32_t a, std::uint32_t b) {
+    return a < b ? (std::uint64_t(a) << 32 | b) : (std::uint64_t(b) << 32 | a);
+}
+
+}  // namespace
+
+std::vector<BorderEdge> border_edges(std::span<const float> positions, std::span<const std::uint32_t> indices) {
+    const std::vector<std::uint32_t> weld = weld_by_position(positions);
+    struct Use {
+        BorderEdge edge;
+        std::uint32_t count;
+    };
+    std::unordered_map<std::uint64_t, Use> edges;
+    edges.reserve(indices.size());
+    for (std::size_t t = 0; t + 2 < indices.size(); t += 3) {
+        for (int k = 0; k < 3; ++k) {
+            const std::uint32_t a = indices[t + k], b = indices[t + (k + 1) % 3], c = indices[t + (k + 2) % 3];
+            if (weld[a] == weld[b]) continue;
+            auto [it, inserted] = edges.try_emplace(edge_key(weld[a], weld[b]), Use{{a, b, c}, 0});
+            ++it->second.count;
+        }
+    }
+    std::vector<BorderEdge> out;
+    for (const auto& [key, use] : edges)
+        if (use.count == 1) out.push_back(use.edge);
+    // Deterministic output whatever the hash order.
+    std::sort(out.begin(), out.end(), [](const BorderEdge& x, const BorderEdge& y) {
+        return std::tie(x.a, x.b, x.c) < std::tie(y.a, y.b, y.c);
+    });
+    return out;
+}
+
+std::vector<std::uint8_t> open_boundary_vertices(const Mesh& mesh) {
+    const std::vector<std::uint32_t> weld = weld_by_position(mesh.positions);
+    std::vector<std::uint64_t> keys;
+    keys.reserve(mesh.indices.size());
+    for (std::size_t t = 0; t + 2 < mesh.indices.size(); t += 3)
+        for (int k = 0; k < 3; ++k) {
+            const std::uint32_t a = weld[mesh.indices[t + k]], b = weld[mesh.indices[t + (k + 1) % 3]];
+            if (a != b) keys.push_back(edge_key(a, b));
+        }
+    std::sort(keys.begin(), keys.end());
+    std::vector<std::uint8_t> open_welded(mesh.vertex_count(), 0);
+    for (std::size_t i = 0; i < keys.size();) {
+        std::size_t j = i + 1;
+        while (j < keys.size() && keys[j] == keys[i]) ++j;
+        if (j - i == 1) open_welded[keys[i] >> 32] = open_welded[keys[i] & 0xFFFFFFFFu] = 1;
+        i = j;
+    }
+    std::vector<std::uint8_t> open(mesh.vertex_count());
+    for (std::size_t v = 0; v < open.size(); ++v) open[v] = open_welded[weld[v]];
+    return open;
+}
+
+std::size_t add_skirts(TileContent& content, std::span<const std::uint32_t> source_vertex,
+                       std::span<const std::uint8_t> open_boundary, double tile_error) {
+    const std::size_t nv = content.positions.size() / 3;
+    if (source_vertex.size() != nv) throw std::invalid_argument("add_skirts: source_vertex does not match the content");
+    if (content.indices.empty()) return 0;
+    std::vector<BorderEdge> border = border_edges(content.positions, content.indices);
+    if (!open_boundary.empty())
+        std::erase_if(border, [&](const BorderEdge& e) {
+            return open_boundary[source_vertex[e.a]] && open_boundary[source_vertex[e.b]];
+        });
+    if (border.empty()) return 0;
+
+    auto at = [&](std::uint32_t v) {
+        return Eigen::Vector3d(content.positions[3 * v], content.positions[3 * v + 1], content.positions[3 * v + 2]);
+    };
+    double border_length = 0;
+    for (const BorderEdge& e : border) border_length += (at(e.b) - at(e.a)).norm();
+    const double length = std::max(3 * tile_error, border_length / double(border.size()));
+    const std::vector<std::uint32_t> weld = weld_by_position(content.positions);
+    // Front-face normals (area-weighted) and outward directions, accumulated on welded vertices.
+    std::unordered_map<std::uint32_t, std::pair<Eigen::Vector3d, Eigen::Vector3d>> frame;  // welded → (normal, outward)
+    for (const BorderEdge& e : border) {
+        frame.try_emplace(weld[e.a], Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero());
+        frame.try_emplace(weld[e.b], Eigen::Vector3d::Zero(), Eigen::Vector3d::Zero());
+    }
+    for (std::size_t t = 0; t + 2 < content.indices.size(); t += 3) {
+        const std::uint32_t i0 = content.indices[t], i1 = content.indices[t + 1], i2 = content.indices[t + 2];
+        const Eigen::Vector3d n = (at(i1) - at(i0)).cross(at(i2) - at(i0));
+        for (std::uint32_t i : {i0, i1, i2})
+            if (auto it = frame.find(weld[i]); it != frame.end()) it->second.first += n;
+    }
+    for (const BorderEdge& e : border) {
+        const Eigen::Vector3d a = at(e.a), b = at(e.b), c = at(e.c);
+        const Eigen::Vector3d along = (b - a).normalized();
+        Eigen::Vector3d out = (a - c) - along * along.dot(a - c);  // away from the triangle, across the edge
+        if (out.squaredNorm() == 0) continue;
+        out.normalize();
+        frame[weld[e.a]].second += out;
+        frame[weld[e.b]].second += out;
+    }
+    const double cos_dip = std::cos(M_PI / 6), sin_dip = std::sin(M_PI / 6);
+    std::unordered_map<std::uint32_t, std::uint32_t> skirt_vertex;  // content vertex → its flange vertex
+    auto flange = [&](std::uint32_t v) {
+        auto [it, inserted] = skirt_vertex.try_emplace(v, std::uint32_t(content.positions.size() / 3));
+        if (!inserted) return it->second;
+        const auto& [normal_sum, outward_sum] = frame[weld[v]];
+        const Eigen::Vector3d n = normal_sum.squaredNorm() > 0 ? normal_sum.normalized() : Eigen::Vector3d::Zero();
+        Eigen::Vector3d o = outward_sum - n * n.dot(outward_sum);
+        o = o.squaredNorm() > 0 ? o.normalized() : Eigen::Vector3d::Zero();
+        const Eigen::Vector3d p = at(v) + length * (o * cos_dip - n * sin_dip);
+        for (int k = 0; k < 3; ++k) content.positions.push_back(float(p[k]));
+        if (!content.uvs.empty()) content.uvs.insert(content.uvs.end(), {content.uvs[2 * v], content.uvs[2 * v + 1]});
+        if (!content.colors.empty())
+            for (int k = 0; k < 4; ++k) content.colors.push_back(content.colors[4 * v + k]);
+        return it->second;
+    };
+    for (const BorderEdge& e : border) {
+        // The flange continues the surface across the edge, so its front faces up and outwards:
+        // the edge is walked b → a, as the neighbour's triangle would.
+        const std::uint32_t fa = flange(e.a), fb = flange(e.b);
+        content.indices.insert(content.indices.end(), {e.b, e.a, fa, e.b, fa, fb});
+    }
+    return 2 * border.size();
+}
+
+}  // namespace tessera

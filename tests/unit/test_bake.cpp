@@ -1,0 +1,112 @@
+// bake_tile on a simplified generated cave: its own atlas, well used, every texel filled, and
+// colours that match the full-resolution texture at the same surface points (CIE76 ΔE).
+#include "tessera/builder/bake.hpp"
+#include "tessera/builder/cave_generator.hpp"
+#include "tessera/builder/simplify.hpp"
+#include "tessera/builder/texture_atlas.hpp"
+#include "tessera/readers.hpp"
+#include "tessera/surface_distance.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <random>
+
+#include <unistd.h>
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct Bake : ::testing::Test {
+    static inline fs::path dir;
+    static inline tessera::Mesh mesh;
+
+    static void SetUpTestSuite() {
+        dir = fs::path(TESSERA_BINARY_DIR) / ("bake-tests-" + std::to_string(::getpid()));
+        fs::remove_all(dir);
+        tessera::CaveOptions o;
+        o.triangles = 30000;
+        o.atlases = 2;
+        o.texture_size = 512;
+        tessera::generate_cave(o, dir);
+        mesh = tessera::read_mesh(dir / "cave.obj");
+    }
+    static void TearDownTestSuite() { fs::remove_all(dir); }
+};
+
+// Mean ΔE between the baked atlas and the source texture at random points of the coarse surface
+// (the source colour taken at the nearest full-resolution point).
+double mean_delta_e(const tessera::BakedTile& baked, const tessera::SourceSurface& source, std::size_t samples) {
+    const tessera::SurfaceDistance nearest(source.positions, source.indices);
+    const auto& c = baked.content;
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<double> unit(0, 1);
+    std::uniform_int_distribution<std::size_t> pick(0, c.indices.size() / 3 - 1);
+    double sum = 0;
+    for (std::size_t s = 0; s < samples; ++s) {
+        const std::size_t f = pick(rng);
+        double u = unit(rng), v = unit(rng);
+        if (u + v > 1) u = 1 - u, v = 1 - v;
+        const std::uint32_t* t = &c.indices[3 * f];
+        Eigen::Vector3d p = Eigen::Vector3d::Zero();
+        double tu = 0, tv = 0;
+        const double w[3] = {1 - u - v, u, v};
+        for (int k = 0; k < 3; ++k) {
+            p += w[k] * Eigen::Vector3d(c.positions[3 * t[k]], c.positions[3 * t[k] + 1], c.positions[3 * t[k] + 2]);
+            tu += w[k] * c.uvs[2 * t[k]], tv += w[k] * c.uvs[2 * t[k] + 1];
+        }
+        const auto hit = nearest.closest(p);
+        const std::uint32_t* st = &source.indices[3 * std::size_t(hit.triangle)];
+        const double sw[3] = {1 - hit.u - hit.v, hit.u, hit.v};
+        double su = 0, sv = 0;
+        for (int k = 0; k < 3; ++k) su += sw[k] * source.uvs[2 * st[k]], sv += sw[k] * source.uvs[2 * st[k] + 1];
+        const auto& image = *source.textures[source.triangle_texture[hit.triangle]];
+        sum += tessera::delta_e76(tessera::sample_bilinear(baked.atlas, tu, tv), tessera::sample_bilinear(image, su, sv));
+    }
+    return sum / double(samples);
+}
+
+TEST_F(Bake, CoarseSurfaceGetsItsOwnAtlasMatchingTheSourceColours) {
+    tessera::TextureCache cache(mesh);
+    tessera::SourceSurface source{mesh.positions, mesh.uvs, mesh.indices, mesh.triangle_material, {}, {}};
+    for (std::uint32_t m = 0; m < mesh.materials.size(); ++m) source.textures.push_back(&cache.get(m, 0));
+
+    const std::vector<std::uint32_t> coarse = tessera::simplify_tile(mesh, mesh.indices, mesh.triangle_count() / 8);
+    const tessera::LocalMesh local = tessera::make_local(mesh, coarse);
+    const double error = tessera::hausdorff_distance(mesh.positions, mesh.indices, local.positions, local.indices);
+    const double source_texel = tessera::source_texel_size(mesh, tessera::vertex_materials(mesh), tessera::make_local(mesh, mesh.indices), cache);
+    ASSERT_GT(source_texel, 0);
+
+    tessera::BakeOptions options;
+    options.texel_size = source_texel;
+    options.max_distance = 2 * error;
+    tessera::BakeStats stats;
+    const tessera::BakedTile baked = tessera::bake_tile(local.positions, local.indices, source, options, &stats);
+    ASSERT_EQ(baked.content.indices.size(), local.indices.size());
+    ASSERT_EQ(baked.content.uvs.size() / 2, baked.content.positions.size() / 3);
+    for (float uv : baked.content.uvs) ASSERT_TRUE(uv >= 0 && uv <= 1) << uv;
+
+    const double de = mean_delta_e(baked, source, 20000);
+    std::printf("[ bake     ] %zu triangles (Hausdorff %.1f mm), %dx%d atlas, %zu charts, %.0f %% used, texel %.1f mm, "
+                "%zu texels, %zu nearest-point fallbacks, mean ΔE %.2f\n",
+                local.indices.size() / 3, error * 1e3, stats.width, stats.height, stats.charts, 100 * stats.used_fraction,
+                stats.texel_size * 1e3, stats.texels, stats.misses, de);
+    EXPECT_GE(stats.used_fraction, 0.7);
+    EXPECT_LE(double(stats.misses), 0.05 * double(stats.texels)) << "most texels find the source along the normal";
+    EXPECT_LE(de, 3.0);
+
+    // No texel is left at the background colour, whatever the mip level.
+    std::size_t black = 0;
+    for (std::size_t i = 0; i < baked.atlas.pixels.size(); i += 3)
+        black += baked.atlas.pixels[i] == 0 && baked.atlas.pixels[i + 1] == 0 && baked.atlas.pixels[i + 2] == 0;
+    EXPECT_EQ(black, 0u);
+}
+
+TEST_F(Bake, DeltaEOfKnownColours) {
+    EXPECT_NEAR(tessera::delta_e76({255, 255, 255}, {0, 0, 0}), 100.0, 0.05);
+    EXPECT_NEAR(tessera::delta_e76({120, 80, 40}, {120, 80, 40}), 0.0, 1e-12);
+    EXPECT_GT(tessera::delta_e76({128, 128, 128}, {131, 128, 128}), 0.5);
+}
+
+}  // namespace
