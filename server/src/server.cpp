@@ -83,6 +83,9 @@ public:
     void shut_down() {
         net::dispatch(stream_.get_executor(), [self = shared_from_this()] {
             if (self->reading_ && !(self->parser_ && self->parser_->got_some())) {
+                // Bytes the reactor has already taken off the socket may still complete this read;
+                // such a request is dropped unexecuted (its client sees the close, not an answer).
+                self->shut_ = true;
                 beast::error_code ec;
                 self->stream_.socket().shutdown(tcp::socket::shutdown_both, ec);
                 self->stream_.socket().close(ec);
@@ -105,6 +108,7 @@ private:
 
     void on_read(beast::error_code ec, std::size_t) {
         reading_ = false;
+        if (shut_) return;
         start_ = std::chrono::steady_clock::now();
         if (ec == http::error::end_of_stream) return do_close();
         if (ec) {
@@ -176,6 +180,7 @@ private:
     beast::flat_buffer buffer_;
     std::optional<http::request_parser<http::string_body>> parser_;
     bool reading_ = false;
+    bool shut_ = false;  // closed by a shutdown while waiting for a request
     std::chrono::steady_clock::time_point start_;
     std::string method_, target_;
     unsigned status_ = 0;
