@@ -46,6 +46,36 @@ RTCDevice device() {
     return d;
 }
 
+// A scene of one triangle geometry over `positions` and the kept triangles `indices` (not empty).
+// Embree-allocated buffers are padded for its 16-byte loads; the positions are copied once. The
+// buffers live as long as the scene.
+struct TriangleScene {
+    RTCScene scene;
+    const float* vertices;
+    const std::uint32_t* triangles;
+};
+
+TriangleScene triangle_scene(std::span<const float> positions, const std::vector<std::uint32_t>& indices) {
+    RTCScene scene = rtcNewScene(device());
+    rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_MEDIUM);
+    RTCGeometry geometry = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
+    const std::size_t nv = positions.size() / 3;
+    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, nv));
+    auto* t = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, indices.size() / 3));
+    if (!v || !t) {
+        rtcReleaseGeometry(geometry);
+        rtcReleaseScene(scene);
+        throw std::runtime_error("Embree could not allocate geometry buffers");
+    }
+    std::copy(positions.begin(), positions.begin() + std::ptrdiff_t(3 * nv), v);
+    std::copy(indices.begin(), indices.end(), t);
+    rtcCommitGeometry(geometry);
+    rtcAttachGeometry(scene, geometry);
+    rtcReleaseGeometry(geometry);
+    rtcCommitScene(scene);
+    return {scene, v, t};
+}
+
 struct Query {
     const float* vertices;
     const std::uint32_t* triangles;
@@ -83,22 +113,10 @@ SurfaceDistance::SurfaceDistance(std::span<const float> positions, std::span<con
     }
     impl_->count = kept.size() / 3;
     if (impl_->count == 0) return;
-    impl_->scene = rtcNewScene(device());
-    rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_MEDIUM);
-    RTCGeometry geometry = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
-    const std::size_t nv = positions.size() / 3;
-    // Embree-allocated buffers are padded for its 16-byte loads; the positions are copied once.
-    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, nv));
-    auto* t = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, impl_->count));
-    if (!v || !t) throw std::runtime_error("Embree could not allocate geometry buffers");
-    std::copy(positions.begin(), positions.begin() + std::ptrdiff_t(3 * nv), v);
-    std::copy(kept.begin(), kept.end(), t);
-    rtcCommitGeometry(geometry);
-    rtcAttachGeometry(impl_->scene, geometry);
-    rtcReleaseGeometry(geometry);
-    rtcCommitScene(impl_->scene);
-    impl_->vertices = v;
-    impl_->triangles = t;
+    const TriangleScene built = triangle_scene(positions, kept);
+    impl_->scene = built.scene;
+    impl_->vertices = built.vertices;
+    impl_->triangles = built.triangles;
 }
 
 SurfaceDistance::~SurfaceDistance() = default;
@@ -178,18 +196,7 @@ RayCaster::RayCaster(std::span<const float> positions, std::span<const std::uint
         impl_->triangle.push_back(std::uint32_t(t / 3));
     }
     if (kept.empty()) return;
-    impl_->scene = rtcNewScene(device());
-    rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_MEDIUM);
-    RTCGeometry geometry = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
-    auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, nv));
-    auto* t = static_cast<std::uint32_t*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, kept.size() / 3));
-    if (!v || !t) throw std::runtime_error("Embree could not allocate geometry buffers");
-    std::copy(positions.begin(), positions.begin() + std::ptrdiff_t(3 * nv), v);
-    std::copy(kept.begin(), kept.end(), t);
-    rtcCommitGeometry(geometry);
-    rtcAttachGeometry(impl_->scene, geometry);
-    rtcReleaseGeometry(geometry);
-    rtcCommitScene(impl_->scene);
+    impl_->scene = triangle_scene(positions, kept).scene;
 }
 
 RayCaster::~RayCaster() = default;
