@@ -4,11 +4,11 @@
 // filters, and on screen in its family's colour; measure a distance between two picked points.
 import assert from 'node:assert/strict';
 import { execFileSync } from 'node:child_process';
-import { mkdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
+import { readFileSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, describe, test } from 'node:test';
 import {
-  decodePng, ensureViewerBuilt, launchBrowser, requiredEnv, run, startServer, waitForIdle, waitForReady,
+  decodePng, startCaveSite, waitForIdle, waitForReady,
 } from './lib/browser.mjs';
 
 const TRIANGLES = 20000;
@@ -44,39 +44,28 @@ function pixelsNear({ width, height, channels, pixels }, colour, tolerance = 45)
 }
 
 describe('annotating in the web viewer', () => {
-  let work, tilesetDir, server, base, browser;
+  let site, work, tilesetDir, base, browser;
 
   before(async () => {
-    const build = requiredEnv('TESSERA_BUILD');
-    const serve = requiredEnv('TESSERA_SERVE');
-    const webDir = join(requiredEnv('TESSERA_SOURCE_DIR'), 'web');
-    work = join(requiredEnv('TESSERA_WORK_DIR'), 'annotate');
-    ensureViewerBuilt(webDir);
-    rmSync(work, { recursive: true, force: true });
-    mkdirSync(work, { recursive: true });
-    const cave = join(work, 'cave-source');
-    tilesetDir = join(work, 'tilesets', 'cave');
-    run(build, ['sample', '--triangles', String(TRIANGLES), '-o', cave]);
-    run(build, [join(cave, 'cave.obj'), '-o', tilesetDir]);
-    const tokens = join(work, 'tokens.json');
-    // Role names: viewer < surveyor < reviewer < admin (older servers: reader < editor < admin).
-    const help = execFileSync(serve, ['--help'], { encoding: 'utf8' });
-    const [reader, editor] = /surveyor/.test(help) ? ['viewer', 'surveyor'] : ['reader', 'editor'];
-    writeFileSync(tokens, JSON.stringify([
-      { token: EDITOR_TOKEN, user: 'conservator', role: editor },
-      { token: OTHER_EDITOR_TOKEN, user: 'colleague', role: editor },
-      { token: VIEWER_TOKEN, user: 'visitor', role: reader },
-    ]));
-    server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
-      '--port', '0', '--web', join(webDir, 'dist'), '--tokens', tokens]);
-    base = await server.base;
-    browser = await launchBrowser({ width: 800, height: 600 });
+    site = await startCaveSite({
+      name: 'annotate', triangles: TRIANGLES, viewport: { width: 800, height: 600 },
+      prepare: ({ serve, work: folder }) => {
+        const tokens = join(folder, 'tokens.json');
+        // Role names: viewer < surveyor < reviewer < admin (older servers: reader < editor < admin).
+        const help = execFileSync(serve, ['--help'], { encoding: 'utf8' });
+        const [reader, editor] = /surveyor/.test(help) ? ['viewer', 'surveyor'] : ['reader', 'editor'];
+        writeFileSync(tokens, JSON.stringify([
+          { token: EDITOR_TOKEN, user: 'conservator', role: editor },
+          { token: OTHER_EDITOR_TOKEN, user: 'colleague', role: editor },
+          { token: VIEWER_TOKEN, user: 'visitor', role: reader },
+        ]));
+        return ['--tokens', tokens];
+      },
+    });
+    ({ work, tilesetDir, base, browser } = site);
   });
 
-  after(async () => {
-    if (browser) await browser.close();
-    if (server) server.child.kill('SIGTERM');
-  });
+  after(async () => { await site?.close(); });
 
   test('draws an area on the wall, saves it, finds it through the API, the list and on screen', async (t) => {
     const started = Date.now();

@@ -6,11 +6,11 @@
 // must keep coming. V8's heap figure leaves out ArrayBuffer contents, so the tiles' vertex and index
 // arrays, kept on the CPU for picking, are added once more to be sure. Also measures how long a pick (ray cast) takes with and without the tiles' BVHs.
 import assert from 'node:assert/strict';
-import { mkdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
+import { readFileSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, describe, test } from 'node:test';
 import {
-  colourStatistics, decodePng, ensureViewerBuilt, launchBrowser, requiredEnv, run, startServer, waitForIdle, waitForReady,
+  colourStatistics, decodePng, startCaveSite, waitForIdle, waitForReady,
 } from './lib/browser.mjs';
 
 const TRIANGLES = Number(process.env.TESSERA_FLYTHROUGH_TRIANGLES || 1000000);   // the demo's size
@@ -51,30 +51,20 @@ function cavePath(cave) {
 }
 
 describe('flying through the demo cave', () => {
-  let work, server, base, browser, path;
+  let site, work, base, browser, path;
 
   before(async () => {
-    const build = requiredEnv('TESSERA_BUILD');
-    const serve = requiredEnv('TESSERA_SERVE');
-    const webDir = join(requiredEnv('TESSERA_SOURCE_DIR'), 'web');
-    work = join(requiredEnv('TESSERA_WORK_DIR'), 'flythrough');
-    ensureViewerBuilt(webDir);
-    rmSync(work, { recursive: true, force: true });
-    mkdirSync(work, { recursive: true });
-    const cave = join(work, 'cave-source');
-    run(build, ['sample', '--triangles', String(TRIANGLES), '-o', cave]);
-    run(build, [join(cave, 'cave.obj'), '-q', '-o', join(work, 'tilesets', 'cave')]);
-    path = cavePath(JSON.parse(readFileSync(join(cave, 'cave.json'), 'utf8')));
-    server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
-      '--port', '0', '--web', join(webDir, 'dist'), '--quiet']);
-    base = await server.base;
-    browser = await launchBrowser({ width: 480, height: 360 });
+    site = await startCaveSite({
+      name: 'flythrough', triangles: TRIANGLES, buildArgs: ['-q'], viewport: { width: 480, height: 360 },
+      prepare: ({ cave }) => {
+        path = cavePath(JSON.parse(readFileSync(join(cave, 'cave.json'), 'utf8')));
+        return ['--quiet'];
+      },
+    });
+    ({ work, base, browser } = site);
   });
 
-  after(async () => {
-    if (browser) await browser.close();
-    if (server) server.child.kill('SIGTERM');
-  });
+  after(async () => { await site?.close(); });
 
   // Opens the viewer, sets the memory limit (MiB) in the overlay, walks the path; returns the samples.
   async function fly(t, limitMiB) {

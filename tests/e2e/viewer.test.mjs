@@ -1,11 +1,11 @@
 // The web viewer in headless Chromium, served by a real tessera-serve on a cave that tessera-build
 // generated and tiled: it must draw textured tiles, navigate, and say so clearly when it cannot load.
 import assert from 'node:assert/strict';
-import { existsSync, mkdirSync, readdirSync, rmSync, statSync, writeFileSync } from 'node:fs';
+import { readdirSync, statSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { after, before, describe, test } from 'node:test';
 import {
-  colourStatistics, decodePng, ensureViewerBuilt, launchBrowser, requiredEnv, run, startServer, waitForIdle, waitForReady,
+  colourStatistics, decodePng, run, startCaveSite, waitForIdle, waitForReady,
 } from './lib/browser.mjs';
 
 const TRIANGLES = 50000;
@@ -21,38 +21,19 @@ function directoryBytes(dir) {
 }
 
 describe('web viewer', () => {
-  let work, tilesetDir, server, base, browser;
+  let site, work, tilesetDir, base, browser;
 
   before(async () => {
-    const build = requiredEnv('TESSERA_BUILD');
-    const serve = requiredEnv('TESSERA_SERVE');
-    const source = requiredEnv('TESSERA_SOURCE_DIR');
-    work = join(requiredEnv('TESSERA_WORK_DIR'), 'viewer');
-    assert.ok(existsSync(build), `tessera-build not found at ${build}`);
-    assert.ok(existsSync(serve), `tessera-serve not found at ${serve}`);
-
-    const webDir = join(source, 'web');
-    ensureViewerBuilt(webDir);
-
-    rmSync(work, { recursive: true, force: true });
-    mkdirSync(work, { recursive: true });
-    const cave = join(work, 'cave-source');
-    tilesetDir = join(work, 'tilesets', 'cave');
-    run(build, ['sample', '--triangles', String(TRIANGLES), '-o', cave]);
-    run(build, [join(cave, 'cave.obj'), '-o', tilesetDir]);
-    run(build, [join(cave, 'cave.obj'), '--origin-lla', '40.11,113.12,1100', '-o', join(work, 'tilesets', 'cave-geo')]);
-    assert.ok(existsSync(join(tilesetDir, 'tileset.json')), 'tessera-build wrote no tileset.json');
-
-    server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
-      '--port', '0', '--web', join(webDir, 'dist')]);
-    base = await server.base;
-    browser = await launchBrowser({ width: 800, height: 600 });
+    site = await startCaveSite({
+      name: 'viewer', triangles: TRIANGLES, viewport: { width: 800, height: 600 },
+      prepare: ({ build, cave, work: folder }) => {
+        run(build, [join(cave, 'cave.obj'), '--origin-lla', '40.11,113.12,1100', '-o', join(folder, 'tilesets', 'cave-geo')]);
+      },
+    });
+    ({ work, tilesetDir, base, browser } = site);
   });
 
-  after(async () => {
-    if (browser) await browser.close();
-    if (server) server.child.kill('SIGTERM');
-  });
+  after(async () => { await site?.close(); });
 
   test('draws textured tiles of the cave, with statistics, and no console errors', async (t) => {
     const { page, errors } = await browser.openPage();

@@ -384,16 +384,44 @@ export class AtlasPanel {
   }
 
   // —— editing and deleting the selection (If-Match: the version the editor started from) ——
-  async startEdit() {
+  // The selected entry and its current version from the server ({ entry, fresh }), or null
+  // (nothing selected, or the server's error shown).
+  async fetchSelected() {
     const entry = this.entries.find((e) => e.id === this.selected);
-    if (!entry) return;
-    let fresh;
+    if (!entry) return null;
     try {
-      fresh = await this.client.get(entry.id);
+      return { entry, fresh: await this.client.get(entry.id) };
     } catch (error) {
       this.$('#save-result').textContent = error.message;
-      return;
+      return null;
     }
+  }
+
+  // PATCHes with If-Match and shows the outcome: `saved` prefixes the measurement on success,
+  // `stale` explains a 412; `onSaved` runs as soon as the server stored it. Returns the stored
+  // annotation, or null when it was not saved.
+  async patchAndShow(id, etag, patch, kind, { saved, stale, failed, onSaved }) {
+    try {
+      const { json } = await this.client.patch(id, etag, patch);
+      onSaved?.();
+      const measured = describeMeasurement(json, kind);
+      this.$('#save-result').innerHTML = `${saved}<span data-measured>${measured ? `: ${escapeHtml(measured)}` : ''}</span>.`;
+      this.$('#save-result').className = 'ok';
+      await this.reload();
+      this.select(json.id);
+      return json;
+    } catch (error) {
+      this.$('#save-result').className = 'readonly';
+      this.$('#save-result').textContent = error.status === 412 ? stale : `${failed}: ${error.message}`;
+      if (error.status === 403) this.refusedWrite();
+      return null;
+    }
+  }
+
+  async startEdit() {
+    const selected = await this.fetchSelected();
+    if (!selected) return;
+    const { entry, fresh } = selected;
     const a = fresh.json;
     this.drawing.cancel();
     this.closeForm();
@@ -412,15 +440,9 @@ export class AtlasPanel {
 
   // Redraws the selected annotation's shape with its own tool; saved with If-Match on finish.
   async startRedraw() {
-    const entry = this.entries.find((e) => e.id === this.selected);
-    if (!entry) return;
-    let etag;
-    try {
-      ({ etag } = await this.client.get(entry.id));
-    } catch (error) {
-      this.$('#save-result').textContent = error.message;
-      return;
-    }
+    const selected = await this.fetchSelected();
+    if (!selected) return;
+    const { entry, fresh: { etag } } = selected;
     this.closeForm();
     this.drawing.start(entry.kind);
     this.redrawing = { id: entry.id, etag, kind: entry.kind };
@@ -430,31 +452,15 @@ export class AtlasPanel {
   async saveShape(points) {
     const { id, etag, kind } = this.redrawing;
     this.redrawing = null;
-    try {
-      const { json } = await this.client.patch(id, etag, { target: { selector: selectorFromPoints(kind, points) } });
-      const measured = describeMeasurement(json, kind);
-      this.$('#save-result').innerHTML = `Shape saved${measured ? `: ${escapeHtml(measured)}` : ''}.`;
-      this.$('#save-result').className = 'ok';
-      await this.reload();
-      this.select(json.id);
-    } catch (error) {
-      this.$('#save-result').className = 'readonly';
-      this.$('#save-result').textContent = error.status === 412
-        ? 'Shape not saved: someone changed this annotation meanwhile.' : `Shape not saved: ${error.message}`;
-    }
+    await this.patchAndShow(id, etag, { target: { selector: selectorFromPoints(kind, points) } }, kind, {
+      saved: 'Shape saved', stale: 'Shape not saved: someone changed this annotation meanwhile.', failed: 'Shape not saved' });
   }
 
   // —— editing the vertices of the selection on the surface, saved with If-Match ——
   async startVertexEdit() {
-    const entry = this.entries.find((e) => e.id === this.selected);
-    if (!entry) return;
-    let fresh;
-    try {
-      fresh = await this.client.get(entry.id);
-    } catch (error) {
-      this.$('#save-result').textContent = error.message;
-      return;
-    }
+    const selected = await this.fetchSelected();
+    if (!selected) return;
+    const { entry, fresh } = selected;
     const shape = pointsFromSelector(fresh.json.target?.selector);
     if (!shape) { this.$('#save-result').textContent = 'This annotation\'s shape cannot be edited here.'; return; }
     this.drawing.cancel();
@@ -488,22 +494,12 @@ export class AtlasPanel {
     const { id, etag, kind } = this.vertexEditing;
     const selector = selectorFromPoints(kind, this.vertices.points);
     this.$('#vertex-save').disabled = true;
-    try {
-      const { json } = await this.client.patch(id, etag, { target: { selector } });
-      this.vertices.stop();
-      const measured = describeMeasurement(json, kind);
-      this.$('#save-result').innerHTML = `Vertices saved<span data-measured>${measured ? `: ${escapeHtml(measured)}` : ''}</span>.`;
-      this.$('#save-result').className = 'ok';
-      await this.reload();
-      this.select(json.id);
-    } catch (error) {
-      this.$('#vertex-save').disabled = false;
-      this.$('#save-result').className = 'readonly';
-      this.$('#save-result').textContent = error.status === 412
-        ? 'Vertices not saved: someone changed this annotation since you started editing. Cancel and edit again to see their version.'
-        : `Vertices not saved: ${error.message}`;
-      if (error.status === 403) this.refusedWrite();
-    }
+    const saved = await this.patchAndShow(id, etag, { target: { selector } }, kind, {
+      saved: 'Vertices saved',
+      stale: 'Vertices not saved: someone changed this annotation since you started editing. Cancel and edit again to see their version.',
+      failed: 'Vertices not saved',
+      onSaved: () => this.vertices.stop() });
+    if (!saved) this.$('#vertex-save').disabled = false;
   }
 
   async saveEdit() {
@@ -511,21 +507,11 @@ export class AtlasPanel {
     const concept = this.$('#concept').value;
     if (!concept) { this.$('#save-result').textContent = 'Choose a disease first.'; return; }
     const patch = { body: this.formBodies(concept), target: { state: { campaign: this.$('#campaign').value.trim() } } };
-    try {
-      const { json } = await this.client.patch(id, etag, patch);
-      this.closeForm();
-      const measured = describeMeasurement(json, kind);
-      this.$('#save-result').innerHTML = `Updated ${escapeHtml(this.vocabulary.label(concept))}${measured ? `: ${escapeHtml(measured)}` : ''}.`;
-      this.$('#save-result').className = 'ok';
-      await this.reload();
-      this.select(json.id);
-    } catch (error) {
-      this.$('#save-result').className = 'readonly';
-      this.$('#save-result').textContent = error.status === 412
-        ? 'Not saved: someone changed this annotation since you opened it. Open it again to see their version.'
-        : `Not saved: ${error.message}`;
-      if (error.status === 403) this.refusedWrite();
-    }
+    await this.patchAndShow(id, etag, patch, kind, {
+      saved: `Updated ${escapeHtml(this.vocabulary.label(concept))}`,
+      stale: 'Not saved: someone changed this annotation since you opened it. Open it again to see their version.',
+      failed: 'Not saved',
+      onSaved: () => this.closeForm() });
   }
 
   async deleteSelected(button) {
@@ -533,12 +519,9 @@ export class AtlasPanel {
     if (!entry) return;
     if (!button.dataset.etag) {
       // First click asks for confirmation and remembers the version being deleted.
-      try {
-        button.dataset.etag = (await this.client.get(entry.id)).etag;
-      } catch (error) {
-        this.$('#save-result').textContent = error.message;
-        return;
-      }
+      const selected = await this.fetchSelected();
+      if (!selected) return;
+      button.dataset.etag = selected.fresh.etag;
       button.textContent = 'Confirm delete';
       return;
     }

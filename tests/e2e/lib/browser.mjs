@@ -3,7 +3,7 @@
 // tessera-serve plumbing the viewer tests share.
 import assert from 'node:assert/strict';
 import { execFileSync, spawn } from 'node:child_process';
-import { existsSync, readdirSync, statSync } from 'node:fs';
+import { existsSync, mkdirSync, readdirSync, rmSync, statSync } from 'node:fs';
 import { mkdtemp, rm } from 'node:fs/promises';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
@@ -181,6 +181,39 @@ export function startServer(serve, args) {
     child.on('exit', (code) => { clearTimeout(timer); reject(new Error(`tessera-serve exited (${code}):\n${output}`)); });
   });
   return { child, base };
+}
+
+// The set-up the browser tests share: a generated cave of `triangles` built into
+// <work>/tilesets/cave (`buildArgs` added), served with the viewer by a real tessera-serve, and a
+// headless browser. `prepare(site)` runs before the server starts (more tilesets, token files) and
+// returns extra server arguments. Resolves with { work, cave, tilesetDir, server, base, browser,
+// close() }.
+export async function startCaveSite({ name, triangles, buildArgs = [], prepare = () => [], viewport }) {
+  const build = requiredEnv('TESSERA_BUILD');
+  const serve = requiredEnv('TESSERA_SERVE');
+  const webDir = join(requiredEnv('TESSERA_SOURCE_DIR'), 'web');
+  assert.ok(existsSync(build), `tessera-build not found at ${build}`);
+  assert.ok(existsSync(serve), `tessera-serve not found at ${serve}`);
+  ensureViewerBuilt(webDir);
+  const work = join(requiredEnv('TESSERA_WORK_DIR'), name);
+  rmSync(work, { recursive: true, force: true });
+  mkdirSync(work, { recursive: true });
+  const cave = join(work, 'cave-source');
+  const tilesetDir = join(work, 'tilesets', 'cave');
+  run(build, ['sample', '--triangles', String(triangles), '-o', cave]);
+  run(build, [join(cave, 'cave.obj'), ...buildArgs, '-o', tilesetDir]);
+  assert.ok(existsSync(join(tilesetDir, 'tileset.json')), 'tessera-build wrote no tileset.json');
+  const site = { build, serve, webDir, work, cave, tilesetDir };
+  const extra = (await prepare(site)) ?? [];
+  site.server = startServer(serve, ['--tilesets', join(work, 'tilesets'), '--db', join(work, 'annotations.db'),
+    '--port', '0', '--web', join(webDir, 'dist'), ...extra]);
+  site.base = await site.server.base;
+  site.browser = await launchBrowser(viewport);
+  site.close = async () => {
+    if (site.browser) await site.browser.close();
+    site.server.child.kill('SIGTERM');
+  };
+  return site;
 }
 
 export async function waitForReady(page, timeout = READY_TIMEOUT_MS) {
