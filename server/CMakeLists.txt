@@ -19,6 +19,7 @@ add_library(tessera_server STATIC
   src/vocabulary.cpp
   src/geometry.cpp
   src/annotation.cpp
+  src/annotation_store.cpp
   src/sqlite_annotation_store.cpp
   src/atlas_reports.cpp
   src/annotation_api.cpp

@@ -228,4 +228,42 @@ json present_annotation(const AnnotationRecord& rec, const std::string& base) {
     return out;
 }
 
+std::string stored_listing(const AnnotationRecord& rec) {
+    // present_annotation(rec, "") without the members that name the server, written member by
+    // member rather than through a copy of the whole document.
+    const json people{{"type", "Person"}, {"name", rec.creator}};
+    std::string out = "{\"created\":" + json(rec.created).dump() + ",\"creator\":" + people.dump() +
+                      ",\"modified\":" + json(rec.modified).dump();
+    for (const auto& [key, value] : rec.json.items()) {
+        if (key == "@context" || key == "id" || key == "continues" || key == "creator" || key == "created" || key == "modified")
+            continue;
+        out += ',';
+        out += json(key).dump();
+        out += ':';
+        out += value.dump();
+    }
+    return out + '}';
+}
+
+void append_presented(std::string& out, std::string_view listing, const std::string& id, const std::string& continues,
+                      const std::string& base) {
+    static const std::string context = "{\"@context\":" + annotation_context().dump() + ",\"id\":";
+    const auto url = [&](const std::string& ref) { return nlohmann::json(base + "/api/annotations/" + ref).dump(); };
+    out += context;
+    out += url(id);
+    if (!continues.empty()) {
+        out += ",\"continues\":";
+        out += url(continues);
+    }
+    if (listing.size() > 2) out += ',';  // listing is "{...}": its members follow ours
+    out.append(listing.substr(1));
+}
+
+json record_json(std::string_view listing, const std::string& continues) {
+    auto j = json::parse(listing);
+    for (const char* key : {"creator", "created", "modified"}) j.erase(key);
+    if (!continues.empty()) j["continues"] = continues;
+    return j;
+}
+
 }  // namespace tessera::server

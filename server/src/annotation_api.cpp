@@ -143,9 +143,53 @@ bool valid_date_prefix(const std::string& s) {
 // The revision log's copy of an annotation after a write.
 std::string snapshot_of(const AnnotationRecord& rec) {
     auto j = present_annotation(rec, "");
+    j.erase("@context");  // the same for every revision: added back when the log is read
     j["revision"] = rec.revision + 1;  // the revision this snapshot becomes
     if (rec.deleted) j["deleted"] = true;
     return j.dump();
+}
+
+// The Link headers of the Web Annotation Protocol: a container, and one annotation.
+constexpr const char* kContainerLinks =
+    "<http://www.w3.org/ns/ldp#BasicContainer>; rel=\"type\", "
+    "<http://www.w3.org/TR/annotation-protocol/>; rel=\"http://www.w3.org/ns/ldp#constrainedBy\"";
+constexpr const char* kResourceLink = "<http://www.w3.org/ns/ldp#Resource>; rel=\"type\"";
+
+// What a Prefer header (RFC 7240) asks of a container: one of the protocol's three
+// representations, or none when it names none of them.
+enum class ContainerPreference { none, minimal, iris, descriptions };
+
+ContainerPreference container_preference(std::string_view prefer) {
+    bool representation = false;
+    std::string include;
+    while (!prefer.empty()) {
+        const auto semi = prefer.find_first_of(";,");
+        auto item = prefer.substr(0, semi);
+        while (!item.empty() && item.front() == ' ') item.remove_prefix(1);
+        while (!item.empty() && item.back() == ' ') item.remove_suffix(1);
+        if (item == "return=representation") representation = true;
+        if (item.starts_with("include=")) include += " " + std::string(item.substr(8));
+        if (semi == std::string_view::npos) break;
+        prefer.remove_prefix(semi + 1);
+    }
+    if (!representation) return ContainerPreference::none;
+    if (include.find("http://www.w3.org/ns/ldp#PreferMinimalContainer") != std::string::npos) return ContainerPreference::minimal;
+    if (include.find("http://www.w3.org/ns/oa#PreferContainedIRIs") != std::string::npos) return ContainerPreference::iris;
+    if (include.find("http://www.w3.org/ns/oa#PreferContainedDescriptions") != std::string::npos)
+        return ContainerPreference::descriptions;
+    return ContainerPreference::none;
+}
+
+// A strong validator of a reply's exact bytes.
+std::string content_etag(std::string_view body) {
+    char buf[24];
+    std::snprintf(buf, sizeof buf, "\"%016zx\"", std::hash<std::string_view>{}(body));
+    return buf;
+}
+
+json with_context(json snapshot) {
+    if (!snapshot.contains("@context")) snapshot["@context"] = annotation_context();
+    return snapshot;
 }
 
 // A refused write: the reply names the role it needs and the caller's role.
@@ -222,14 +266,21 @@ std::vector<Zone> AnnotationApi::zones_of(const std::string& tileset) const {
     // Default: the top-level tiles, named by their block folder (Data/Tile_3/...) when they have one.
     const auto index = tile_index(tileset);
     std::vector<Zone> out;
-    int top = index->tiles.size() > 1 ? 1 : 0;
+    const int top = index->tiles.size() > 1 ? 1 : 0;
     for (const auto& t : index->tiles) {
         if (t.depth != top || !t.volume) continue;
         const auto folder = std::filesystem::path(t.uri).parent_path().filename().string();
-        std::string name = folder.empty() ? t.path : folder;
-        for (const auto& z : out)
-            if (z.name == name) name = t.path;
-        out.push_back({name, *t.volume});
+        out.push_back({folder.empty() ? t.path : folder, *t.volume});
+    }
+    // A folder shared by several top-level tiles names none of them: each is named by its path
+    // (root/0, ...), which is unique and cannot look like a folder name.
+    std::map<std::string, int> uses;
+    for (const auto& z : out) ++uses[z.name];
+    std::size_t i = 0;
+    for (const auto& t : index->tiles) {
+        if (t.depth != top || !t.volume) continue;
+        if (uses[out[i].name] > 1) out[i].name = t.path;
+        ++i;
     }
     return out;
 }
@@ -239,7 +290,7 @@ const char* AnnotationApi::allow(const std::vector<std::string>& s) {
     if (s.size() == 4 && s[1] == "tilesets") {
         if (s[3] == "annotations") return "GET, HEAD, POST, OPTIONS";
         if (s[3] == "statistics" || s[3] == "compare" || s[3] == "export" || s[3] == "distance") return "GET, HEAD, OPTIONS";
-        if (s[3] == "recompute") return "POST, OPTIONS";
+        if (s[3] == "recompute" || s[3] == "purge") return "POST, OPTIONS";
     }
     if (s.size() == 3 && s[1] == "annotations") return "GET, HEAD, PUT, PATCH, DELETE, OPTIONS";
     if (s.size() == 4 && s[1] == "annotations") {
@@ -410,6 +461,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     auto reply_for = [&](http::status st, const AnnotationRecord& rec) {
         ApiReply r{st, present_annotation(rec, base).dump(), kJsonLd, {}};
         r.headers.emplace_back(http::field::etag, etag_of(rec));
+        r.headers.emplace_back(http::field::link, kResourceLink);
+        r.headers.emplace_back(http::field::vary, "Accept");
         return r;
     };
     auto snapshot = [](const AnnotationRecord& rec) { return snapshot_of(rec); };
@@ -448,6 +501,21 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             return json_reply(http::status::ok, {{"tileset", tileset}, {"tilesetVersion", tileset_version(tileset)},
                                                  {"checked", records.size()}, {"recomputed", count}});
         }
+        if (s[3] == "purge") {
+            // Hard delete, for data that must go (a privacy request, test data): the annotations
+            // deleted before the date, with their revisions. Each purge is logged and recorded.
+            require(caller, Role::admin, "purging deleted annotations");
+            const auto body = req.body().empty() ? json::object() : parse_body(req);
+            if (!body.is_object() || !body.contains("before") || !body["before"].is_string() ||
+                !valid_date_prefix(body["before"].get<std::string>()))
+                fail(http::status::bad_request, "before: expected an ISO 8601 date YYYY-MM-DD[Thh:mm:ss]: annotations deleted "
+                                                "before it are removed for good");
+            const auto before = body["before"].get<std::string>();
+            const auto ids = store_->purge(tileset, before, caller.user, now_iso());
+            std::fprintf(stderr, "tessera-serve: purge by %s: %zu annotations of tileset %s deleted before %s removed with their revisions\n",
+                         caller.user.c_str(), ids.size(), tileset.c_str(), before.c_str());
+            return json_reply(http::status::ok, {{"tileset", tileset}, {"before", before}, {"purged", ids.size()}, {"ids", ids}});
+        }
         if (s[3] == "distance") {
             // Point to point: the straight distance, and the one along the surface between them.
             auto point_of = [&](const char* name) {
@@ -485,7 +553,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         f.tileset = tileset;
         std::string filter_query;
         for (const auto& [key, value] : query) {
-            if (key == "page" || key == "limit" || key == "format" || key == "from" || key == "to") continue;
+            if (key == "page" || key == "limit" || key == "format" || key == "from" || key == "to" || key == "iris") continue;
             filter_query += (filter_query.empty() ? "" : "&") + encode(key) + "=" + encode(value);
             if (key == "bbox") {
                 double v[6];
@@ -554,26 +622,80 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         if (s[3] == "annotations") {
             const auto limit = query.count("limit") ? static_cast<std::size_t>(parse_integer(query.at("limit"), "limit", 1, kMaxPageSize)) : kDefaultPageSize;
             const auto page = query.count("page") ? static_cast<std::size_t>(parse_integer(query.at("page"), "page", 0, 1'000'000'000)) : 0;
+            // The container itself answers with its first page (what clients of this API read)
+            // unless a Prefer header asks for the Web Annotation Protocol's container description.
+            const auto preference = query.count("page") ? ContainerPreference::none : container_preference(field(req, http::field::prefer));
+            bool iris = preference == ContainerPreference::iris;
+            if (query.count("iris")) iris = parse_integer(query.at("iris"), "iris", 0, 1) == 1;
             std::size_t total = 0;
-            auto records = store_->find(f, page * limit, limit, &total);
-            refresh(records);
+            const auto rows = store_->find_listing(f, page * limit, preference == ContainerPreference::minimal ? 0 : limit, &total);
             const std::string container = base + "/api/tilesets/" + encode(tileset) + "/annotations";
+            const std::string collection = container + (filter_query.empty() ? "" : "?" + filter_query);
             auto page_url = [&](std::size_t p) {
-                return container + "?" + (filter_query.empty() ? "" : filter_query + "&") + "limit=" + std::to_string(limit) + "&page=" + std::to_string(p);
+                return container + "?" + (filter_query.empty() ? "" : filter_query + "&") + (iris ? "iris=1&" : "") +
+                       "limit=" + std::to_string(limit) + "&page=" + std::to_string(p);
             };
             const std::size_t last = total == 0 ? 0 : (total - 1) / limit;
-            json items = json::array();
-            for (const auto& r : records) items.push_back(present_annotation(r, base));
-            json out{{"@context", annotation_context()},
-                     {"id", page_url(page)},
-                     {"type", "AnnotationPage"},
-                     {"partOf", {{"id", container + (filter_query.empty() ? "" : "?" + filter_query)}, {"type", "AnnotationCollection"},
-                                 {"total", total}, {"first", page_url(0)}, {"last", page_url(last)}}},
-                     {"startIndex", page * limit},
-                     {"items", std::move(items)}};
-            if (page < last) out["next"] = page_url(page + 1);
-            if (page > 0) out["prev"] = page_url(std::min(page - 1, last));
-            return json_reply(http::status::ok, out, kJsonLd);
+            auto links = [&](json& out, bool with_context) {
+                if (page < last) out["next"] = page_url(page + 1);
+                if (page > 0) out["prev"] = page_url(std::min(page - 1, last));
+                if (!with_context) out.erase("@context");
+            };
+            json envelope{{"@context", annotation_context()},
+                          {"id", page_url(page)},
+                          {"type", "AnnotationPage"},
+                          {"partOf", {{"id", collection}, {"type", json::array({"BasicContainer", "AnnotationCollection"})},
+                                      {"total", total}, {"first", page_url(0)}, {"last", page_url(last)}}},
+                          {"startIndex", page * limit}};
+            links(envelope, preference == ContainerPreference::none);
+            // The items are the stored JSON as it is; only one measured on another version of the
+            // tileset is read as a record, measured again and written out.
+            const auto version = rows.empty() || iris ? std::string() : tileset_version(tileset);
+            std::string items;
+            for (const auto& row : rows) {
+                if (!items.empty()) items += ',';
+                if (iris) {
+                    items += json(base + "/api/annotations/" + row.id).dump();
+                } else if (!row.point && !version.empty() && row.measured_version != version) {
+                    std::optional<AnnotationRecord> rec = store_->get(row.id);
+                    if (rec && !rec->deleted) {
+                        std::vector<AnnotationRecord> one{std::move(*rec)};
+                        refresh(one);
+                        items += present_annotation(one[0], base).dump();
+                    } else {
+                        append_presented(items, row.listing, row.id, row.continues, base);
+                    }
+                } else {
+                    append_presented(items, row.listing, row.id, row.continues, base);
+                }
+            }
+            auto page_text = envelope.dump();
+            page_text.pop_back();  // the closing brace: the items follow
+            page_text += ",\"items\":[" + items + "]}";
+            std::string body = std::move(page_text), location = page_url(page);
+            if (preference != ContainerPreference::none) {
+                json description{{"@context", annotation_context()}, {"id", collection},
+                                 {"type", json::array({"BasicContainer", "AnnotationCollection"})},
+                                 {"label", "Deterioration atlas of " + tileset}, {"total", total},
+                                 {"first", page_url(0)}, {"last", page_url(last)}};
+                auto text = description.dump();
+                if (preference != ContainerPreference::minimal) {
+                    description.erase("first");
+                    text = description.dump();
+                    text.pop_back();
+                    text += ",\"first\":" + body + "}";
+                }
+                body = std::move(text);
+                location = collection;
+            }
+            ApiReply r{http::status::ok, std::move(body), kJsonLd, {}};
+            r.headers.emplace_back(http::field::link, kContainerLinks);
+            r.headers.emplace_back(http::field::vary, "Accept, Prefer");
+            r.headers.emplace_back(http::field::content_location, location);
+            r.headers.emplace_back(http::field::etag, content_etag(r.body));
+            if (preference != ContainerPreference::none) r.headers.emplace_back(http::field::preference_applied, "return=representation");
+            r.headers.emplace_back(http::field::accept_post, kJsonLd);
+            return r;
         }
         auto all = store_->find(f, 0, static_cast<std::size_t>(-1) / 2, nullptr);
         refresh(all);
@@ -634,7 +756,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         json items = json::array();
         for (const auto& rev : store_->revisions(id))
             items.push_back({{"revision", rev.revision}, {"action", rev.action}, {"author", rev.author}, {"at", rev.at},
-                             {"snapshot", json::parse(rev.snapshot)}});
+                             {"snapshot", with_context(json::parse(rev.snapshot))}});
         return json_reply(http::status::ok, {{"annotation", base + "/api/annotations/" + id}, {"total", items.size()}, {"items", items}});
     }
     if (req.method() == http::verb::get || req.method() == http::verb::head) {
@@ -705,8 +827,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             fail(http::status::precondition_failed, "annotation " + id + " changed concurrently; fetch it again");
     }
     next.revision = current->revision + 1;
-    if (next.deleted) {
-        ApiReply r{http::status::ok, json{{"id", base + "/api/annotations/" + id}, {"deleted", true}, {"revision", next.revision}}.dump(), "application/json", {}};
+    if (next.deleted) {  // 204, as the Web Annotation Protocol asks; the ETag names the deleting revision
+        ApiReply r{http::status::no_content, "", "", {}};
         r.headers.emplace_back(http::field::etag, etag_of(next));
         return r;
     }

@@ -57,6 +57,56 @@ CREATE TABLE revisions(
 CREATE TRIGGER revisions_no_update BEFORE UPDATE ON revisions BEGIN SELECT RAISE(ABORT, 'revisions are append-only'); END;
 CREATE TRIGGER revisions_no_delete BEFORE DELETE ON revisions BEGIN SELECT RAISE(ABORT, 'revisions are append-only'); END;
 )sql"},
+    // Listings splice each annotation's stored JSON into the page instead of parsing it: the JSON
+    // moves to its own table (the annotations rows stay small for the index-driven filters and
+    // counts), kept as clients see it but for the members that depend on the server's URL. The
+    // geometry is kept as WKT for the exact tile and zone tests, the measured tileset version for
+    // the recompute check, the live count per tileset for unfiltered totals. Revisions of an
+    // annotation may be removed only once it is deleted (a purge).
+    {3, "listing documents, stored geometry, counts, purges",
+     R"sql(
+CREATE TABLE annotation_documents(
+  seq INTEGER PRIMARY KEY REFERENCES annotations(seq),
+  listing TEXT NOT NULL);
+INSERT INTO annotation_documents(seq, listing)
+  SELECT seq, json_set(json_remove(body, '$.id', '$.continues'),
+                       '$.creator', json_object('type', 'Person', 'name', creator),
+                       '$.created', created, '$.modified', modified)
+  FROM annotations;
+ALTER TABLE annotations ADD COLUMN measured_version TEXT NOT NULL DEFAULT '';
+ALTER TABLE annotations ADD COLUMN wkt TEXT NOT NULL DEFAULT '';
+UPDATE annotations SET
+  measured_version = coalesce(json_extract(body, '$.measurement.tilesetVersion'), ''),
+  wkt = CASE json_extract(body, '$.target.selector.type')
+          WHEN 'PointSelector' THEN printf('POINT Z (%.17g %.17g %.17g)', json_extract(body, '$.target.selector.x'),
+                                           json_extract(body, '$.target.selector.y'), json_extract(body, '$.target.selector.z'))
+          ELSE json_extract(body, '$.target.selector.value') END;
+ALTER TABLE annotations DROP COLUMN body;
+CREATE TABLE tileset_counts(tileset TEXT PRIMARY KEY, live INTEGER NOT NULL) WITHOUT ROWID;
+INSERT INTO tileset_counts(tileset, live) SELECT tileset, count(*) FROM annotations WHERE deleted = 0 GROUP BY tileset;
+CREATE TRIGGER annotations_count_insert AFTER INSERT ON annotations WHEN new.deleted = 0 BEGIN
+  INSERT INTO tileset_counts(tileset, live) VALUES(new.tileset, 1) ON CONFLICT(tileset) DO UPDATE SET live = live + 1;
+END;
+CREATE TRIGGER annotations_count_update AFTER UPDATE OF tileset, deleted ON annotations BEGIN
+  UPDATE tileset_counts SET live = live - 1 WHERE old.deleted = 0 AND tileset = old.tileset;
+  INSERT INTO tileset_counts(tileset, live) SELECT new.tileset, 1 WHERE new.deleted = 0
+    ON CONFLICT(tileset) DO UPDATE SET live = live + 1;
+END;
+CREATE TRIGGER annotations_count_delete AFTER DELETE ON annotations WHEN old.deleted = 0 BEGIN
+  UPDATE tileset_counts SET live = live - 1 WHERE tileset = old.tileset;
+END;
+DROP TRIGGER revisions_no_delete;
+CREATE TRIGGER revisions_no_delete BEFORE DELETE ON revisions
+  WHEN coalesce((SELECT deleted FROM annotations WHERE seq = old.annotation_seq), 0) = 0
+  BEGIN SELECT RAISE(ABORT, 'revisions are append-only (a purge removes those of deleted annotations)'); END;
+CREATE TABLE purges(
+  seq INTEGER PRIMARY KEY,
+  at TEXT NOT NULL,
+  author TEXT NOT NULL,
+  tileset TEXT NOT NULL,
+  deleted_before TEXT NOT NULL,
+  ids TEXT NOT NULL);
+)sql"},
 };
 
 // Writes queued while one transaction commits join the next one, up to this many.
@@ -71,7 +121,9 @@ void exec_on(sqlite3* db, const std::filesystem::path& file, const char* sql) {
     }
 }
 
-sqlite3* open_connection(const std::filesystem::path& file) {
+// cache_mib: SQLite's own page cache; reads of the file beyond it come through the memory map
+// (and the OS page cache), shared by every connection.
+sqlite3* open_connection(const std::filesystem::path& file, int cache_mib) {
     sqlite3* db = nullptr;
     if (sqlite3_open_v2(file.c_str(), &db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
                         nullptr) != SQLITE_OK) {
@@ -86,10 +138,10 @@ sqlite3* open_connection(const std::filesystem::path& file) {
         // In WAL mode FULL fsyncs the WAL at every commit: a write acknowledged to a client survives
         // a power cut, not only a crash of the process (NORMAL). Group commit pays for it.
         exec_on(db, file, "PRAGMA synchronous=FULL");
-        // 64 MiB page cache and memory-mapped reads: the R*Tree and index pages of a million
-        // annotations stay in memory.
-        exec_on(db, file, "PRAGMA cache_size=-65536");
-        exec_on(db, file, "PRAGMA mmap_size=268435456");
+        // Memory-mapped reads (SQLite caps the map at 2 GiB): the R*Tree, index and row pages of a
+        // million annotations stay in memory without a copy per connection.
+        exec_on(db, file, ("PRAGMA cache_size=-" + std::to_string(cache_mib * 1024)).c_str());
+        exec_on(db, file, "PRAGMA mmap_size=2147418112");
     } catch (...) {
         sqlite3_close(db);
         throw;
@@ -97,17 +149,20 @@ sqlite3* open_connection(const std::filesystem::path& file) {
     return db;
 }
 
+// The writer's cache holds what a batch of inserts touches; readers mostly read through the map.
+constexpr int kWriterCacheMiB = 64;
+constexpr int kReaderCacheMiB = 8;
+
 }  // namespace
 
 Database::Database(const std::filesystem::path& file) : file_(file) {
-    db_ = open_connection(file);
+    writer_ = open_connection(file, kWriterCacheMiB);
     try {
-        migrate();
+        migrate(writer_);
         if (auto status = check(); status != "ok") throw std::runtime_error(status);
-        writer_ = open_connection(file);
     } catch (...) {
-        sqlite3_close(db_);
-        db_ = nullptr;
+        for (auto* reader : idle_readers_) sqlite3_close(reader);
+        sqlite3_close(writer_);
         throw;
     }
     // The WAL is checkpointed by the writer after a commit once it passes 1000 pages (SQLite's
@@ -123,10 +178,25 @@ Database::~Database() {
     queue_cv_.notify_all();
     writer_thread_.join();  // runs what is still queued first
     sqlite3_close(writer_);
-    sqlite3_close(db_);
+    for (auto* reader : idle_readers_) sqlite3_close(reader);
 }
 
-void Database::exec(const char* sql) { exec_on(db_, file_, sql); }
+Database::ReadLease Database::read() {
+    {
+        std::lock_guard lock(readers_mutex_);
+        if (!idle_readers_.empty()) {
+            auto* connection = idle_readers_.back();
+            idle_readers_.pop_back();
+            return ReadLease(*this, connection);
+        }
+    }
+    return ReadLease(*this, open_connection(file_, kReaderCacheMiB));
+}
+
+void Database::release(sqlite3* connection) {
+    std::lock_guard lock(readers_mutex_);
+    idle_readers_.push_back(connection);
+}
 
 void Database::write(std::function<void(sqlite3*)> job) {
     WriteJob w{std::move(job), {}};
@@ -202,11 +272,11 @@ void Database::commit_batch(std::deque<WriteJob>& batch) {
     }
 }
 
-void Database::migrate() {
-    exec("CREATE TABLE IF NOT EXISTS schema_migrations(version INTEGER PRIMARY KEY, name TEXT NOT NULL, applied_at TEXT NOT NULL)");
+void Database::migrate(sqlite3* db) {
+    exec_on(db, file_, "CREATE TABLE IF NOT EXISTS schema_migrations(version INTEGER PRIMARY KEY, name TEXT NOT NULL, applied_at TEXT NOT NULL)");
     int current = 0;
     sqlite3_stmt* stmt = nullptr;
-    if (sqlite3_prepare_v2(db_, "SELECT coalesce(max(version), 0) FROM schema_migrations", -1, &stmt, nullptr) == SQLITE_OK &&
+    if (sqlite3_prepare_v2(db, "SELECT coalesce(max(version), 0) FROM schema_migrations", -1, &stmt, nullptr) == SQLITE_OK &&
         sqlite3_step(stmt) == SQLITE_ROW)
         current = sqlite3_column_int(stmt, 0);
     sqlite3_finalize(stmt);
@@ -215,28 +285,29 @@ void Database::migrate() {
                                  " is newer than this tessera-serve (" + std::to_string(kSchemaVersion) + ")");
     for (const auto& m : kMigrations) {
         if (m.version <= current) continue;
-        exec("BEGIN IMMEDIATE");
+        exec_on(db, file_, "BEGIN IMMEDIATE");
         try {
-            exec(m.sql);
+            exec_on(db, file_, m.sql);
             const std::string record = "INSERT INTO schema_migrations(version, name, applied_at) VALUES(" +
                                        std::to_string(m.version) + ", '" + m.name + "', strftime('%Y-%m-%dT%H:%M:%SZ', 'now'));"
                                        "INSERT INTO meta(key, value) VALUES('schema_version', '" + std::to_string(m.version) +
                                        "') ON CONFLICT(key) DO UPDATE SET value = excluded.value;";
-            exec(record.c_str());
-            exec("COMMIT");
+            exec_on(db, file_, record.c_str());
+            exec_on(db, file_, "COMMIT");
         } catch (...) {
-            sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+            sqlite3_exec(db, "ROLLBACK", nullptr, nullptr, nullptr);
             throw;
         }
     }
 }
 
 std::string Database::check() {
-    std::lock_guard lock(mutex_);
+    const auto lease = read();
+    sqlite3* db = lease.get();
     sqlite3_stmt* stmt = nullptr;
-    if (sqlite3_prepare_v2(db_, "SELECT value FROM meta WHERE key = 'schema_version'", -1, &stmt, nullptr) !=
+    if (sqlite3_prepare_v2(db, "SELECT value FROM meta WHERE key = 'schema_version'", -1, &stmt, nullptr) !=
         SQLITE_OK)
-        return std::string("database ") + file_.string() + ": " + sqlite3_errmsg(db_);
+        return std::string("database ") + file_.string() + ": " + sqlite3_errmsg(db);
     std::string result;
     const int rc = sqlite3_step(stmt);
     if (rc == SQLITE_ROW) {
@@ -248,7 +319,7 @@ std::string Database::check() {
     } else if (rc == SQLITE_DONE) {
         result = "database " + file_.string() + ": meta table has no schema_version";
     } else {
-        result = std::string("database ") + file_.string() + ": " + sqlite3_errmsg(db_);
+        result = std::string("database ") + file_.string() + ": " + sqlite3_errmsg(db);
     }
     sqlite3_finalize(stmt);
     return result;

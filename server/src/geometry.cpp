@@ -120,10 +120,11 @@ double ring_area(const std::vector<Point3>& r) {
     return 0.5 * std::sqrt(nx * nx + ny * ny + nz * nz);
 }
 
+// The shortest text that reads back as the same double (8.3356, not 8.3355999999999995).
 std::string format(double v) {
     char buf[32];
-    std::snprintf(buf, sizeof buf, "%.17g", v);
-    return buf;
+    const auto end = std::to_chars(buf, buf + sizeof buf, v).ptr;
+    return std::string(buf, end);
 }
 
 }  // namespace

@@ -4,7 +4,9 @@
 
 #include <nlohmann/json.hpp>
 
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -99,6 +101,20 @@ fs::path checked_tilesets_root(const fs::path& folder) {
 }
 
 }  // namespace
+
+FileReply& FileReply::operator=(FileReply&& o) noexcept {
+    if (this != &o) {
+        if (fd >= 0) ::close(fd);
+        file = std::move(o.file);
+        fd = std::exchange(o.fd, -1);
+        keep_alive = o.keep_alive;
+    }
+    return *this;
+}
+
+FileReply::~FileReply() {
+    if (fd >= 0) ::close(fd);
+}
 
 std::shared_ptr<const std::string> GzipCache::get(const std::string& key, const std::string& etag) {
     std::lock_guard lock(mutex_);
@@ -220,6 +236,8 @@ Response RequestHandler::handle(const Request& req) {
 void RequestHandler::decorate(const Request& req, Response& res) const {
     std::visit(
         [&](auto& msg) {
+            if constexpr (std::is_same_v<std::decay_t<decltype(msg)>, FileReply>) return;  // prepared whole
+            else {
             msg.version(req.version());
             msg.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
             if (!msg.has_content_length() && msg.result() != http::status::not_modified &&
@@ -230,6 +248,7 @@ void RequestHandler::decorate(const Request& req, Response& res) const {
                 msg.set(http::field::access_control_allow_origin, cors_origin_);
                 msg.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
                 if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
+            }
             }
         },
         res);
@@ -301,8 +320,9 @@ Response RequestHandler::handle_api(const Request& req, std::string_view path, s
             try {
                 auto reply = annotations_.handle(req, *segments, query);
                 StringResponse res{reply.status, req.version()};
-                res.set(http::field::content_type, reply.content_type);
+                if (!reply.content_type.empty()) res.set(http::field::content_type, reply.content_type);
                 res.set(http::field::cache_control, "no-store");
+                res.set(http::field::allow, allow);
                 for (const auto& [name, value] : reply.headers) res.set(name, value);
                 res.body() = std::move(reply.body);
                 res.prepare_payload();
@@ -351,6 +371,7 @@ Response RequestHandler::handle_static(const Request& req, std::string_view path
     // The cached answer for this URL path stands while the file it resolved to is unchanged.
     const std::string key(path);
     if (auto hit = file_cache_.get(key)) {
+        if (auto whole = send_whole(req, hit)) return std::move(*whole);
         struct stat st {};
         if (::stat(hit->file.c_str(), &st) == 0 && S_ISREG(st.st_mode) && static_cast<std::uint64_t>(st.st_ino) == hit->inode &&
             static_cast<std::uint64_t>(st.st_dev) == hit->device && static_cast<std::uint64_t>(st.st_size) == hit->size &&
@@ -409,8 +430,57 @@ Response RequestHandler::serve_file(const Request& req, const std::string& key, 
         if (!data) return error(req, http::status::forbidden, "cannot read file", false);
         entry->data = std::make_shared<const std::string>(std::move(*data));
     }
+    entry->head_keep_alive = prepared_head(*entry, true);
+    entry->head_close = prepared_head(*entry, false);
     file_cache_.put(key, entry);
     return serve_cached(req, *entry);
+}
+
+// The header serve_cached() and decorate() give a 200 with the whole file, as bytes.
+std::string RequestHandler::prepared_head(const CachedFile& f, bool keep_alive) const {
+    http::response_header<> h;
+    h.version(11);
+    h.result(http::status::ok);
+    h.set(http::field::content_type, f.type);
+    h.set(http::field::etag, f.etag);
+    h.set(http::field::last_modified, f.last_modified);
+    h.set(http::field::cache_control, f.cache_control);
+    h.set(http::field::accept_ranges, "bytes");
+    if (f.compressible) h.set(http::field::vary, "Accept-Encoding");
+    h.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
+    h.set(http::field::content_length, std::to_string(f.size));
+    if (!keep_alive) h.set(http::field::connection, "close");
+    if (!cors_origin_.empty()) {
+        h.set(http::field::access_control_allow_origin, cors_origin_);
+        h.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
+        if (cors_origin_ != "*") add_vary(h, "Origin");
+    }
+    std::string out = "HTTP/1.1 200 OK\r\n";
+    for (const auto& field : h) {
+        out.append(field.name_string().data(), field.name_string().size());
+        out += ": ";
+        out.append(field.value().data(), field.value().size());
+        out += "\r\n";
+    }
+    return out + "\r\n";
+}
+
+std::optional<Response> RequestHandler::send_whole(const Request& req, const std::shared_ptr<const CachedFile>& f) {
+    if (req.method() != http::verb::get || req.version() != 11 || !f->data || req.count(http::field::range) ||
+        req.count(http::field::if_none_match) || req.count(http::field::if_modified_since) ||
+        (f->compressible && f->size >= kMinGzipBytes && accepts_gzip(field(req, http::field::accept_encoding))))
+        return std::nullopt;
+    // Opening the file checks it as stat() would (a rebuilt tileset is served at once) and gives
+    // the descriptor to send from.
+    const int fd = ::open(f->file.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return std::nullopt;
+    FileReply reply(f, fd, req.keep_alive());
+    struct stat st {};
+    if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode) || static_cast<std::uint64_t>(st.st_ino) != f->inode ||
+        static_cast<std::uint64_t>(st.st_dev) != f->device || static_cast<std::uint64_t>(st.st_size) != f->size ||
+        static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec != f->mtime_ns)
+        return std::nullopt;
+    return Response(std::move(reply));
 }
 
 Response RequestHandler::serve_cached(const Request& req, const CachedFile& f) {

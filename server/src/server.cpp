@@ -12,6 +12,10 @@
 #include <boost/asio/post.hpp>
 #include <boost/beast/core.hpp>
 
+#include <sys/sendfile.h>
+#include <sys/socket.h>
+
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -71,6 +75,8 @@ public:
     }
 
     void run() {
+        beast::error_code ec;
+        stream_.socket().native_non_blocking(true, ec);  // send_whole() writes without waiting
         {
             std::lock_guard lock(ctx_.sessions_mutex);
             ctx_.sessions.emplace(this, weak_from_this());
@@ -137,17 +143,48 @@ private:
     }
 
     void send(Response&& response) {
+        if (auto* whole = std::get_if<FileReply>(&response)) return send_whole(std::move(*whole));
         auto res = std::make_shared<Response>(std::move(response));
         std::visit(
             [&](auto& msg) {
-                if (ctx_.stopping) msg.keep_alive(false);
-                status_ = msg.result_int();
-                bytes_ = body_bytes(msg);
-                stream_.expires_after(ctx_.request_timeout + std::chrono::seconds(bytes_ / kMinWriteBytesPerSecond));
-                http::async_write(stream_, msg,
-                                  beast::bind_front_handler(&Session::on_write, shared_from_this(), res, msg.need_eof()));
+                if constexpr (!std::is_same_v<std::decay_t<decltype(msg)>, FileReply>) {
+                    if (ctx_.stopping) msg.keep_alive(false);
+                    status_ = msg.result_int();
+                    bytes_ = body_bytes(msg);
+                    stream_.expires_after(ctx_.request_timeout + std::chrono::seconds(bytes_ / kMinWriteBytesPerSecond));
+                    http::async_write(stream_, msg,
+                                      beast::bind_front_handler(&Session::on_write, shared_from_this(), res, msg.need_eof()));
+                }
             },
             *res);
+    }
+
+    // The prepared header, then the file by sendfile(2), both without waiting (the socket is
+    // non-blocking); the header goes out with the first bytes of the file (MSG_MORE). Whatever
+    // the socket does not take now is written from the cached bytes as any other reply.
+    void send_whole(FileReply&& reply) {
+        const auto& file = *reply.file;
+        const bool close = !reply.keep_alive || ctx_.stopping;
+        const std::string& head = close ? file.head_close : file.head_keep_alive;
+        status_ = 200;
+        bytes_ = file.size;
+        const int socket = stream_.socket().native_handle();
+        std::size_t head_sent = 0;
+        off_t offset = 0;
+        const auto sent = ::send(socket, head.data(), head.size(), MSG_MORE | MSG_NOSIGNAL | MSG_DONTWAIT);
+        if (sent > 0) head_sent = static_cast<std::size_t>(sent);
+        if (head_sent == head.size())
+            while (static_cast<std::uint64_t>(offset) < file.size &&
+                   ::sendfile(socket, reply.fd, &offset, static_cast<std::size_t>(file.size - offset)) > 0) {
+            }
+        if (head_sent == head.size() && static_cast<std::uint64_t>(offset) == file.size) return on_write({}, close, {}, 0);
+        const std::array<net::const_buffer, 2> rest{
+            net::buffer(head.data() + head_sent, head.size() - head_sent),
+            net::buffer(file.data->data() + offset, static_cast<std::size_t>(file.size - offset))};
+        stream_.expires_after(ctx_.request_timeout + std::chrono::seconds(bytes_ / kMinWriteBytesPerSecond));
+        net::async_write(stream_, rest, [self = shared_from_this(), keep = reply.file, close](beast::error_code ec, std::size_t n) {
+            self->on_write({}, close, ec, n);
+        });
     }
 
     void on_write(std::shared_ptr<Response>, bool close, beast::error_code ec, std::size_t) {

@@ -63,7 +63,8 @@ private:
 
 constexpr const char* kColumns =
     "a.seq, a.id, a.tileset, a.revision, a.deleted, a.concept, a.family, a.campaign, a.creator, a.created, a.modified, "
-    "a.severity, a.continues, a.search_text, a.length, a.area, a.minx, a.miny, a.minz, a.maxx, a.maxy, a.maxz, a.body";
+    "a.severity, a.continues, a.search_text, a.length, a.area, a.minx, a.miny, a.minz, a.maxx, a.maxy, a.maxz, a.wkt, d.listing";
+constexpr const char* kRecordBySeq = " FROM annotations a JOIN annotation_documents d ON d.seq = a.seq WHERE a.seq = ?";
 
 AnnotationRecord read_row(const Statement& s) {
     AnnotationRecord r;
@@ -83,53 +84,215 @@ AnnotationRecord read_row(const Statement& s) {
     r.length = s.real(14);
     r.area = s.real(15);
     r.box = {{s.real(16), s.real(17), s.real(18)}, {s.real(19), s.real(20), s.real(21)}};
-    r.json = nlohmann::json::parse(s.text(22));
+    r.geometry = parse_wkt(s.text(22));
+    r.json = record_json(s.text(23), r.continues);
     return r;
 }
 
+std::string measured_version(const AnnotationRecord& r) {
+    const auto it = r.json.find("measurement");
+    return it == r.json.end() ? std::string() : it->value("tilesetVersion", "");
+}
+
+// The annotations row after the id (and before the seq, in an update).
 std::vector<Value> row_values(const AnnotationRecord& r) {
     return {r.tileset, static_cast<std::int64_t>(r.revision), static_cast<std::int64_t>(r.deleted ? 1 : 0), r.concept_id,
             r.family, r.campaign, r.creator, r.created, r.modified, static_cast<std::int64_t>(r.severity), r.continues,
             r.search_text, std::string(r.geometry.kind_name()), r.length, r.area, r.box.min[0], r.box.min[1],
-            r.box.min[2], r.box.max[0], r.box.max[1], r.box.max[2], r.json.dump()};
+            r.box.min[2], r.box.max[0], r.box.max[1], r.box.max[2], measured_version(r), to_wkt(r.geometry)};
 }
 
 constexpr const char* kInsertAnnotation =
     "INSERT INTO annotations(id, tileset, revision, deleted, concept, family, campaign, creator, created, "
     "modified, severity, continues, search_text, geometry_type, length, area, minx, miny, minz, maxx, "
-    "maxy, maxz, body) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)";
+    "maxy, maxz, measured_version, wkt) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)";
+constexpr const char* kUpdateAnnotation =
+    "UPDATE annotations SET tileset=?, revision=?, deleted=?, concept=?, family=?, campaign=?, creator=?, created=?, "
+    "modified=?, severity=?, continues=?, search_text=?, geometry_type=?, length=?, area=?, minx=?, miny=?, minz=?, "
+    "maxx=?, maxy=?, maxz=?, measured_version=?, wkt=? WHERE seq=?";
+constexpr const char* kWriteDocument = "INSERT OR REPLACE INTO annotation_documents(seq, listing) VALUES(?,?)";
 constexpr const char* kWriteBox =
     "INSERT OR REPLACE INTO annotation_boxes(seq, minx, maxx, miny, maxy, minz, maxz) VALUES(?,?,?,?,?,?,?)";
 constexpr const char* kAppendRevision =
     "INSERT INTO revisions(annotation_seq, revision, action, author, at, snapshot) VALUES(?,?,?,?,?,?)";
 
-void write_box(Statement& s, std::int64_t seq, const AnnotationRecord& r) {
-    s.reset();
-    s.bind_all({seq, r.box.min[0], r.box.max[0], r.box.min[1], r.box.max[1], r.box.min[2], r.box.max[2]}).step();
-}
+// The rows beside the annotations row (its JSON, its box) and the revision, for a create or a
+// replace; prepared once for any number of annotations in one transaction.
+struct Writer {
+    explicit Writer(sqlite3* db)
+        : db(db), insert_annotation(db, kInsertAnnotation), document(db, kWriteDocument), box(db, kWriteBox), revision(db, kAppendRevision) {}
 
-void append_revision(Statement& s, std::int64_t seq, long revision, const std::string& action, const std::string& author,
-                     const std::string& at, const std::string& snapshot) {
-    s.reset();
-    s.bind_all({seq, static_cast<std::int64_t>(revision), action, author, at, snapshot}).step();
-}
-
-// The statements of a create, prepared once for any number of rows in one transaction.
-struct Inserter {
-    explicit Inserter(sqlite3* db) : db(db), annotation(db, kInsertAnnotation), box(db, kWriteBox), revision(db, kAppendRevision) {}
     void insert(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) {
         auto values = row_values(rec);
         values[1] = std::int64_t{1};
         values.insert(values.begin(), rec.id);
-        annotation.reset();
-        annotation.bind_all(values).step();
-        const auto seq = sqlite3_last_insert_rowid(db);
-        write_box(box, seq, rec);
-        append_revision(revision, seq, 1, "create", author, rec.modified, snapshot);
+        insert_annotation.reset();
+        insert_annotation.bind_all(values).step();
+        write_rest(sqlite3_last_insert_rowid(db), rec, 1, "create", author, snapshot);
+    }
+    void write_rest(std::int64_t seq, const AnnotationRecord& rec, long revision_number, const std::string& action,
+                    const std::string& author, const std::string& snapshot) {
+        document.reset();
+        document.bind_all({seq, stored_listing(rec)}).step();
+        box.reset();
+        box.bind_all({seq, rec.box.min[0], rec.box.max[0], rec.box.min[1], rec.box.max[1], rec.box.min[2], rec.box.max[2]}).step();
+        revision.reset();
+        revision.bind_all({seq, static_cast<std::int64_t>(revision_number), action, author, rec.modified, snapshot}).step();
     }
     sqlite3* db;
-    Statement annotation, box, revision;
+    Statement insert_annotation, document, box, revision;
 };
+
+// A read transaction on a pooled connection: the count and the page see one committed state.
+class Snapshot {
+public:
+    explicit Snapshot(Database& db) : lease_(db.read()) { exec("BEGIN"); }
+    ~Snapshot() { sqlite3_exec(lease_.get(), "COMMIT", nullptr, nullptr, nullptr); }
+    Snapshot(const Snapshot&) = delete;
+    Snapshot& operator=(const Snapshot&) = delete;
+    sqlite3* get() const { return lease_.get(); }
+
+private:
+    void exec(const char* sql) {
+        if (sqlite3_exec(lease_.get(), sql, nullptr, nullptr, nullptr) != SQLITE_OK)
+            throw std::runtime_error(std::string("annotation store: ") + sqlite3_errmsg(lease_.get()));
+    }
+    Database::ReadLease lease_;
+};
+
+// The SQL of a filter: the R*Tree drives it when there is a box (the filter's or a region's).
+struct Query {
+    std::string from = " FROM annotations a";
+    std::string where = " WHERE a.tileset = ? AND a.deleted = 0";
+    std::vector<Value> args;
+    bool spatial = false;
+    bool only_tileset = true;  // no condition but the tileset: the live count answers `total`
+    bool empty = false;        // the regions' bounds do not meet
+};
+
+Query query_of(const AnnotationFilter& f) {
+    Query q;
+    q.args.push_back(f.tileset);
+    // Regions (tiles, zones) narrow the box the R*Tree is asked for; the exact test follows.
+    std::optional<Box3> box = f.bbox;
+    for (const auto& region : f.within) {
+        const auto b = bounds(region);
+        if (!box) box = b;
+        else
+            for (int k = 0; k < 3; ++k) {
+                box->min[k] = std::max(box->min[k], b.min[k]);
+                box->max[k] = std::min(box->max[k], b.max[k]);
+            }
+    }
+    if (box && (box->min[0] > box->max[0] || box->min[1] > box->max[1] || box->min[2] > box->max[2])) {
+        q.empty = true;
+        return q;
+    }
+    auto add = [&](const std::string& condition) {
+        q.where += condition;
+        q.only_tileset = false;
+    };
+    if (box) {
+        // The R*Tree stores float32 boxes rounded outwards; the exact columns decide. CROSS JOIN
+        // makes the R*Tree drive the query: left to itself, SQLite walks every row of the
+        // tileset through annotations_tileset and probes the R*Tree for each.
+        q.from = " FROM annotation_boxes b CROSS JOIN annotations a ON a.seq = b.seq";
+        add(" AND b.maxx >= ? AND b.minx <= ? AND b.maxy >= ? AND b.miny <= ? AND b.maxz >= ? AND b.minz <= ?"
+            " AND a.maxx >= ? AND a.minx <= ? AND a.maxy >= ? AND a.miny <= ? AND a.maxz >= ? AND a.minz <= ?");
+        for (int rep = 0; rep < 2; ++rep)
+            for (int k = 0; k < 3; ++k) {
+                q.args.push_back(box->min[k]);
+                q.args.push_back(box->max[k]);
+            }
+        q.spatial = true;
+    }
+    if (f.concepts) {
+        std::string in = " AND a.concept IN (";
+        bool first = true;
+        for (const auto& c : *f.concepts) {
+            in += first ? "?" : ",?";
+            first = false;
+            q.args.push_back(c);
+        }
+        add(in + ")");
+    }
+    auto equal = [&](const char* column, const std::string& v) {
+        if (v.empty()) return;
+        add(std::string(" AND a.") + column + " = ?");
+        q.args.push_back(v);
+    };
+    equal("family", f.family);
+    equal("campaign", f.campaign);
+    equal("creator", f.creator);
+    if (f.severity_min > 1 || f.severity_max < 5) {
+        add(" AND a.severity BETWEEN ? AND ?");
+        q.args.push_back(std::int64_t{f.severity_min});
+        q.args.push_back(std::int64_t{f.severity_max});
+    }
+    if (!f.created_from.empty()) {
+        add(" AND a.created >= ?");
+        q.args.push_back(f.created_from);
+    }
+    if (!f.created_to.empty()) {
+        // Inclusive of the whole day (or second) given: compare on the prefix.
+        add(" AND substr(a.created, 1, ?) <= ?");
+        q.args.push_back(static_cast<std::int64_t>(f.created_to.size()));
+        q.args.push_back(f.created_to);
+    }
+    if (!f.text.empty()) {
+        add(" AND instr(a.search_text, ?) > 0");
+        q.args.push_back(f.text);
+    }
+    return q;
+}
+
+// The seqs of the matches [offset, offset + limit), oldest first, and the count of all matches.
+// Only the narrow annotations rows are read: the JSON of the page is fetched after, by seq.
+std::vector<std::int64_t> page_seqs(sqlite3* db, const AnnotationFilter& f, std::size_t offset, std::size_t limit,
+                                    std::size_t* total) {
+    auto q = query_of(f);
+    std::vector<std::int64_t> out;
+    std::size_t matched = 0;
+    if (q.empty) {
+        if (total) *total = 0;
+        return out;
+    }
+    auto keep = [&](std::int64_t seq) {
+        if (matched >= offset && out.size() < limit) out.push_back(seq);
+        ++matched;
+    };
+    if (!f.within.empty()) {
+        // Candidates from the index, then each one's stored geometry against every region.
+        Statement s(db, "SELECT a.seq, a.wkt" + q.from + q.where + " ORDER BY a.seq");
+        s.bind_all(q.args);
+        while (s.step()) {
+            const auto g = parse_wkt(s.text(1));
+            bool in = true;
+            for (const auto& region : f.within) in = in && intersects(region, g);
+            if (in) keep(s.integer(0));
+        }
+    } else if (q.spatial) {
+        // The R*Tree's matches are few next to the tileset; one pass counts them and keeps the page.
+        Statement s(db, "SELECT a.seq" + q.from + q.where + " ORDER BY a.seq");
+        s.bind_all(q.args);
+        while (s.step()) keep(s.integer(0));
+    } else {
+        if (total) {
+            Statement count(db, q.only_tileset ? "SELECT coalesce((SELECT live FROM tileset_counts WHERE tileset = ?), 0)"
+                                               : "SELECT count(*)" + q.from + q.where);
+            count.bind_all(q.only_tileset ? std::vector<Value>{f.tileset} : q.args);
+            count.step();
+            matched = static_cast<std::size_t>(count.integer(0));
+        }
+        Statement s(db, "SELECT a.seq" + q.from + q.where + " ORDER BY a.seq LIMIT ? OFFSET ?");
+        q.args.push_back(static_cast<std::int64_t>(std::min<std::size_t>(limit, std::numeric_limits<std::int64_t>::max())));
+        q.args.push_back(static_cast<std::int64_t>(std::min<std::size_t>(offset, std::numeric_limits<std::int64_t>::max())));
+        s.bind_all(q.args);
+        while (s.step()) out.push_back(s.integer(0));
+    }
+    if (total) *total = matched;
+    return out;
+}
 
 class SqliteAnnotationStore final : public AnnotationStore {
 public:
@@ -138,7 +301,7 @@ public:
     // Writes run on the database's writer thread, batched into group commits; each call returns
     // once its transaction is durable. The revision check happens inside that transaction.
     void create(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) override {
-        db_.write([&](sqlite3* db) { Inserter(db).insert(rec, author, snapshot); });
+        db_.write([&](sqlite3* db) { Writer(db).insert(rec, author, snapshot); });
     }
 
     WriteStatus replace(const AnnotationRecord& rec, long expected, const std::string& action, const std::string& author,
@@ -159,21 +322,16 @@ public:
                 return;
             }
             values.push_back(seq);
-            Statement update(db,
-                             "UPDATE annotations SET tileset=?, revision=?, deleted=?, concept=?, family=?, campaign=?, creator=?, "
-                             "created=?, modified=?, severity=?, continues=?, search_text=?, geometry_type=?, length=?, area=?, "
-                             "minx=?, miny=?, minz=?, maxx=?, maxy=?, maxz=?, body=? WHERE seq=?");
-            update.bind_all(values).step();
-            Statement box(db, kWriteBox), revision(db, kAppendRevision);
-            write_box(box, seq, rec);
-            append_revision(revision, seq, expected + 1, action, author, rec.modified, snapshot);
+            Statement(db, kUpdateAnnotation).bind_all(values).step();
+            Writer(db).write_rest(seq, rec, expected + 1, action, author, snapshot);
         });
         return status;
     }
 
     std::optional<AnnotationRecord> get(const std::string& id) override {
-        std::lock_guard lock(db_.mutex());
-        Statement s(db_.handle(), std::string("SELECT ") + kColumns + " FROM annotations a WHERE a.id = ?");
+        const auto lease = db_.read();
+        Statement s(lease.get(), std::string("SELECT ") + kColumns +
+                                     " FROM annotations a JOIN annotation_documents d ON d.seq = a.seq WHERE a.id = ?");
         s.bind(1, id);
         if (!s.step()) return std::nullopt;
         return read_row(s);
@@ -181,117 +339,72 @@ public:
 
     std::vector<AnnotationRecord> find(const AnnotationFilter& f, std::size_t offset, std::size_t limit,
                                        std::size_t* total) override {
-        std::string where = " WHERE a.tileset = ? AND a.deleted = 0";
-        std::vector<Value> args{f.tileset};
-        std::string from = " FROM annotations a";
-        // Regions (tiles, zones) narrow the box the R*Tree is asked for; the exact test follows.
-        std::optional<Box3> box = f.bbox;
-        for (const auto& region : f.within) {
-            const auto b = bounds(region);
-            if (!box) box = b;
-            else
-                for (int k = 0; k < 3; ++k) {
-                    box->min[k] = std::max(box->min[k], b.min[k]);
-                    box->max[k] = std::min(box->max[k], b.max[k]);
-                }
-        }
-        if (box && (box->min[0] > box->max[0] || box->min[1] > box->max[1] || box->min[2] > box->max[2])) {
-            if (total) *total = 0;
-            return {};
-        }
-        if (box) {
-            // The R*Tree stores float32 boxes rounded outwards; the exact columns decide. CROSS JOIN
-            // makes the R*Tree drive the query: left to itself, SQLite walks every row of the
-            // tileset through annotations_tileset and probes the R*Tree for each.
-            from = " FROM annotation_boxes b CROSS JOIN annotations a ON a.seq = b.seq";
-            where += " AND b.maxx >= ? AND b.minx <= ? AND b.maxy >= ? AND b.miny <= ? AND b.maxz >= ? AND b.minz <= ?"
-                     " AND a.maxx >= ? AND a.minx <= ? AND a.maxy >= ? AND a.miny <= ? AND a.maxz >= ? AND a.minz <= ?";
-            for (int rep = 0; rep < 2; ++rep)
-                for (int k = 0; k < 3; ++k) {
-                    args.push_back(box->min[k]);
-                    args.push_back(box->max[k]);
-                }
-        }
-        if (f.concepts) {
-            where += " AND a.concept IN (";
-            bool first = true;
-            for (const auto& c : *f.concepts) {
-                where += first ? "?" : ",?";
-                first = false;
-                args.push_back(c);
-            }
-            where += ")";
-        }
-        auto equal = [&](const char* column, const std::string& v) {
-            if (v.empty()) return;
-            where += std::string(" AND a.") + column + " = ?";
-            args.push_back(v);
-        };
-        equal("family", f.family);
-        equal("campaign", f.campaign);
-        equal("creator", f.creator);
-        if (f.severity_min > 1 || f.severity_max < 5) {
-            where += " AND a.severity BETWEEN ? AND ?";
-            args.push_back(std::int64_t{f.severity_min});
-            args.push_back(std::int64_t{f.severity_max});
-        }
-        if (!f.created_from.empty()) {
-            where += " AND a.created >= ?";
-            args.push_back(f.created_from);
-        }
-        if (!f.created_to.empty()) {
-            // Inclusive of the whole day (or second) given: compare on the prefix.
-            where += " AND substr(a.created, 1, ?) <= ?";
-            args.push_back(static_cast<std::int64_t>(f.created_to.size()));
-            args.push_back(f.created_to);
-        }
-        if (!f.text.empty()) {
-            where += " AND instr(a.search_text, ?) > 0";
-            args.push_back(f.text);
-        }
-        std::lock_guard lock(db_.mutex());
-        if (!f.within.empty()) {
-            // Candidates from the index, then the geometry against each region, then the page.
-            Statement s(db_.handle(), std::string("SELECT ") + kColumns + from + where + " ORDER BY a.seq");
-            s.bind_all(args);
-            std::vector<AnnotationRecord> out;
-            std::size_t matched = 0;
-            while (s.step()) {
-                auto r = read_row(s);
-                const auto g = stored_geometry(r.json);
-                bool in = true;
-                for (const auto& region : f.within) in = in && intersects(region, g);
-                if (!in) continue;
-                if (matched >= offset && out.size() < limit) out.push_back(std::move(r));
-                ++matched;
-            }
-            if (total) *total = matched;
-            return out;
-        }
-        if (total) {
-            Statement count(db_.handle(), "SELECT count(*)" + from + where);
-            count.bind_all(args);
-            count.step();
-            *total = static_cast<std::size_t>(count.integer(0));
-        }
-        Statement s(db_.handle(), std::string("SELECT ") + kColumns + from + where + " ORDER BY a.seq LIMIT ? OFFSET ?");
-        args.push_back(static_cast<std::int64_t>(std::min<std::size_t>(limit, std::numeric_limits<std::int64_t>::max())));
-        args.push_back(static_cast<std::int64_t>(offset));
-        s.bind_all(args);
+        Snapshot snapshot(db_);
+        const auto seqs = page_seqs(snapshot.get(), f, offset, limit, total);
+        Statement s(snapshot.get(), std::string("SELECT ") + kColumns + kRecordBySeq);
         std::vector<AnnotationRecord> out;
-        while (s.step()) out.push_back(read_row(s));
+        out.reserve(seqs.size());
+        for (const auto seq : seqs) {
+            s.reset();
+            if (s.bind(1, seq).step()) out.push_back(read_row(s));
+        }
+        return out;
+    }
+
+    std::vector<StoredAnnotation> find_listing(const AnnotationFilter& f, std::size_t offset, std::size_t limit,
+                                               std::size_t* total) override {
+        Snapshot snapshot(db_);
+        const auto seqs = page_seqs(snapshot.get(), f, offset, limit, total);
+        Statement s(snapshot.get(), std::string("SELECT a.id, a.tileset, a.continues, a.revision, a.geometry_type, "
+                                                "a.measured_version, d.listing") + kRecordBySeq);
+        std::vector<StoredAnnotation> out;
+        out.reserve(seqs.size());
+        for (const auto seq : seqs) {
+            s.reset();
+            if (s.bind(1, seq).step())
+                out.push_back({s.text(0), s.text(1), s.text(2), static_cast<long>(s.integer(3)), s.text(4) == "Point", s.text(5),
+                               s.text(6)});
+        }
         return out;
     }
 
     std::vector<Revision> revisions(const std::string& id) override {
-        std::lock_guard lock(db_.mutex());
-        Statement s(db_.handle(),
+        const auto lease = db_.read();
+        Statement s(lease.get(),
                     "SELECT r.revision, r.action, r.author, r.at, r.snapshot FROM revisions r JOIN annotations a "
                     "ON a.seq = r.annotation_seq WHERE a.id = ? ORDER BY r.revision");
         s.bind(1, id);
         std::vector<Revision> out;
         while (s.step()) out.push_back({static_cast<long>(s.integer(0)), s.text(1), s.text(2), s.text(3), s.text(4)});
         return out;
+    }
+
+    std::vector<std::string> purge(const std::string& tileset, const std::string& before, const std::string& author,
+                                   const std::string& at) override {
+        std::vector<std::string> ids;
+        db_.write([&](sqlite3* db) {
+            ids.clear();
+            Statement doomed(db, "SELECT seq, id FROM annotations WHERE tileset = ? AND deleted = 1 AND modified < ? ORDER BY seq");
+            doomed.bind_all({tileset, before});
+            std::vector<std::int64_t> seqs;
+            while (doomed.step()) {
+                seqs.push_back(doomed.integer(0));
+                ids.push_back(doomed.text(1));
+            }
+            // Revisions first: their trigger lets them go only while the annotation is a deleted one.
+            Statement revisions(db, "DELETE FROM revisions WHERE annotation_seq = ?"),
+                document(db, "DELETE FROM annotation_documents WHERE seq = ?"), box(db, "DELETE FROM annotation_boxes WHERE seq = ?"),
+                annotation(db, "DELETE FROM annotations WHERE seq = ?");
+            for (const auto seq : seqs)
+                for (auto* s : {&revisions, &document, &box, &annotation}) {
+                    s->reset();
+                    s->bind(1, seq).step();
+                }
+            Statement(db, "INSERT INTO purges(at, author, tileset, deleted_before, ids) VALUES(?,?,?,?,?)")
+                .bind_all({at, author, tileset, before, nlohmann::json(ids).dump()})
+                .step();
+        });
+        return ids;
     }
 
 private:
@@ -306,8 +419,8 @@ std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db) {
 
 void create_annotations(Database& db, const std::vector<NewAnnotation>& batch) {
     db.write([&](sqlite3* handle) {
-        Inserter inserter(handle);
-        for (const auto& a : batch) inserter.insert(a.record, a.author, a.snapshot);
+        Writer writer(handle);
+        for (const auto& a : batch) writer.insert(a.record, a.author, a.snapshot);
     });
 }
 

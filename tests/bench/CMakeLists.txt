@@ -2,6 +2,10 @@
 add_executable(tessera_meshopt_ceiling meshopt_ceiling.cpp)
 target_link_libraries(tessera_meshopt_ceiling PRIVATE tessera_tiles tessera_warnings meshoptimizer::meshoptimizer)
 
-# tests/bench/annotation_bench.sh: the annotation store at 1 M annotations, over real HTTP.
+# tests/bench/annotation_bench.sh: the annotation store at 1 M annotations, over real HTTP, with
+# tessera-serve started by the server tests' own helper (tests/server/server_process.hpp).
 add_executable(tessera_annotation_bench annotation_bench.cpp)
+target_include_directories(tessera_annotation_bench PRIVATE ${PROJECT_SOURCE_DIR}/tests/server)
 target_link_libraries(tessera_annotation_bench PRIVATE tessera_server tessera_warnings Boost::boost Threads::Threads)
+target_compile_definitions(tessera_annotation_bench PRIVATE TESSERA_SERVE_EXE="$<TARGET_FILE:tessera-serve>")
+add_dependencies(tessera_annotation_bench tessera-serve)

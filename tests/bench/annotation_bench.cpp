@@ -1,30 +1,27 @@
 // Annotation store benchmark (issue 3, Targets): a store of N annotations (default 1,000,000) on
 // the surface of a built tileset, then, through a real tessera-serve over loopback HTTP:
-//   - bounding-box queries (GET .../annotations?bbox=...) from one keep-alive client: p50 / p99,
+//   - bounding-box queries (GET .../annotations?bbox=...) from one keep-alive client, for cubes
+//     of a few sizes: p50 / p95 / p99 and the mean number of matches,
 //   - durable creates (POST, point annotations, 201 only after the commit) from C concurrent
-//     keep-alive clients: creates per second.
+//     keep-alive clients: creates per second, and the store holds exactly the acknowledged ones.
 // The store is bulk-loaded through the store code itself (create_annotations: the rows a create
 // writes, 5,000 per transaction), with annotations validated by the same read_annotation the API
-// uses: small polygons around random points of the leaf tiles' triangles.
+// uses: small polygons around random points of the leaf tiles' triangles, in the triangle's
+// plane, measured by their vertices and stamped with the tileset version (as the API stamps an
+// annotation it measured), so that listings do not measure them again.
 // It is kept as WORK/annotations-N.db and copied for each run, so runs start from the same N.
-//   tessera_annotation_bench --serve EXE --tilesets DIR --tileset NAME --work DIR
+//   tessera_annotation_bench --tilesets DIR --tileset NAME --work DIR
 //                            [--annotations N] [--queries Q] [--clients C] [--seconds S]
+#include "server_process.hpp"
+
 #include "tessera/server/annotation.hpp"
 #include "tessera/server/annotation_store.hpp"
 #include "tessera/server/database.hpp"
 #include "tessera/server/surface_measure.hpp"
+#include "tessera/server/tile_index.hpp"
 #include "tessera/server/vocabulary.hpp"
 
-#include <boost/asio/connect.hpp>
-#include <boost/asio/ip/tcp.hpp>
-#include <boost/beast/core.hpp>
-#include <boost/beast/http.hpp>
 #include <nlohmann/json.hpp>
-
-#include <poll.h>
-#include <signal.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -42,11 +39,7 @@
 
 namespace {
 
-namespace fs = std::filesystem;
-namespace beast = boost::beast;
-namespace http = beast::http;
-namespace net = boost::asio;
-using tcp = net::ip::tcp;
+using namespace tessera::test;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 using namespace tessera::server;
@@ -118,6 +111,7 @@ void bulk_load(const fs::path& db_file, const fs::path& tileset_json, const std:
     const auto surface = load_leaf_surface(tileset_json, {{-1e9, -1e9, -1e9}, {1e9, 1e9, 1e9}}, 0);
     if (surface.indices.empty()) throw std::runtime_error(tileset_json.string() + ": no leaf triangles");
     std::fprintf(stderr, "  leaf surface read in %.1f s\n", std::chrono::duration<double>(Clock::now() - start).count());
+    const auto version = tessera::server::read_tile_index(tileset_json).version;
     const auto tmp = fs::path(db_file.string() + ".partial");
     for (const char* ext : {"", "-wal", "-shm"}) fs::remove(tmp.string() + ext);
     {
@@ -138,11 +132,13 @@ void bulk_load(const fs::path& db_file, const fs::path& tileset_json, const std:
                         auto& rec = a.record;
                         rec.tileset = tileset;
                         read_annotation(patch_annotation(rng, sampler, static_cast<int>(i)), vocabulary, rec);
+                        rec.json["measurement"]["tilesetVersion"] = version;
                         std::snprintf(id, sizeof id, "bench%011zu", i);
                         rec.id = id;
                         rec.creator = a.author = "bench";
                         rec.created = rec.modified = "2024-05-01T00:00:00.000Z";
                         auto snap = present_annotation(rec, "");
+                        snap.erase("@context");  // as the API keeps its revisions
                         snap["revision"] = 1;
                         a.snapshot = snap.dump();
                         batch.push_back(std::move(a));
@@ -156,83 +152,13 @@ void bulk_load(const fs::path& db_file, const fs::path& tileset_json, const std:
     }
     fs::rename(tmp, db_file);
     for (const char* ext : {"-wal", "-shm"}) fs::remove(tmp.string() + ext);
-    std::printf("bulk load: %zu annotations in %.1f s (store code, 5,000 per transaction; %zu leaf triangles)\n", n,
-                std::chrono::duration<double>(Clock::now() - start).count(), surface.indices.size() / 3);
+    const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    std::printf("bulk load: %zu annotations in %.1f s, %.0f/s (store code, 5,000 per transaction; %zu leaf triangles)\n", n,
+                seconds, static_cast<double>(n) / seconds, surface.indices.size() / 3);
 }
 
-class Server {
-public:
-    explicit Server(const std::vector<std::string>& args) {
-        int fds[2];
-        if (pipe(fds) != 0) throw std::runtime_error("pipe");
-        pid_ = fork();
-        if (pid_ == 0) {
-            dup2(fds[1], STDOUT_FILENO);
-            close(fds[0]);
-            close(fds[1]);
-            std::vector<char*> argv;
-            auto copy = args;
-            for (auto& a : copy) argv.push_back(a.data());
-            argv.push_back(nullptr);
-            execv(argv[0], argv.data());
-            _exit(127);
-        }
-        close(fds[1]);
-        std::string line;
-        while (line.find('\n') == std::string::npos) {
-            pollfd p{fds[0], POLLIN, 0};
-            if (poll(&p, 1, 60000) <= 0) break;
-            char buf[256];
-            const auto got = read(fds[0], buf, sizeof buf);
-            if (got <= 0) break;
-            line.append(buf, static_cast<std::size_t>(got));
-        }
-        close(fds[0]);
-        const auto colon = line.rfind(':');
-        if (line.find("listening") == std::string::npos || colon == std::string::npos)
-            throw std::runtime_error("tessera-serve did not start: " + line);
-        port = static_cast<unsigned short>(std::stoi(line.substr(colon + 1)));
-    }
-    ~Server() {
-        kill(pid_, SIGTERM);
-        int status = 0;
-        waitpid(pid_, &status, 0);
-    }
-    unsigned short port = 0;
-
-private:
-    pid_t pid_ = -1;
-};
-
-class Client {
-public:
-    explicit Client(unsigned short port) : socket_(ioc_) {
-        socket_.connect({net::ip::make_address("127.0.0.1"), port});
-        socket_.set_option(tcp::no_delay(true));
-    }
-    unsigned send(http::verb method, const std::string& target, const std::string& body = {}) {
-        http::request<http::string_body> req{method, target, 11};
-        req.set(http::field::host, "127.0.0.1");
-        if (!body.empty()) {
-            req.set(http::field::authorization, std::string("Bearer ") + kToken);
-            req.set(http::field::content_type, "application/ld+json");
-            req.body() = body;
-            req.prepare_payload();
-        }
-        http::write(socket_, req);
-        http::response_parser<http::string_body> parser;
-        parser.body_limit(64 * 1024 * 1024);
-        http::read(socket_, buffer_, parser);
-        last_body = parser.get().body();
-        return parser.get().result_int();
-    }
-    std::string last_body;
-
-private:
-    net::io_context ioc_;
-    tcp::socket socket_;
-    beast::flat_buffer buffer_;
-};
+const std::vector<std::pair<std::string, std::string>> kWriter{{"Authorization", std::string("Bearer ") + kToken},
+                                                               {"Content-Type", "application/ld+json"}};
 
 double percentile(std::vector<double> v, double p) {
     std::sort(v.begin(), v.end());
@@ -245,9 +171,9 @@ int main(int argc, char** argv) {
     std::map<std::string, std::string> opt{{"annotations", "1000000"}, {"queries", "2000"}, {"clients", "16"},
                                            {"seconds", "10"}, {"tileset", "cave"}};
     for (int i = 1; i + 1 < argc; i += 2) opt[std::string(argv[i]).substr(2)] = argv[i + 1];
-    for (const char* key : {"serve", "tilesets", "work"})
+    for (const char* key : {"tilesets", "work"})
         if (!opt.count(key)) {
-            std::fprintf(stderr, "usage: %s --serve EXE --tilesets DIR --work DIR [--tileset NAME] [--annotations N] "
+            std::fprintf(stderr, "usage: %s --tilesets DIR --work DIR [--tileset NAME] [--annotations N] "
                                  "[--queries Q] [--clients C] [--seconds S]\n", argv[0]);
             return 2;
         }
@@ -264,61 +190,73 @@ int main(int argc, char** argv) {
         const auto db = work / "annotation-bench-run.db";
         for (const char* ext : {"", "-wal", "-shm"}) fs::remove(db.string() + ext);
         fs::copy_file(cached, db);
-        {
-            std::ofstream tokens(work / "tokens.json");
-            tokens << json::array({{{"token", kToken}, {"user", "bench"}, {"role", "surveyor"}}}).dump();
-        }
-        Server server({opt["serve"], "--tilesets", tilesets.string(), "--db", db.string(), "--port", "0", "--quiet",
-                       "--tokens", (work / "tokens.json").string()});
+        write_file(work / "tokens.json", json::array({{{"token", kToken}, {"user", "bench"}, {"role", "surveyor"}}}).dump());
+        ServerProcess server({"--tilesets", tilesets.string(), "--db", db.string(), "--port", "0", "--quiet", "--tokens",
+                              (work / "tokens.json").string()});
+        if (!server.port()) throw std::runtime_error("tessera-serve did not start: " + server.line());
         const std::string container = "/api/tilesets/" + tileset + "/annotations";
+        auto total_of = [&](Connection& c, const std::string& query) {
+            const auto r = c.send(http::verb::get, container + query);
+            if (r.result_int() != 200) throw std::runtime_error(container + query + " answered " + std::to_string(r.result_int()));
+            return json::parse(r.body())["partOf"]["total"].get<std::size_t>();
+        };
 
-        // Query boxes: cubes of 0.2-1 m (a stretch of wall a conservator looks at) around random
-        // points of the surface, so that every query finds annotations.
+        // Query boxes: cubes around random points of the surface, so that every query finds
+        // annotations; 0.2-1 m is a stretch of wall a conservator looks at, 2 m a whole niche.
         const auto surface = load_leaf_surface(tileset_json, {{-1e9, -1e9, -1e9}, {1e9, 1e9, 1e9}}, 0);
         SurfaceSampler sampler(surface);
         std::mt19937_64 rng(7);
-        Client reader(server.port);
-        std::vector<double> ms;
-        std::vector<Box3> boxes;
-        std::size_t matched = 0;
-        for (int q = -queries / 10; q < queries; ++q) {  // the first tenth warms the caches, unmeasured
-            Point p, u, v;
-            sampler.sample(rng, p, u, v);
-            const double h = std::uniform_real_distribution<double>(0.1, 0.5)(rng);
-            const std::string target = container + "?bbox=" + fmt(p.x - h) + "," + fmt(p.y - h) + "," + fmt(p.z - h) + "," +
-                                       fmt(p.x + h) + "," + fmt(p.y + h) + "," + fmt(p.z + h);
-            const auto t0 = Clock::now();
-            const auto status = reader.send(http::verb::get, target);
-            const auto dt = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-            if (status != 200) throw std::runtime_error("bbox query answered " + std::to_string(status) + ": " + reader.last_body);
-            if (q < 0) continue;
-            ms.push_back(dt);
-            boxes.push_back({{p.x - h, p.y - h, p.z - h}, {p.x + h, p.y + h, p.z + h}});
-            matched += json::parse(reader.last_body)["partOf"]["total"].get<std::size_t>();
+        Connection reader(server.port());
+        std::printf("store: %zu annotations\n", total_of(reader, "?limit=1"));
+        struct Size {
+            const char* name;
+            double half_min, half_max;
+        };
+        const Size sizes[] = {{"0.2 m", 0.1, 0.1}, {"0.5 m", 0.25, 0.25}, {"1 m", 0.5, 0.5}, {"0.2-1 m", 0.1, 0.5}, {"2 m", 1, 1}};
+        std::vector<std::pair<const Size*, Box3>> boxes;
+        for (const auto& size : sizes) {
+            std::vector<double> ms;
+            std::size_t matched = 0;
+            const int count = queries / static_cast<int>(std::size(sizes));
+            for (int q = -count / 10; q < count; ++q) {  // the first tenth warms the caches, unmeasured
+                Point p, u, v;
+                sampler.sample(rng, p, u, v);
+                const double h = std::uniform_real_distribution<double>(size.half_min, size.half_max + 1e-12)(rng);
+                const std::string query = "?bbox=" + fmt(p.x - h) + "," + fmt(p.y - h) + "," + fmt(p.z - h) + "," + fmt(p.x + h) +
+                                          "," + fmt(p.y + h) + "," + fmt(p.z + h);
+                const auto t0 = Clock::now();
+                const auto r = reader.send(http::verb::get, container + query);
+                const auto dt = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+                if (r.result_int() != 200) throw std::runtime_error(query + " answered " + std::to_string(r.result_int()));
+                const auto total = json::parse(r.body())["partOf"]["total"].get<std::size_t>();
+                if (q < 0) continue;
+                ms.push_back(dt);
+                matched += total;
+                boxes.push_back({&size, {{p.x - h, p.y - h, p.z - h}, {p.x + h, p.y + h, p.z + h}}});
+            }
+            std::printf("bbox query, cubes of %s (1 client, %d queries, first page of 100): p50 %.2f ms, p95 %.2f ms, p99 %.2f ms, "
+                        "max %.2f ms, mean matches %.0f\n",
+                        size.name, count, percentile(ms, 0.5), percentile(ms, 0.95), percentile(ms, 0.99), percentile(ms, 1.0),
+                        static_cast<double>(matched) / count);
         }
-        const auto total = json::parse((reader.send(http::verb::get, container + "?limit=1"), reader.last_body))["partOf"]["total"].get<std::size_t>();
-        std::printf("store: %zu annotations\n", total);
-        std::printf("bbox query (1 client, %d queries, cubes 0.2-1 m, first page of 100): p50 %.2f ms, p99 %.2f ms, "
-                    "max %.2f ms, mean matches %.0f\n",
-                    queries, percentile(ms, 0.5), percentile(ms, 0.99), percentile(ms, 1.0),
-                    static_cast<double>(matched) / queries);
 
-        // The same boxes straight through the store (no HTTP, no JSON): what SQLite itself costs.
+        // The same boxes straight through the store (no HTTP): what SQLite itself costs.
         {
             Database direct(db);
             auto store = make_sqlite_annotation_store(direct);
-            std::vector<double> store_ms;
-            for (const auto& box : boxes) {
+            std::map<const Size*, std::vector<double>> store_ms;
+            for (const auto& [size, box] : boxes) {
                 AnnotationFilter f;
                 f.tileset = tileset;
                 f.bbox = box;
                 std::size_t found = 0;
                 const auto t0 = Clock::now();
-                store->find(f, 0, 100, &found);
-                store_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+                store->find_listing(f, 0, 100, &found);
+                store_ms[size].push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
             }
-            std::printf("bbox query in the store alone (find: count + first 100 rows): p50 %.2f ms, p99 %.2f ms\n",
-                        percentile(store_ms, 0.5), percentile(store_ms, 0.99));
+            for (const auto& size : sizes)
+                std::printf("bbox query in the store alone, cubes of %s (find_listing: count + first 100 rows): p50 %.2f ms, p99 %.2f ms\n",
+                            size.name, percentile(store_ms[&size], 0.5), percentile(store_ms[&size], 0.99));
         }
 
         // Durable creates: every 201 comes after its group commit (WAL, synchronous=FULL).
@@ -330,7 +268,7 @@ int main(int argc, char** argv) {
             writers.emplace_back([&, c] {
                 std::mt19937_64 wrng(100 + c);
                 SurfaceSampler ws(surface);
-                Client client(server.port);
+                Connection client(server.port());
                 for (int i = 0; !stop; ++i) {
                     Point p, u, v;
                     ws.sample(wrng, p, u, v);
@@ -339,7 +277,7 @@ int main(int argc, char** argv) {
                            {"body", json::array({{{"type", "SpecificResource"}, {"purpose", "classifying"}, {"source", kConcepts[i % 5]}}})},
                            {"target", {{"selector", {{"type", "PointSelector"}, {"x", p.x}, {"y", p.y}, {"z", p.z}}},
                                        {"state", {{"type", "TimeState"}, {"campaign", "bench-creates"}}}}}};
-                    if (client.send(http::verb::post, container, a.dump()) == 201) ++created;
+                    if (client.send(http::verb::post, container, kWriter, a.dump()).result_int() == 201) ++created;
                     else ++failed;
                 }
             });
@@ -347,7 +285,7 @@ int main(int argc, char** argv) {
         stop = true;
         for (auto& t : writers) t.join();
         const double elapsed = std::chrono::duration<double>(Clock::now() - t0).count();
-        const auto stored = json::parse((reader.send(http::verb::get, container + "?campaign=bench-creates&limit=1"), reader.last_body))["partOf"]["total"].get<std::size_t>();
+        const auto stored = total_of(reader, "?campaign=bench-creates&limit=1");
         std::printf("durable creates (%d clients, keep-alive, point annotations, %.1f s): %.0f creates/s, %zu answered 201, "
                     "%zu other, %zu found in the store afterwards\n",
                     clients, elapsed, static_cast<double>(created) / elapsed, created.load(), failed.load(), stored);

@@ -12,5 +12,5 @@ BENCH_DIR=${BENCH_DIR:-$BUILD_DIR/bench-work}
 . tests/bench/bench_cave.sh
 bench_cave
 echo "machine: $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
-"$BUILD_DIR/tests/bench/tessera_annotation_bench" --serve "$BUILD_DIR/server/tessera-serve" \
+"$BUILD_DIR/tests/bench/tessera_annotation_bench" \
   --tilesets "$BENCH_DIR/tilesets" --tileset cave --work "$BENCH_DIR/annotations" "$@"

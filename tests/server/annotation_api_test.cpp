@@ -63,7 +63,8 @@ protected:
     static void SetUpTestSuite() {
         dir_ = fs::temp_directory_path() / ("tessera-atlas-test-" + std::to_string(getpid()));
         fs::remove_all(dir_);
-        for (const char* t : {"crud", "race", "history", "filters", "paging", "stats", "compare", "overlap", "export", "auth", "errors"})
+        for (const char* t : {"crud", "race", "history", "filters", "paging", "stats", "compare", "overlap", "export", "auth", "errors",
+                              "listing", "prefer", "purge"})
             write_file(dir_ / "tilesets" / t / "tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
         // Georeferenced: local east-north-up at lon 116°, lat 40° on the ellipsoid (column-major ENU -> ECEF).
         const double lon = 116 * M_PI / 180, lat = 40 * M_PI / 180, a = 6378137.0, e2 = 6.69437999014e-3;
@@ -93,6 +94,12 @@ protected:
                                                  {{"boundingVolume", {{"box", {10, 0, 0, 2, 0, 0, 0, 2, 0, 0, 0, 2}}}}, {"geometricError", 0},
                                                   {"content", {{"uri", "Data/Tile_1/Tile_1_L1.glb"}}}}}}}}};
         write_file(dir_ / "tilesets/tiles/tileset.json", tiles.dump());
+        // Two top-level tiles in one folder: neither takes the folder's name as its zone's.
+        write_file(dir_ / "tilesets/shared/tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {
+            "boundingVolume": {"box": [0, 0, 0, 9, 0, 0, 0, 9, 0, 0, 0, 9]}, "geometricError": 1, "children": [
+              {"boundingVolume": {"box": [-5, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]}, "geometricError": 0, "content": {"uri": "Data/Block/a.glb"}},
+              {"boundingVolume": {"box": [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]}, "geometricError": 0, "content": {"uri": "Data/Block/b.glb"}},
+              {"boundingVolume": {"box": [5, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]}, "geometricError": 0, "content": {"uri": "Data/Other/c.glb"}}]}})");
         write_file(dir_ / "tilesets/zoned/tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
         write_file(dir_ / "zones.json", R"({"zoned": [
             {"name": "east-wall", "box": {"min": [4, -1, 0], "max": [5, 1, 3]}},
@@ -184,7 +191,7 @@ TEST_F(Atlas, CreateReadUpdatePatchDelete) {
     const auto etag3 = header(patched, http::field::etag);
 
     auto del = call(http::verb::delete_, location, with_if_match(kEditor, etag3));
-    ASSERT_EQ(del.result_int(), 200) << del.body();
+    ASSERT_EQ(del.result_int(), 204) << del.body();  // Web Annotation Protocol: No Content
     EXPECT_EQ(get(port(), location).result_int(), 410);
     EXPECT_EQ(get(port(), "/api/annotations/doesnotexist").result_int(), 404);
 }
@@ -229,7 +236,7 @@ TEST_F(Atlas, RevisionLogSoftDeleteAndRestore) {
     etag = header(put, http::field::etag);
     EXPECT_EQ(get_json("/api/tilesets/history/annotations")["items"].size(), 1u);
 
-    ASSERT_EQ(call(http::verb::delete_, location, with_if_match(kEditor, etag)).result_int(), 200);
+    ASSERT_EQ(call(http::verb::delete_, location, with_if_match(kEditor, etag)).result_int(), 204);
     EXPECT_EQ(get_json("/api/tilesets/history/annotations")["items"].size(), 0u);  // hidden from listings
     EXPECT_EQ(get_json("/api/tilesets/history/statistics")["total"]["count"], 0);
     EXPECT_EQ(call(http::verb::put, location, with_if_match(kEditor, "*"), bigger.dump()).result_int(), 410);
@@ -607,7 +614,7 @@ TEST_F(Atlas, TokensAndRoles) {
     EXPECT_EQ(json::parse(reviewed.body())["creator"]["name"], "alice");  // the creator stays
     etag = header(reviewed, http::field::etag);
     // A surveyor deletes its own, but only a reviewer restores.
-    ASSERT_EQ(call(http::verb::delete_, location, with_if_match(kEditor, etag)).result_int(), 200);
+    ASSERT_EQ(call(http::verb::delete_, location, with_if_match(kEditor, etag)).result_int(), 204);
     auto restore = call(http::verb::post, location + "/restore", kEditor);
     EXPECT_EQ(restore.result_int(), 403);
     EXPECT_EQ(json::parse(restore.body())["requiredRole"], "reviewer");
@@ -786,7 +793,8 @@ TEST_F(Atlas, VersionOneDatabaseIsMigratedInPlace) {
                  },
                  &rows, nullptr);
     sqlite3_close(db);
-    EXPECT_EQ(rows, (std::vector<std::string>{"1:meta table", "2:annotation store", "2", "kept"}));
+    EXPECT_EQ(rows, (std::vector<std::string>{"1:meta table", "2:annotation store",
+                                              "3:listing documents, stored geometry, counts, purges", "3", "kept"}));
 }
 
 TEST_F(Atlas, EveryAcknowledgedWriteSurvivesKillNine) {
@@ -846,6 +854,185 @@ TEST_F(Atlas, GeoJsonIsLonLatWhenTheTilesetIsGeoreferenced) {
     create("errors", annotation("iscs:crack", point(0, 0, 0), "geo-check"));
     for (const auto& f : json::parse(get(port(), "/api/tilesets/errors/export?format=geojson").body())["features"])
         EXPECT_TRUE(f["geometry"].is_null());
+}
+
+TEST_F(Atlas, VersionTwoDatabaseKeepsItsAnnotationsThroughMigrationThree) {
+    // A file written with schema 2: the annotation's JSON in annotations.body.
+    const auto file = dir_ / "v2.db";
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(file.c_str(), &db), SQLITE_OK);
+    const char* v2 = R"sql(
+PRAGMA journal_mode=WAL;
+CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT);
+INSERT INTO meta VALUES('schema_version', '2');
+CREATE TABLE schema_migrations(version INTEGER PRIMARY KEY, name TEXT NOT NULL, applied_at TEXT NOT NULL);
+INSERT INTO schema_migrations VALUES(1, 'meta table', '2026-01-01T00:00:00Z'), (2, 'annotation store', '2026-01-01T00:00:00Z');
+CREATE TABLE annotations(seq INTEGER PRIMARY KEY, id TEXT NOT NULL UNIQUE, tileset TEXT NOT NULL, revision INTEGER NOT NULL,
+  deleted INTEGER NOT NULL DEFAULT 0, concept TEXT NOT NULL, family TEXT NOT NULL, campaign TEXT NOT NULL, creator TEXT NOT NULL,
+  created TEXT NOT NULL, modified TEXT NOT NULL, severity INTEGER NOT NULL, continues TEXT, search_text TEXT NOT NULL,
+  geometry_type TEXT NOT NULL, length REAL NOT NULL, area REAL NOT NULL, minx REAL NOT NULL, miny REAL NOT NULL, minz REAL NOT NULL,
+  maxx REAL NOT NULL, maxy REAL NOT NULL, maxz REAL NOT NULL, body TEXT NOT NULL);
+CREATE INDEX annotations_tileset ON annotations(tileset, deleted, seq);
+CREATE INDEX annotations_campaign ON annotations(tileset, campaign);
+CREATE INDEX annotations_continues ON annotations(continues);
+CREATE VIRTUAL TABLE annotation_boxes USING rtree(seq, minx, maxx, miny, maxy, minz, maxz);
+CREATE TABLE revisions(seq INTEGER PRIMARY KEY, annotation_seq INTEGER NOT NULL REFERENCES annotations(seq), revision INTEGER NOT NULL,
+  action TEXT NOT NULL, author TEXT NOT NULL, at TEXT NOT NULL, snapshot TEXT NOT NULL, UNIQUE(annotation_seq, revision));
+CREATE TRIGGER revisions_no_update BEFORE UPDATE ON revisions BEGIN SELECT RAISE(ABORT, 'revisions are append-only'); END;
+CREATE TRIGGER revisions_no_delete BEFORE DELETE ON revisions BEGIN SELECT RAISE(ABORT, 'revisions are append-only'); END;
+INSERT INTO annotations VALUES(1, 'old1', 'tiles', 1, 0, 'iscs:crack', 'iscs:cracks-deformation', '2019', 'alice',
+  '2019-05-01T00:00:00.000Z', '2019-05-01T00:00:00.000Z', 0, '', 'crack 2019', 'Point', 0, 0, 0.5, 0.5, 0.125, 0.5, 0.5, 0.125,
+  '{"body":[{"purpose":"classifying","source":"iscs:crack","type":"SpecificResource"}],"measurement":{"area":0.0,"length":0.0,"method":"vertices","unit":"m"},"motivation":"assessing","target":{"selector":{"type":"PointSelector","x":0.5,"y":0.5,"z":0.125},"source":"/tilesets/tiles/tileset.json","state":{"campaign":"2019","type":"TimeState"},"type":"SpecificResource"},"type":"Annotation"}');
+INSERT INTO annotations VALUES(2, 'old2', 'tiles', 1, 0, 'iscs:crack', 'iscs:cracks-deformation', '2021', 'alice',
+  '2021-05-01T00:00:00.000Z', '2021-05-01T00:00:00.000Z', 0, 'old1', 'crack 2021', 'LineString', 2, 0, 9.5, 0, 0, 11.5, 0, 0,
+  '{"body":[{"purpose":"classifying","source":"iscs:crack","type":"SpecificResource"}],"continues":"old1","measurement":{"area":0.0,"length":2.0,"method":"vertices","unit":"m"},"motivation":"assessing","target":{"selector":{"type":"WktSelector","value":"LINESTRING Z (9.5 0 0, 11.5 0 0)"},"source":"/tilesets/tiles/tileset.json","state":{"campaign":"2021","type":"TimeState"},"type":"SpecificResource"},"type":"Annotation"}');
+INSERT INTO annotation_boxes VALUES(1, 0.5, 0.5, 0.5, 0.5, 0.125, 0.125), (2, 9.5, 11.5, 0, 0, 0, 0);
+INSERT INTO revisions(annotation_seq, revision, action, author, at, snapshot) VALUES(1, 1, 'create', 'alice', '2019-05-01T00:00:00.000Z', '{}'),
+  (2, 1, 'create', 'alice', '2021-05-01T00:00:00.000Z', '{}');
+)sql";
+    ASSERT_EQ(sqlite3_exec(db, v2, nullptr, nullptr, nullptr), SQLITE_OK) << sqlite3_errmsg(db);
+    sqlite3_close(db);
+    ServerProcess s(args("v2.db"));
+    ASSERT_NE(s.port(), 0) << s.line();
+    auto fetch = [&](const std::string& target) {
+        auto r = Connection(s.port()).send(http::verb::get, target);
+        EXPECT_EQ(r.result_int(), 200) << target << ": " << r.body();
+        return json::parse(r.body());
+    };
+    const auto one = fetch("/api/annotations/old1");
+    EXPECT_EQ(one["creator"]["name"], "alice");
+    EXPECT_EQ(one["target"]["selector"]["x"], 0.5);
+    EXPECT_EQ(one["created"], "2019-05-01T00:00:00.000Z");
+    const auto two = fetch("/api/annotations/old2");
+    EXPECT_EQ(two["continues"], "http://127.0.0.1/api/annotations/old1");
+    EXPECT_EQ(fetch("/api/tilesets/tiles/annotations")["partOf"]["total"], 2);  // the live count of the tileset
+    EXPECT_EQ(fetch("/api/tilesets/tiles/annotations")["items"][1], two);
+    // The stored geometry (WKT) answers the exact tile tests: the point lies in root/0/0, the line crosses root/1.
+    EXPECT_EQ(fetch("/api/tilesets/tiles/annotations?tile=root/0/0")["items"][0]["id"], one["id"]);
+    EXPECT_EQ(fetch("/api/tilesets/tiles/annotations?tile=root/1")["items"][0]["id"], two["id"]);
+    EXPECT_EQ(fetch("/api/tilesets/tiles/annotations?bbox=9,-1,-1,10,1,1")["partOf"]["total"], 1);
+}
+
+// The listing writes each item from the stored JSON without parsing it; it must be the same
+// annotation a GET of it gives, continues link and all.
+TEST_F(Atlas, ListingItemsAreTheAnnotationsAsReadOneByOne) {
+    const auto first = create("listing", annotation("wwt0001:qijia", square(0, 0, 1), "2023", 2, "起甲，\"东壁\" \\ 下部"));
+    const auto second = create("listing", annotation("iscs:crack", wkt("LINESTRING Z (0 0 0, 0.5 0 0.25)"), "2024", 0, "", first));
+    const auto third = create("listing", annotation("iscs:crack", point(0.1, 0.2, 0.3), "2024"));
+    const auto page = get_json("/api/tilesets/listing/annotations");
+    ASSERT_EQ(page["items"].size(), 3u);
+    EXPECT_EQ(page["items"][0], get_json(first));
+    EXPECT_EQ(page["items"][1], get_json(second));
+    EXPECT_EQ(page["items"][2], get_json(third));
+    EXPECT_EQ(page["items"][1]["continues"], "http://127.0.0.1" + first);
+    EXPECT_EQ(page["items"][0]["body"][1]["value"], "起甲，\"东壁\" \\ 下部");
+    // The host a client used is the base of every id, also when it needs escaping in JSON.
+    auto odd = get(port(), "/api/tilesets/listing/annotations?limit=1", {{"Host", "a\"b"}});
+    ASSERT_EQ(odd.result_int(), 200) << odd.body();
+    EXPECT_EQ(json::parse(odd.body())["items"][0]["id"], "http://a\"b" + first);
+}
+
+TEST_F(Atlas, WebAnnotationProtocolHeadersAndPreferences) {
+    std::vector<std::string> made;
+    for (int i = 0; i < 3; ++i) made.push_back(create("prefer", annotation("iscs:crack", point(i, 0, 0), "2024")));
+    const std::string container = "/api/tilesets/prefer/annotations";
+    auto page = get(port(), container + "?limit=2");
+    ASSERT_EQ(page.result_int(), 200);
+    const auto link = header(page, http::field::link);
+    EXPECT_NE(link.find("<http://www.w3.org/ns/ldp#BasicContainer>; rel=\"type\""), std::string::npos) << link;
+    EXPECT_NE(link.find("<http://www.w3.org/TR/annotation-protocol/>; rel=\"http://www.w3.org/ns/ldp#constrainedBy\""), std::string::npos);
+    EXPECT_NE(header(page, http::field::vary).find("Prefer"), std::string::npos);
+    EXPECT_NE(header(page, http::field::vary).find("Accept"), std::string::npos);
+    EXPECT_NE(header(page, http::field::allow).find("POST"), std::string::npos);
+    EXPECT_NE(header(page, http::field::accept_post).find("application/ld+json"), std::string::npos);
+    const auto etag = header(page, http::field::etag);
+    EXPECT_FALSE(etag.empty());
+    auto body = json::parse(page.body());
+    EXPECT_EQ(body["type"], "AnnotationPage");
+    EXPECT_EQ(header(page, http::field::content_location), body["id"]);
+    EXPECT_EQ(body["partOf"]["type"], json::array({"BasicContainer", "AnnotationCollection"}));
+    EXPECT_EQ(header(get(port(), container + "?limit=2"), http::field::etag), etag);  // same content, same validator
+
+    // PreferMinimalContainer: the container's description, no annotations.
+    const std::string ldp = "return=representation;include=\"http://www.w3.org/ns/ldp#PreferMinimalContainer\"";
+    auto minimal = get(port(), container + "?limit=2", {{"Prefer", ldp}});
+    ASSERT_EQ(minimal.result_int(), 200);
+    EXPECT_EQ(header(minimal, http::field::preference_applied), "return=representation");
+    auto m = json::parse(minimal.body());
+    EXPECT_EQ(m["type"], json::array({"BasicContainer", "AnnotationCollection"}));
+    EXPECT_EQ(m["total"], 3);
+    EXPECT_FALSE(m.contains("items"));
+    EXPECT_EQ(header(minimal, http::field::content_location), m["id"]);
+    EXPECT_TRUE(m["first"].is_string());
+    auto last = json::parse(get(port(), m["last"].get<std::string>().substr(16)).body());
+    EXPECT_EQ(last["items"].size(), 1u);
+    EXPECT_TRUE(last.contains("prev"));
+
+    // PreferContainedIRIs: the first page embedded, its items (and the next page's) as IRIs.
+    auto iris = json::parse(get(port(), container + "?limit=2", {{"Prefer", "return=representation; include=\"http://www.w3.org/ns/oa#PreferContainedIRIs\""}}).body());
+    ASSERT_EQ(iris["first"]["items"].size(), 2u);
+    EXPECT_EQ(iris["first"]["items"][0], "http://127.0.0.1" + made[0]);
+    auto next = json::parse(get(port(), iris["first"]["next"].get<std::string>().substr(16)).body());
+    EXPECT_EQ(next["items"], json::array({"http://127.0.0.1" + made[2]}));
+    // PreferContainedDescriptions: the first page embedded with whole annotations.
+    auto full = json::parse(get(port(), container, {{"Prefer", "return=representation;include=\"http://www.w3.org/ns/oa#PreferContainedDescriptions\""}}).body());
+    EXPECT_EQ(full["first"]["items"][1], get_json(made[1]));
+
+    // One annotation: its Link type, Vary and Allow; a DELETE answers 204 with the new ETag.
+    auto one = get(port(), made[0]);
+    EXPECT_EQ(header(one, http::field::link), "<http://www.w3.org/ns/ldp#Resource>; rel=\"type\"");
+    EXPECT_NE(header(one, http::field::vary).find("Accept"), std::string::npos);
+    EXPECT_NE(header(one, http::field::allow).find("DELETE"), std::string::npos);
+    auto del = call(http::verb::delete_, made[0], with_if_match(kEditor, header(one, http::field::etag)));
+    EXPECT_EQ(del.result_int(), 204);
+    EXPECT_TRUE(del.body().empty());
+    EXPECT_NE(header(del, http::field::etag), header(one, http::field::etag));
+    EXPECT_NE(header(get(port(), container + "?limit=2"), http::field::etag), etag);  // the listing changed
+}
+
+TEST_F(Atlas, PurgeRemovesDeletedAnnotationsForGood) {
+    const auto kept = create("purge", annotation("iscs:crack", point(0, 0, 0), "2024"));
+    const auto gone = create("purge", annotation("iscs:crack", point(1, 0, 0), "2024"));
+    const auto undeleted = create("purge", annotation("iscs:crack", point(2, 0, 0), "2024"));
+    for (const auto& l : {gone, undeleted})
+        ASSERT_EQ(call(http::verb::delete_, l, with_if_match(kEditor, header(get(port(), l), http::field::etag))).result_int(), 204);
+    ASSERT_EQ(call(http::verb::post, undeleted + "/restore", kSecondEditor).result_int(), 200);
+    const std::string purge = "/api/tilesets/purge/purge";
+    EXPECT_EQ(call(http::verb::post, purge, kEditor, R"({"before": "2999-01-01"})").result_int(), 403);
+    EXPECT_EQ(call(http::verb::post, purge, {}, R"({"before": "2999-01-01"})").result_int(), 401);
+    auto bad = call(http::verb::post, purge, kAdmin, R"({"before": "soon"})");
+    EXPECT_EQ(bad.result_int(), 400);
+    EXPECT_NE(json::parse(bad.body())["error"].get<std::string>().find("before"), std::string::npos);
+    EXPECT_EQ(call(http::verb::post, purge, kAdmin).result_int(), 400);
+    // Deleted after the date given: kept, and still restorable.
+    auto none = call(http::verb::post, purge, kAdmin, R"({"before": "2000-01-01"})");
+    ASSERT_EQ(none.result_int(), 200) << none.body();
+    EXPECT_EQ(json::parse(none.body())["purged"], 0);
+    EXPECT_EQ(get(port(), gone).result_int(), 410);
+    auto done = call(http::verb::post, purge, kAdmin, R"({"before": "2999-01-01"})");
+    ASSERT_EQ(done.result_int(), 200) << done.body();
+    const auto d = json::parse(done.body());
+    EXPECT_EQ(d["purged"], 1);
+    EXPECT_EQ(d["ids"], json::array({gone.substr(std::string("/api/annotations/").size())}));
+    EXPECT_EQ(get(port(), gone).result_int(), 404);
+    EXPECT_EQ(get(port(), gone + "/revisions").result_int(), 404);
+    EXPECT_EQ(call(http::verb::post, gone + "/restore", kSecondEditor).result_int(), 404);
+    EXPECT_EQ(get(port(), kept).result_int(), 200);
+    EXPECT_EQ(get_json(undeleted + "/revisions")["total"], 3);  // create, delete, restore: untouched
+    EXPECT_EQ(get_json("/api/tilesets/purge/annotations")["partOf"]["total"], 2);
+    EXPECT_EQ(json::parse(call(http::verb::post, purge, kAdmin, R"({"before": "2999-01-01"})").body())["purged"], 0);
+}
+
+TEST_F(Atlas, DefaultZoneNamesAreUnique) {
+    create("shared", annotation("iscs:crack", point(-5, 0, 0), "2024"));
+    create("shared", annotation("iscs:crack", point(0, 0, 0), "2024"));
+    create("shared", annotation("iscs:crack", point(5, 0, 0), "2024"));
+    std::set<std::string> names;
+    const auto stats = get_json("/api/tilesets/shared/statistics");
+    for (const auto& r : stats["byZone"])
+        if (!r["zone"].is_null()) names.insert(r["zone"].get<std::string>());
+    EXPECT_EQ(names, (std::set<std::string>{"root/0", "root/1", "Other"}));
+    EXPECT_EQ(get_json("/api/tilesets/shared/annotations?zone=root/1")["partOf"]["total"], 1);
 }
 
 }  // namespace

@@ -6,6 +6,8 @@
 #include <gtest/gtest.h>
 #include <zlib.h>
 
+#include <map>
+
 namespace {
 
 using namespace tessera::test;
@@ -230,6 +232,44 @@ TEST_F(Serve, MalformedRequestsAreAnsweredAndServerSurvives) {
     EXPECT_EQ(get(port(), "/" + std::string(9000, 'a')).result_int(), 414);
     Connection(port()).write_only("GET / HT");  // cut off mid-request, then closed
     EXPECT_EQ(get(port(), "/api/health").result_int(), 200);
+}
+
+// After the first request the file is cached and later plain GETs take the prepared path (the
+// header made once, the body sent with sendfile); both must give the same reply.
+TEST_F(Serve, CachedFilesGiveTheSameHeadersAndBytesEveryTime) {
+    std::string big(3 * 1024 * 1024 + 17, '\0');  // more than a socket buffer takes at once
+    for (std::size_t i = 0; i < big.size(); ++i) big[i] = static_cast<char>((i * 131 + i / 4096) & 0xff);
+    write_file(dir_ / "tilesets/site/tiles/big.glb", big);
+    auto headers_of = [](const Reply& r) {
+        std::map<std::string, std::string> out;
+        for (const auto& f : r) out[std::string(f.name_string())] = std::string(f.value());
+        return out;
+    };
+    for (const char* url : {"/tilesets/site/tiles/0.glb", "/tilesets/site/tiles/big.glb", "/tilesets/site/tileset.json"}) {
+        Connection c(port());
+        const auto first = c.send(http::verb::get, url);
+        ASSERT_EQ(first.result_int(), 200) << url;
+        for (int i = 0; i < 3; ++i) {
+            const auto again = c.send(http::verb::get, url);
+            ASSERT_EQ(again.result_int(), 200) << url;
+            EXPECT_EQ(headers_of(again), headers_of(first)) << url;
+            EXPECT_EQ(again.body(), first.body()) << url;
+        }
+        EXPECT_EQ(first.body(), std::string(url).ends_with("big.glb") ? big : std::string(url).ends_with("0.glb") ? glb_ : tileset_json_);
+    }
+    // Connection: close is honoured on that path, and the server closes after the reply.
+    Connection c(port());
+    c.send(http::verb::get, "/tilesets/site/tiles/0.glb");
+    const auto raw = c.raw("GET /tilesets/site/tiles/0.glb HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+    EXPECT_NE(raw.find("Connection: close\r\n"), std::string::npos);
+    EXPECT_TRUE(raw.ends_with(glb_)) << raw.size();
+    // A file rewritten in place, same size, is served new at once.
+    auto changed = big;
+    changed[12345] = static_cast<char>(changed[12345] + 1);
+    write_file(dir_ / "tilesets/site/tiles/big.glb", changed);
+    EXPECT_EQ(get(port(), "/tilesets/site/tiles/big.glb").body(), changed);
+    fs::remove(dir_ / "tilesets/site/tiles/big.glb");
+    EXPECT_EQ(get(port(), "/tilesets/site/tiles/big.glb").result_int(), 404);
 }
 
 TEST_F(Serve, NoCorsHeadersUnlessConfigured) {

@@ -8,6 +8,7 @@
 
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 namespace tessera::server {
 
@@ -48,5 +49,14 @@ std::string annotation_id_from_reference(const std::string& ref);
 
 // The annotation as clients see it: absolute id and continues URLs under base ("http://host").
 nlohmann::json present_annotation(const AnnotationRecord& rec, const std::string& base);
+
+// What a store keeps so that a listing need not parse and re-serialise each annotation: the
+// presented annotation without the members that name the server ("@context", "id", "continues"),
+// as a compact JSON object. append_presented() writes present_annotation(rec, base) from it
+// (members in another order), record_json() gets the record's canonical JSON back.
+std::string stored_listing(const AnnotationRecord& rec);
+void append_presented(std::string& out, std::string_view listing, const std::string& id, const std::string& continues,
+                      const std::string& base);
+nlohmann::json record_json(std::string_view listing, const std::string& continues);
 
 }  // namespace tessera::server

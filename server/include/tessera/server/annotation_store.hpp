@@ -36,6 +36,16 @@ struct Revision {
 
 enum class WriteStatus { ok, not_found, conflict };
 
+// One listed annotation as the store keeps it: the reply is written from `listing` as it is
+// (append_presented), with no parse and no re-serialisation.
+struct StoredAnnotation {
+    std::string id, tileset, continues;
+    long revision = 0;
+    bool point = false;            // points are not measured on the surface
+    std::string measured_version;  // the measurement's tilesetVersion, "" when none
+    std::string listing;           // stored_listing() of the annotation
+};
+
 class AnnotationStore {
 public:
     virtual ~AnnotationStore() = default;
@@ -52,6 +62,19 @@ public:
     virtual std::vector<AnnotationRecord> find(const AnnotationFilter& filter, std::size_t offset, std::size_t limit,
                                                std::size_t* total) = 0;
     virtual std::vector<Revision> revisions(const std::string& id) = 0;
+
+    // find() as stored rows, for listings. The default converts find()'s records; a store that
+    // keeps stored_listing() text (SQLite here; a PostgreSQL store in a text or jsonb column)
+    // returns it straight from the page's rows.
+    virtual std::vector<StoredAnnotation> find_listing(const AnnotationFilter& filter, std::size_t offset,
+                                                       std::size_t limit, std::size_t* total);
+
+    // Removes for good the tileset's annotations deleted (soft) before `before` (an ISO 8601
+    // prefix compared as text with the deletion time), with their revisions, and records the
+    // purge (author, time, criterion, ids) in the store. Returns the ids removed. The default
+    // refuses (std::runtime_error); the operation is one transaction in any store.
+    virtual std::vector<std::string> purge(const std::string& tileset, const std::string& before, const std::string& author,
+                                           const std::string& at);
 };
 
 std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db);

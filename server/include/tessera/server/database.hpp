@@ -1,12 +1,13 @@
 #pragma once
 // The server's SQLite file: WAL, foreign keys, and versioned migrations recorded in
 // schema_migrations (each applied once, in its own transaction). The annotation store's tables
-// are migration 2; meta.schema_version mirrors the latest applied version for /api/health.
+// are migrations 2 and 3; meta.schema_version mirrors the latest applied version for /api/health.
 //
-// Two connections: one for reads (handle(), serialised by mutex()) and one owned by a writer
-// thread that runs queued writes in group commits: every write waiting when a transaction starts
-// goes into it (each in its own savepoint), and each caller is released only after the COMMIT
-// (WAL, synchronous=FULL: the WAL is fsynced) returned. One fsync then covers many requests.
+// Reads run on a pool of connections (read(): one per concurrent reader, WAL lets them read beside
+// the writer and each other). Writes go to one connection owned by a writer thread that runs
+// queued writes in group commits: every write waiting when a transaction starts goes into it
+// (each in its own savepoint), and each caller is released only after the COMMIT (WAL,
+// synchronous=FULL: the WAL is fsynced) returned. One fsync then covers many requests.
 #include <condition_variable>
 #include <deque>
 #include <exception>
@@ -16,6 +17,7 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <vector>
 
 struct sqlite3;
 
@@ -23,7 +25,7 @@ namespace tessera::server {
 
 class Database {
 public:
-    static constexpr int kSchemaVersion = 2;
+    static constexpr int kSchemaVersion = 3;
 
     // Opens or creates the file, switches it to WAL and applies pending migrations.
     // Throws std::runtime_error naming the file on failure (also for a file newer than this build).
@@ -35,12 +37,22 @@ public:
     // "ok", or a message saying what is wrong (for /api/health).
     std::string check();
 
-    // The connection and the lock that serialises its use (one connection, FULLMUTEX; the lock
-    // keeps multi-statement transactions whole).
-    sqlite3* handle() const { return db_; }
-    std::mutex& mutex() { return mutex_; }
+    // A read connection for the lease's lifetime, back to the pool when it ends. Statements run
+    // on it see one committed state per statement; wrap several in a transaction to share one.
+    class ReadLease {
+    public:
+        ReadLease(Database& db, sqlite3* connection) : db_(&db), connection_(connection) {}
+        ~ReadLease() { db_->release(connection_); }
+        ReadLease(const ReadLease&) = delete;
+        ReadLease& operator=(const ReadLease&) = delete;
+        sqlite3* get() const { return connection_; }
+
+    private:
+        Database* db_;
+        sqlite3* connection_;
+    };
+    ReadLease read();
     const std::filesystem::path& file() const { return file_; }
-    void exec(const char* sql);
 
     // Runs `job` on the writer connection inside a group-commit transaction and returns once that
     // transaction is durable. If the job throws, its changes are rolled back (savepoint) and the
@@ -56,12 +68,13 @@ private:
         std::function<void(sqlite3*)> run;
         std::promise<void> done;
     };
-    void migrate();
+    void migrate(sqlite3* db);
+    void release(sqlite3* connection);
     void writer_loop();
     void commit_batch(std::deque<WriteJob>& batch);
     std::filesystem::path file_;
-    sqlite3* db_ = nullptr;
-    std::mutex mutex_;
+    std::mutex readers_mutex_;
+    std::vector<sqlite3*> idle_readers_;
 
     sqlite3* writer_ = nullptr;
     mutable std::mutex queue_mutex_;

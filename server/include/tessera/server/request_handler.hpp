@@ -19,6 +19,7 @@
 #include <optional>
 #include <string>
 #include <unordered_map>
+#include <utility>
 #include <variant>
 
 namespace tessera::server {
@@ -30,7 +31,25 @@ using StringResponse = http::response<http::string_body>;
 using SpanResponse = http::response<FileSpanBody>;
 using EmptyResponse = http::response<http::empty_body>;
 using SharedResponse = http::response<SharedBufferBody>;
-using Response = std::variant<StringResponse, SpanResponse, EmptyResponse, SharedResponse>;
+struct CachedFile;
+
+// The whole of a cached file for a plain GET over HTTP/1.1 (no range, no validators, no gzip):
+// the session sends the header prepared with the cache entry and then the file with sendfile(2)
+// from `fd`, the file as just opened and checked against the entry; what the socket does not take
+// at once follows from the entry's bytes in memory. Owns `fd`.
+struct FileReply {
+    FileReply(std::shared_ptr<const CachedFile> file, int fd, bool keep_alive)
+        : file(std::move(file)), fd(fd), keep_alive(keep_alive) {}
+    FileReply(FileReply&& o) noexcept : file(std::move(o.file)), fd(std::exchange(o.fd, -1)), keep_alive(o.keep_alive) {}
+    FileReply& operator=(FileReply&& o) noexcept;
+    FileReply(const FileReply&) = delete;
+    FileReply& operator=(const FileReply&) = delete;
+    ~FileReply();
+    std::shared_ptr<const CachedFile> file;
+    int fd = -1;
+    bool keep_alive = true;
+};
+using Response = std::variant<StringResponse, SpanResponse, EmptyResponse, SharedResponse, FileReply>;
 
 // Limits the session applies while reading, and the handler for the target.
 inline constexpr std::size_t kHeaderLimit = 16 * 1024;
@@ -66,6 +85,8 @@ struct CachedFile {
     std::time_t mtime_s = 0;
     std::uint64_t inode = 0, device = 0;
     std::shared_ptr<const std::string> data;  // null for large files (streamed from disk)
+    // The complete header block of the 200 reply (FileReply), keeping the connection or closing it.
+    std::string head_keep_alive, head_close;
 };
 
 class FileCache {
@@ -126,6 +147,9 @@ private:
     Response serve_file(const Request& req, const std::string& key, const std::filesystem::path& file,
                         const std::string& cache_control);
     Response serve_cached(const Request& req, const CachedFile& file);
+    // FileReply for the entry if the request is a plain GET it fits and the file is unchanged.
+    std::optional<Response> send_whole(const Request& req, const std::shared_ptr<const CachedFile>& file);
+    std::string prepared_head(const CachedFile& file, bool keep_alive) const;
     StringResponse error(const Request& req, http::status status, const std::string& message, bool api) const;
     StringResponse json_response(const Request& req, http::status status, std::string body) const;
     EmptyResponse options_response(const Request& req, const char* allow) const;
