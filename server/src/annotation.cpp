@@ -232,8 +232,12 @@ std::string stored_listing(const AnnotationRecord& rec) {
     // present_annotation(rec, "") without the members that name the server, written member by
     // member rather than through a copy of the whole document.
     const json people{{"type", "Person"}, {"name", rec.creator}};
-    std::string out = "{\"created\":" + json(rec.created).dump() + ",\"creator\":" + people.dump() +
-                      ",\"modified\":" + json(rec.modified).dump();
+    std::string out = "{\"created\":";
+    out += json(rec.created).dump();
+    out += ",\"creator\":";
+    out += people.dump();
+    out += ",\"modified\":";
+    out += json(rec.modified).dump();
     for (const auto& [key, value] : rec.json.items()) {
         if (key == "@context" || key == "id" || key == "continues" || key == "creator" || key == "created" || key == "modified")
             continue;

@@ -116,24 +116,34 @@ constexpr const char* kWriteBox =
 constexpr const char* kAppendRevision =
     "INSERT INTO revisions(annotation_seq, revision, action, author, at, snapshot) VALUES(?,?,?,?,?,?)";
 
-// The rows beside the annotations row (its JSON, its box) and the revision, for a create or a
-// replace; prepared once for any number of annotations in one transaction.
+// A record as the store writes it, made on the caller's thread before the write joins the
+// writer's queue: its JSON and WKT text are ready, so the writer only binds and steps.
+struct StoredRow {
+    explicit StoredRow(const AnnotationRecord& r) : record(r), values(row_values(r)), listing(stored_listing(r)) {}
+    const AnnotationRecord& record;
+    std::vector<Value> values;
+    std::string listing;
+};
+
+// The statements of a create or a replace (the annotations row, its JSON, its box, the
+// revision), prepared once for any number of annotations in one transaction.
 struct Writer {
     explicit Writer(sqlite3* db)
         : db(db), insert_annotation(db, kInsertAnnotation), document(db, kWriteDocument), box(db, kWriteBox), revision(db, kAppendRevision) {}
 
-    void insert(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) {
-        auto values = row_values(rec);
-        values[1] = std::int64_t{1};
-        values.insert(values.begin(), rec.id);
+    void insert(const StoredRow& row, const std::string& author, const std::string& snapshot) {
         insert_annotation.reset();
-        insert_annotation.bind_all(values).step();
-        write_rest(sqlite3_last_insert_rowid(db), rec, 1, "create", author, snapshot);
+        insert_annotation.bind(1, row.record.id);
+        for (std::size_t i = 0; i < row.values.size(); ++i)
+            insert_annotation.bind(static_cast<int>(i + 2), i == 1 ? Value(std::int64_t{1}) : row.values[i]);
+        insert_annotation.step();
+        write_rest(sqlite3_last_insert_rowid(db), row, 1, "create", author, snapshot);
     }
-    void write_rest(std::int64_t seq, const AnnotationRecord& rec, long revision_number, const std::string& action,
+    void write_rest(std::int64_t seq, const StoredRow& row, long revision_number, const std::string& action,
                     const std::string& author, const std::string& snapshot) {
+        const auto& rec = row.record;
         document.reset();
-        document.bind_all({seq, stored_listing(rec)}).step();
+        document.bind(1, seq).bind(2, row.listing).step();
         box.reset();
         box.bind_all({seq, rec.box.min[0], rec.box.max[0], rec.box.min[1], rec.box.max[1], rec.box.min[2], rec.box.max[2]}).step();
         revision.reset();
@@ -301,12 +311,14 @@ public:
     // Writes run on the database's writer thread, batched into group commits; each call returns
     // once its transaction is durable. The revision check happens inside that transaction.
     void create(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) override {
-        db_.write([&](sqlite3* db) { Writer(db).insert(rec, author, snapshot); });
+        const StoredRow row(rec);
+        db_.write([&](sqlite3* db) { Writer(db).insert(row, author, snapshot); });
     }
 
     WriteStatus replace(const AnnotationRecord& rec, long expected, const std::string& action, const std::string& author,
                         const std::string& snapshot) override {
-        auto values = row_values(rec);
+        const StoredRow row(rec);
+        auto values = row.values;
         values[1] = static_cast<std::int64_t>(expected + 1);
         WriteStatus status = WriteStatus::ok;
         db_.write([&](sqlite3* db) {
@@ -323,7 +335,7 @@ public:
             }
             values.push_back(seq);
             Statement(db, kUpdateAnnotation).bind_all(values).step();
-            Writer(db).write_rest(seq, rec, expected + 1, action, author, snapshot);
+            Writer(db).write_rest(seq, row, expected + 1, action, author, snapshot);
         });
         return status;
     }
@@ -418,9 +430,12 @@ std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db) {
 }
 
 void create_annotations(Database& db, const std::vector<NewAnnotation>& batch) {
+    std::vector<StoredRow> rows;
+    rows.reserve(batch.size());
+    for (const auto& a : batch) rows.emplace_back(a.record);
     db.write([&](sqlite3* handle) {
         Writer writer(handle);
-        for (const auto& a : batch) writer.insert(a.record, a.author, a.snapshot);
+        for (std::size_t i = 0; i < batch.size(); ++i) writer.insert(rows[i], batch[i].author, batch[i].snapshot);
     });
 }
 

@@ -285,7 +285,8 @@ int main(int argc, char** argv) {
         stop = true;
         for (auto& t : writers) t.join();
         const double elapsed = std::chrono::duration<double>(Clock::now() - t0).count();
-        const auto stored = total_of(reader, "?campaign=bench-creates&limit=1");
+        Connection counter(server.port());  // the reader's connection idled past the request timeout meanwhile
+        const auto stored = total_of(counter, "?campaign=bench-creates&limit=1");
         std::printf("durable creates (%d clients, keep-alive, point annotations, %.1f s): %.0f creates/s, %zu answered 201, "
                     "%zu other, %zu found in the store afterwards\n",
                     clients, elapsed, static_cast<double>(created) / elapsed, created.load(), failed.load(), stored);

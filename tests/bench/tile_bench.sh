@@ -3,17 +3,28 @@
 # tessera-serve and by Debian's nginx (sendfile, keep-alive, access log off, one worker per core,
 # run as the current user from a config generated in a temp dir) from the same folder, both driven
 # in the same run by wrk (64 connections, keep-alive, a Lua script cycling over every real file).
-# Prints requests/s, p99 latency and transfer rate for each, and tessera-serve / nginx.
-#   tests/bench/tile_bench.sh                 ROUNDS (2) rounds of DURATION (10 s) per server
-# Needs: apt-get install nginx wrk. Environment: BUILD_DIR (build), BENCH_DIR (build/bench-work),
-# CONNECTIONS (64), THREADS (wrk threads, 2).
+# The two servers run one after the other with the same wrk settings, in alternating rounds.
+# Prints per round requests/s, p50/p99 latency, transfer rate and the server's CPU time per request
+# (user + system of all its threads: what a shared, loaded machine changes least), then the mean
+# ratio tessera-serve / nginx.
+#   tests/bench/tile_bench.sh                 ROUNDS (3) rounds of DURATION (10 s) per server
+# Installs nginx and wrk with apt-get when they are missing (not part of CI; the Debian nginx
+# package may start its own service on port 80). Environment: BUILD_DIR (build), BENCH_DIR
+# (build/bench-work), CONNECTIONS (64), THREADS (wrk threads, 2).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BUILD_DIR=${BUILD_DIR:-build}
 BENCH_DIR=${BENCH_DIR:-$BUILD_DIR/bench-work}
-ROUNDS=${ROUNDS:-2} DURATION=${DURATION:-10} CONNECTIONS=${CONNECTIONS:-64} THREADS=${THREADS:-2}
+ROUNDS=${ROUNDS:-3} DURATION=${DURATION:-10} CONNECTIONS=${CONNECTIONS:-64} THREADS=${THREADS:-2}
 NGINX=$(command -v nginx || echo /usr/sbin/nginx)
-command -v wrk >/dev/null && [ -x "$NGINX" ] || { echo "needs wrk and nginx: apt-get install wrk nginx" >&2; exit 1; }
+if ! command -v wrk >/dev/null || [ ! -x "$NGINX" ]; then
+  sudo=""; [ "$(id -u)" = 0 ] || sudo=sudo
+  echo "installing wrk and nginx with apt-get" >&2
+  $sudo apt-get install -y --no-install-recommends wrk nginx >&2 ||
+    { $sudo apt-get update >&2 && $sudo apt-get install -y --no-install-recommends wrk nginx >&2; } ||
+    { echo "needs wrk and nginx: apt-get install wrk nginx" >&2; exit 1; }
+  NGINX=$(command -v nginx || echo /usr/sbin/nginx)
+fi
 . tests/bench/bench_cave.sh
 bench_cave
 BENCH_DIR=$(realpath "$BENCH_DIR")
@@ -43,8 +54,9 @@ function request()
 end
 function done(summary, latency, requests)
   local errors = summary.errors.connect + summary.errors.read + summary.errors.write + summary.errors.status + summary.errors.timeout
-  io.write(string.format("RESULT %.0f %.3f %.3f %.1f %d\n", summary.requests / (summary.duration / 1e6),
-    latency:percentile(50) / 1000, latency:percentile(99) / 1000, summary.bytes / (summary.duration / 1e6) / 2^20, errors))
+  io.write(string.format("RESULT %.0f %.3f %.3f %.1f %d %d\n", summary.requests / (summary.duration / 1e6),
+    latency:percentile(50) / 1000, latency:percentile(99) / 1000, summary.bytes / (summary.duration / 1e6) / 2^20, errors,
+    summary.requests))
 end
 LUA
 
@@ -96,20 +108,30 @@ cmp <(curl -sf "http://127.0.0.1:$serve_port$first") <(curl -sf "http://127.0.0.
 
 echo "machine: $cores cores, load $(cut -d' ' -f1-3 /proc/loadavg); $files files ($((bytes / 1024)) KiB, $((bytes / files / 1024)) KiB average)"
 echo "wrk: $THREADS threads, $CONNECTIONS connections, keep-alive, ${DURATION} s per server and round"
-printf "%-6s %-14s %10s %10s %10s %10s %8s\n" round server req_per_s p50_ms p99_ms MiB_per_s errors
+printf "%-6s %-14s %10s %10s %10s %10s %8s %12s\n" round server req_per_s p50_ms p99_ms MiB_per_s errors cpu_us_per_req
 declare -A total
-run() {  # round name port
-  wrk -t"$THREADS" -c"$CONNECTIONS" -d1s -s "$tmp/cycle.lua" "http://127.0.0.1:$3" -- "$tmp/paths" >/dev/null  # warm-up
-  read -r rps p50 p99 mibs errors < <(wrk -t"$THREADS" -c"$CONNECTIONS" -d"${DURATION}s" -s "$tmp/cycle.lua" \
-    "http://127.0.0.1:$3" -- "$tmp/paths" | sed -n 's/^RESULT //p')
-  printf "%-6s %-14s %10s %10s %10s %10s %8s\n" "$1" "$2" "$rps" "$p50" "$p99" "$mibs" "$errors"
-  total[$2]=$(( ${total[$2]:-0} + rps ))
-  p99s[$2]="${p99s[$2]:-} $p99"
+ticks() {  # clock ticks of user + system time of the given processes and all their threads
+  local t=0 f
+  for p in "$@"; do for f in /proc/"$p"/task/*/stat; do
+    t=$(( t + $(sed 's/.*) //' "$f" | awk '{print $12 + $13}') ))
+  done; done
+  echo "$t"
+}
+run() {  # round name port pid...
+  local round=$1 name=$2 port=$3; shift 3
+  wrk -t"$THREADS" -c"$CONNECTIONS" -d1s -s "$tmp/cycle.lua" "http://127.0.0.1:$port" -- "$tmp/paths" >/dev/null  # warm-up
+  local t0; t0=$(ticks "$@")
+  read -r rps p50 p99 mibs errors requests < <(wrk -t"$THREADS" -c"$CONNECTIONS" -d"${DURATION}s" -s "$tmp/cycle.lua" \
+    "http://127.0.0.1:$port" -- "$tmp/paths" | sed -n 's/^RESULT //p')
+  local cpu; cpu=$(awk -v t="$(( $(ticks "$@") - t0 ))" -v hz="$(getconf CLK_TCK)" -v n="$requests" 'BEGIN { printf "%.1f", t / hz * 1e6 / n }')
+  printf "%-6s %-14s %10s %10s %10s %10s %8s %12s\n" "$round" "$name" "$rps" "$p50" "$p99" "$mibs" "$errors" "$cpu"
+  total[$name]=$(( ${total[$name]:-0} + rps ))
+  p99s[$name]="${p99s[$name]:-} $p99"
 }
 declare -A p99s
 for r in $(seq "$ROUNDS"); do
-  run "$r" tessera-serve "$serve_port"
-  run "$r" nginx "$nginx_port"
+  run "$r" tessera-serve "$serve_port" "$serve_pid"
+  run "$r" nginx "$nginx_port" "$nginx_pid" $(pgrep -P "$nginx_pid")
 done
 worst_p99=$(echo ${p99s[tessera-serve]} | tr ' ' '\n' | sort -g | tail -1)
 awk -v t="${total[tessera-serve]}" -v n="${total[nginx]}" -v p="$worst_p99" -v r="$ROUNDS" 'BEGIN {
