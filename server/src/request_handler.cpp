@@ -236,19 +236,18 @@ Response RequestHandler::handle(const Request& req) {
 void RequestHandler::decorate(const Request& req, Response& res) const {
     std::visit(
         [&](auto& msg) {
-            if constexpr (std::is_same_v<std::decay_t<decltype(msg)>, FileReply>) return;  // prepared whole
-            else {
-            msg.version(req.version());
-            msg.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
-            if (!msg.has_content_length() && msg.result() != http::status::not_modified &&
-                msg.result() != http::status::no_content)
-                msg.content_length(0);
-            msg.keep_alive(req.keep_alive());
-            if (!cors_origin_.empty()) {
-                msg.set(http::field::access_control_allow_origin, cors_origin_);
-                msg.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
-                if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
-            }
+            if constexpr (!std::is_same_v<std::decay_t<decltype(msg)>, FileReply>) {  // a FileReply's header is prepared whole
+                msg.version(req.version());
+                msg.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
+                if (!msg.has_content_length() && msg.result() != http::status::not_modified &&
+                    msg.result() != http::status::no_content)
+                    msg.content_length(0);
+                msg.keep_alive(req.keep_alive());
+                if (!cors_origin_.empty()) {
+                    msg.set(http::field::access_control_allow_origin, cors_origin_);
+                    msg.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
+                    if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
+                }
             }
         },
         res);
