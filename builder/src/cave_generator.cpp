@@ -543,9 +543,28 @@ private:
 
 void write_text_file(const std::filesystem::path& file, const std::string& content);
 
+// `from` (an atlas) with every sRGB value scaled by `gain`, losslessly (PNG), so that the gain is
+// the only difference between the tiles' copies.
+void write_scaled_copy(const std::filesystem::path& from, const std::filesystem::path& to, double gain) {
+    auto in = OIIO::ImageInput::open(from.string());
+    if (!in) throw std::runtime_error("generate_cave: cannot read " + from.string() + ": " + OIIO::geterror());
+    const int w = in->spec().width, h = in->spec().height;
+    std::vector<unsigned char> pixels(std::size_t(w) * std::size_t(h) * 3);
+    if (!in->read_image(0, 0, 0, 3, OIIO::TypeDesc::UINT8, pixels.data()))
+        throw std::runtime_error("generate_cave: cannot read " + from.string() + ": " + in->geterror());
+    for (auto& p : pixels) p = static_cast<unsigned char>(std::clamp(p * gain + 0.5, 0.0, 255.0));
+    auto tmp = to;
+    tmp += ".tmp.png";
+    auto out = OIIO::ImageOutput::create(tmp.string());
+    OIIO::ImageSpec spec(w, h, 3, OIIO::TypeDesc::UINT8);
+    if (!out || !out->open(tmp.string(), spec) || !out->write_image(OIIO::TypeDesc::UINT8, pixels.data()) || !out->close())
+        throw std::runtime_error("generate_cave: cannot write " + tmp.string());
+    std::filesystem::rename(tmp, to);
+}
+
 // DIR/cave.obj cut into `tiles` slabs along x (by triangle centroid), written as ContextCapture
 // lays out a tiled production; see CaveOptions::context_capture_tiles.
-void write_context_capture(const std::filesystem::path& dir, int tiles, int atlases) {
+void write_context_capture(const std::filesystem::path& dir, int tiles, int atlases, double jitter, std::uint32_t seed) {
     const Mesh cave = read_obj(dir / "cave.obj");
     double lo = INFINITY, hi = -INFINITY;
     for (std::size_t v = 0; v < cave.vertex_count(); ++v) {
@@ -565,8 +584,12 @@ void write_context_capture(const std::filesystem::path& dir, int tiles, int atla
         const std::filesystem::path folder = dir / "Data" / name;
         std::filesystem::create_directories(folder);
         std::string mtl;
-        for (int k = 0; k < atlases; ++k)
-            mtl += "newmtl atlas_" + std::to_string(k) + "\nKd 1 1 1\nmap_Kd ../../atlas_" + std::to_string(k) + ".jpg\n";
+        const double gain = 1 + jitter * (2.0 * (hash3(i, 0, 0, seed + 101) % 10001) / 10000.0 - 1);
+        for (int k = 0; k < atlases; ++k) {
+            const std::string atlas = "atlas_" + std::to_string(k), copy = std::string(name) + "_" + atlas + ".png";
+            if (jitter > 0) write_scaled_copy(dir / (atlas + ".jpg"), folder / copy, gain);
+            mtl += "newmtl " + atlas + "\nKd 1 1 1\nmap_Kd " + (jitter > 0 ? copy : "../../" + atlas + ".jpg") + "\n";
+        }
         write_text_file(folder / (std::string(name) + ".mtl"), mtl);
         // The tile's own vertices (a seam vertex is in both tiles), in first-use order.
         std::vector<std::uint32_t> local(cave.vertex_count(), kNone), used;
@@ -633,6 +656,8 @@ CaveInfo generate_cave(const CaveOptions& options, const std::filesystem::path& 
     if (options.triangles < 1000)
         throw std::invalid_argument("generate_cave: at least 1000 triangles are needed, got " +
                                     std::to_string(options.triangles));
+    if (!(options.brightness_jitter >= 0 && options.brightness_jitter < 0.5))
+        throw std::invalid_argument("generate_cave: brightness_jitter must be in [0, 0.5)");
     if (options.atlases < 1 || options.atlases > 64)
         throw std::invalid_argument("generate_cave: atlases must be in 1..64, got " +
                                     std::to_string(options.atlases));
@@ -829,7 +854,7 @@ CaveInfo generate_cave(const CaveOptions& options, const std::filesystem::path& 
                                {"depth", n.depth}});
     write_text_file(dir / "cave.json", j.dump(2) + "\n");
     std::filesystem::rename(dir / "cave.obj.tmp", dir / "cave.obj");
-    if (options.context_capture_tiles >= 2) write_context_capture(dir, options.context_capture_tiles, K);
+    if (options.context_capture_tiles >= 2) write_context_capture(dir, options.context_capture_tiles, K, options.brightness_jitter, options.seed);
     return info;
 }
 

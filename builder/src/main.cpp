@@ -9,6 +9,7 @@
 
 #include "tessera/builder/cave_generator.hpp"
 #include "tessera/builder/pipeline.hpp"
+#include "tessera/builder/verify.hpp"
 #include "tessera/georeference.hpp"
 #include "tessera/mesh.hpp"
 #include "tessera/tileset.hpp"
@@ -22,7 +23,8 @@ const char* usage =
     "Usage:\n"
     "  tessera-build [options] INPUT... -o OUTDIR   build a 3D Tiles 1.1 tileset from OBJ/PLY/glTF/glb\n"
     "  tessera-build sample [options] -o DIR          write a procedural textured cave (OBJ+MTL+JPEG)\n"
-    "  tessera-build check TILESET.json               check a tileset's structure against 3D Tiles 1.1\n\n";
+    "  tessera-build check TILESET.json               check a tileset's structure against 3D Tiles 1.1\n"
+    "  tessera-build verify TILESET.json --source INPUT...   measure a tileset against its source\n\n";
 
 // Options from a JSON config file ({"tile-triangles": 20000, ...}) as if given as flags; values
 // given on the command line win because they are stored first.
@@ -80,6 +82,7 @@ int run_sample(int argc, char** argv) {
         ("texture-size", po::value<int>(&cave.texture_size)->default_value(cave.texture_size), "atlas side in pixels")
         ("seed", po::value<std::uint32_t>(&cave.seed)->default_value(cave.seed), "random seed")
         ("context-capture", po::value<int>(&cave.context_capture_tiles)->default_value(0), "N ≥ 2: also write the cave as a ContextCapture production of N tiles (metadata.xml, Data/Tile_*/Tile_*.obj)")
+        ("brightness-jitter", po::value<double>(&cave.brightness_jitter)->default_value(0), "with --context-capture: each tile's textures scaled by a fixed random gain within ±this fraction (e.g. 0.08)")
         ("output,o", po::value<std::string>(&output), "output folder");
     po::variables_map vm;
     po::store(po::parse_command_line(argc, argv, desc), vm);
@@ -127,6 +130,39 @@ int run_check(int argc, char** argv) {
     return problems.empty() ? 0 : 1;
 }
 
+int run_verify(int argc, char** argv) {
+    po::options_description desc("verify options");
+    tessera::VerifyOptions options;
+    std::vector<std::string> tileset, source;
+    std::string report;
+    desc.add_options()("help,h", "show this help")
+        ("source", po::value<std::vector<std::string>>(&source)->multitoken(), "the input the tileset was built from (files or ContextCapture folders)")
+        ("report", po::value<std::string>(&report), "JSON report file (default: verify-report.json beside the tileset)")
+        ("cuts", po::value<int>(&options.cuts)->default_value(options.cuts), "random REPLACE cuts (those mixing levels are ray cast)")
+        ("rays", po::value<int>(&options.rays_per_viewpoint)->default_value(options.rays_per_viewpoint), "rays per viewpoint and cut")
+        ("viewpoints", po::value<int>(&options.viewpoints)->default_value(options.viewpoints), "eye points inside the model")
+        ("samples", po::value<std::size_t>(&options.hausdorff_samples)->default_value(options.hausdorff_samples), "most surface samples per tile and direction for the Hausdorff distance")
+        ("quiet,q", "no progress on stderr")
+        ("tileset", po::value<std::vector<std::string>>(&tileset), "TILESET.json");
+    po::positional_options_description positional;
+    positional.add("tileset", 1);
+    po::variables_map vm;
+    po::store(po::command_line_parser(argc, argv).options(desc).positional(positional).run(), vm);
+    po::notify(vm);
+    if (vm.count("help")) {
+        std::cout << usage << desc << "\n";
+        return 0;
+    }
+    if (tileset.size() != 1 || source.empty()) throw tessera::InputError("verify: TILESET.json and --source INPUT... are required");
+    options.quiet = vm.count("quiet") > 0;
+    std::vector<fs::path> inputs(source.begin(), source.end());
+    const tessera::VerifyResult result = tessera::verify_tileset(tileset[0], inputs, options);
+    const fs::path file = report.empty() ? fs::path(tileset[0]).parent_path() / "verify-report.json" : fs::path(report);
+    tessera::write_file_atomic(file, result.report.dump(2));
+    std::cout << tessera::verify_table(result) << "report: " << file.string() << "\n";
+    return 0;
+}
+
 int run_build(int argc, char** argv) {
     tessera::BuildOptions options;
     std::string output, origin_lla, config, origin, control_points, memory_limit, temp_dir;
@@ -150,6 +186,7 @@ int run_build(int argc, char** argv) {
         ("temp-dir", po::value<std::string>(&temp_dir), "folder for the on-disk buckets (default: the system's temporary folder)")
         ("resume", "continue an interrupted out-of-core build: buckets it finished are not built again")
         ("weld-tolerance", po::value<double>(&options.weld_tolerance)->default_value(options.weld_tolerance, "0.0001"), "metres: border vertices of different input files (e.g. ContextCapture tiles) closer than this are joined")
+        ("no-colour-balance", "keep the input files' texture colours as they are (no gain/offset homogenisation across their seams)")
         ("config", po::value<std::string>(&config), "JSON file with any of these options (flags win)")
         ("quiet,q", "no progress on stderr")
         ("input", po::value<std::vector<std::string>>(&inputs), "input files (OBJ, PLY, glTF, glb) or ContextCapture folders (Data/Tile_*/Tile_*.obj|ply)");
@@ -187,6 +224,7 @@ int run_build(int argc, char** argv) {
     if (options.memory_limit < (1ull << 20)) throw tessera::InputError("--memory-limit must be at least 1M");
     if (!temp_dir.empty()) options.temp_dir = temp_dir;
     options.resume = vm.count("resume") > 0;
+    options.colour_balance = !vm.count("no-colour-balance");
     if (!(options.weld_tolerance >= 0)) throw tessera::InputError("--weld-tolerance must be 0 or more");
     nlohmann::json report = tessera::build_tileset(options);
     std::printf("built %s: %zu tiles, %zu levels, %zu input triangles, %.1f s, peak %.0f MB\n",
@@ -202,6 +240,7 @@ int main(int argc, char** argv) {
     try {
         if (argc >= 2 && std::string(argv[1]) == "sample") return run_sample(argc - 1, argv + 1);
         if (argc >= 2 && std::string(argv[1]) == "check") return run_check(argc - 1, argv + 1);
+        if (argc >= 2 && std::string(argv[1]) == "verify") return run_verify(argc - 1, argv + 1);
         if (argc < 2) {
             std::cerr << usage << "Run tessera-build --help for the options.\n";
             return 2;

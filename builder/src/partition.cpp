@@ -278,13 +278,21 @@ std::size_t BorderWelder::weld(Mesh& mesh, std::size_t first_triangle, std::size
     const BorderTopology topo = border_topology(mesh.positions, indices);
     // One representative vertex per border position; every vertex at that position moves with it.
     std::vector<std::vector<std::uint32_t>> vertices_at(topo.on_border.size());
+    std::vector<std::uint32_t> material_at(topo.on_border.size(), 0);  // of the representative vertex
     {
         std::unordered_set<std::uint32_t> seen;  // a part is a small range of a large mesh
         for (std::size_t i = 0; i < indices.size(); ++i) {
             const std::uint32_t p = topo.position_of[i], v = indices[i];
-            if (topo.on_border[p] && seen.insert(v).second) vertices_at[p].push_back(v);
+            if (!topo.on_border[p] || !seen.insert(v).second) continue;
+            if (vertices_at[p].empty() && first_triangle + i / 3 < mesh.triangle_material.size())
+                material_at[p] = mesh.triangle_material[first_triangle + i / 3];
+            vertices_at[p].push_back(v);
         }
     }
+    const auto uv_of = [&](std::uint32_t v, float* uv) {
+        uv[0] = mesh.has_uvs() ? mesh.uvs[2 * std::size_t(v)] : 0.0f;
+        uv[1] = mesh.has_uvs() ? mesh.uvs[2 * std::size_t(v) + 1] : 0.0f;
+    };
     const double inv = 1.0 / tolerance_;
     std::size_t moved = 0;
     std::vector<Point> mine;
@@ -311,13 +319,17 @@ std::size_t BorderWelder::weld(Mesh& mesh, std::size_t first_triangle, std::size
                     }
                 }
         if (best) {
+            WeldMatch match{{best->material, material_at[p]}, {{best->uv[0], best->uv[1]}, {0, 0}}};
+            uv_of(vertices_at[p][0], match.uv[1]);
+            matches_.push_back(match);
             if (std::memcmp(best->p, here, 12) != 0) {
                 ++moved;
                 for (std::uint32_t v : vertices_at[p]) std::copy_n(best->p, 3, &mesh.positions[3 * std::size_t(v)]);
             }
             continue;  // already registered
         }
-        Point q{{here[0], here[1], here[2]}, part};
+        Point q{{here[0], here[1], here[2]}, part, material_at[p], {0, 0}};
+        uv_of(vertices_at[p][0], q.uv);
         mine.push_back(q);
     }
     for (const Point& q : mine) {

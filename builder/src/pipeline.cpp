@@ -13,6 +13,7 @@
 #include <tbb/global_control.h>
 #include <tbb/parallel_for_each.h>
 
+#include "tessera/builder/colour_balance.hpp"
 #include "tessera/builder/partition.hpp"
 #include "tessera/builder/progress.hpp"
 #include "tessera/builder/skirt.hpp"
@@ -295,7 +296,7 @@ nlohmann::json build_signature(const BuildOptions& options) {
             {"control_points", options.control_points.string()}, {"weld_tolerance", options.weld_tolerance},
             {"draco", options.glb.draco}, {"position_step", options.glb.position_step},
             {"jpeg_quality", options.jpeg_quality}, {"max_texture_size", options.max_texture_size},
-            {"error_samples", options.error_samples}};
+            {"error_samples", options.error_samples}, {"colour_balance", options.colour_balance}};
 }
 
 // Parts of the input as read; kept in memory while they fit one bucket, else spilled to disk.
@@ -496,6 +497,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                 welded += welder.weld(mesh, first, first + n);
                 first += n;
             }
+            if (options.colour_balance) report["colour_balance"] = balance_colours(welder, mesh.materials, report["inputs"]);
         } else {
             // Out of core: one frame for all parts, centred on the whole model's bounds; then a
             // sample of centroids for the bucket tree, and the triangles spilled into buckets.
@@ -568,9 +570,11 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             describe_placement(geo, georeference, placed);
             geo["welded_border_vertices"] = welded;
             report["georeference"] = geo;
+            if (options.colour_balance) report["colour_balance"] = balance_colours(welder, ingest.materials, report["inputs"], work / "balanced");
             write_materials(work / "materials.json", ingest.materials);
             partition = {{"signature", signature}, {"tree", tree.to_json()}, {"bucket_triangles", bucket_triangles},
-                         {"origin", origin}, {"georeference", geo}, {"inputs", report["inputs"]}, {"input", report["input"]}};
+                         {"origin", origin}, {"georeference", geo}, {"inputs", report["inputs"]}, {"input", report["input"]},
+                         {"colour_balance", report.value("colour_balance", nlohmann::json())}};
             write_file_atomic(partition_file, partition.dump());
         }
         if (ingest.staged.empty()) {
@@ -588,6 +592,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
         report["georeference"] = partition["georeference"];
         report["inputs"] = partition["inputs"];
         report["input"] = partition["input"];
+        if (!partition["colour_balance"].is_null()) report["colour_balance"] = partition["colour_balance"];
         placed.root_transform = partition["georeference"]["root_transform"].get<std::array<double, 16>>();
         mesh.origin = partition["origin"].get<std::array<double, 3>>();
     }
@@ -848,7 +853,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
         report["options"] = {{"tile_triangles", options.tile_triangles}, {"draco", options.glb.draco},
                              {"position_step", options.glb.position_step}, {"jpeg_quality", options.jpeg_quality},
                              {"max_texture_size", options.max_texture_size}, {"jobs", options.jobs},
-                             {"memory_limit", options.memory_limit}};
+                             {"memory_limit", options.memory_limit}, {"colour_balance", options.colour_balance}};
         report["out_of_core"] = out_of_core;
         report["resumed"] = resumed;
         report["stages"].push_back(write_timer.finish());

@@ -19,32 +19,6 @@ std::string texture_name(const Material& m) {
     return m.texture_file.empty() ? "embedded texture of material '" + m.name + "'" : m.texture_file.string();
 }
 
-RgbImage decode(const Material& material) {
-    std::unique_ptr<OIIO::ImageInput> in;
-    std::unique_ptr<OIIO::Filesystem::IOMemReader> reader;
-    if (!material.texture_bytes.empty()) {
-        const auto& b = material.texture_bytes;
-        bool png = b.size() >= 4 && b[0] == 0x89 && b[1] == 'P' && b[2] == 'N' && b[3] == 'G';
-        reader = std::make_unique<OIIO::Filesystem::IOMemReader>(b.data(), b.size());
-        in = OIIO::ImageInput::open(png ? "embedded.png" : "embedded.jpg", nullptr, reader.get());
-    } else {
-        in = OIIO::ImageInput::open(material.texture_file.string());
-    }
-    if (!in) throw InputError(texture_name(material) + ": cannot read texture: " + OIIO::geterror());
-    const OIIO::ImageSpec& spec = in->spec();
-    if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0 || spec.width > 65536 || spec.height > 65536)
-        throw InputError(texture_name(material) + ": texture has unusable size " + std::to_string(spec.width) + "x" +
-                         std::to_string(spec.height));
-    std::vector<std::uint8_t> raw(std::size_t(spec.width) * spec.height * spec.nchannels);
-    if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::UINT8, raw.data()))
-        throw InputError(texture_name(material) + ": texture is corrupt or truncated: " + in->geterror());
-    RgbImage img{spec.width, spec.height, std::vector<std::uint8_t>(std::size_t(spec.width) * spec.height * 3)};
-    const int nc = spec.nchannels;
-    for (std::size_t i = 0, n = std::size_t(spec.width) * spec.height; i < n; ++i)
-        for (int c = 0; c < 3; ++c) img.pixels[3 * i + c] = raw[i * nc + (nc >= 3 ? c : 0)];
-    return img;
-}
-
 // Halves the texture with stb's resampler in sRGB space (OIIO's generic resize was 60 % of a build).
 RgbImage halve(const RgbImage& src) {
     const int w = std::max(1, src.width / 2), h = std::max(1, src.height / 2);
@@ -120,6 +94,32 @@ bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, st
     }
 }
 
+RgbImage decode_texture(const Material& material) {
+    std::unique_ptr<OIIO::ImageInput> in;
+    std::unique_ptr<OIIO::Filesystem::IOMemReader> reader;
+    if (!material.texture_bytes.empty()) {
+        const auto& b = material.texture_bytes;
+        bool png = b.size() >= 4 && b[0] == 0x89 && b[1] == 'P' && b[2] == 'N' && b[3] == 'G';
+        reader = std::make_unique<OIIO::Filesystem::IOMemReader>(b.data(), b.size());
+        in = OIIO::ImageInput::open(png ? "embedded.png" : "embedded.jpg", nullptr, reader.get());
+    } else {
+        in = OIIO::ImageInput::open(material.texture_file.string());
+    }
+    if (!in) throw InputError(texture_name(material) + ": cannot read texture: " + OIIO::geterror());
+    const OIIO::ImageSpec& spec = in->spec();
+    if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0 || spec.width > 65536 || spec.height > 65536)
+        throw InputError(texture_name(material) + ": texture has unusable size " + std::to_string(spec.width) + "x" +
+                         std::to_string(spec.height));
+    std::vector<std::uint8_t> raw(std::size_t(spec.width) * spec.height * spec.nchannels);
+    if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::UINT8, raw.data()))
+        throw InputError(texture_name(material) + ": texture is corrupt or truncated: " + in->geterror());
+    RgbImage img{spec.width, spec.height, std::vector<std::uint8_t>(std::size_t(spec.width) * spec.height * 3)};
+    const int nc = spec.nchannels;
+    for (std::size_t i = 0, n = std::size_t(spec.width) * spec.height; i < n; ++i)
+        for (int c = 0; c < 3; ++c) img.pixels[3 * i + c] = raw[i * nc + (nc >= 3 ? c : 0)];
+    return img;
+}
+
 TextureCache::TextureCache(const Mesh& mesh) : mesh_(mesh) {
     for (std::size_t i = 0; i < mesh.materials.size(); ++i) entries_.push_back(std::make_unique<Entry>());
 }
@@ -127,7 +127,7 @@ TextureCache::TextureCache(const Mesh& mesh) : mesh_(mesh) {
 const RgbImage& TextureCache::get(std::uint32_t material, int shift) {
     Entry& e = *entries_.at(material);
     std::lock_guard lock(e.mutex);
-    if (e.levels.empty()) e.levels.push_back(std::make_unique<RgbImage>(decode(mesh_.materials[material])));
+    if (e.levels.empty()) e.levels.push_back(std::make_unique<RgbImage>(decode_texture(mesh_.materials[material])));
     while (int(e.levels.size()) <= shift) e.levels.push_back(std::make_unique<RgbImage>(halve(*e.levels.back())));
     return *e.levels[std::size_t(shift)];
 }
@@ -141,18 +141,28 @@ std::size_t TextureCache::bytes_decoded() const {
     return bytes;
 }
 
-std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality) {
+namespace {
+
+std::vector<std::uint8_t> encode_image(const RgbImage& image, const char* name, const std::string& compression) {
     std::vector<unsigned char> bytes;
     OIIO::Filesystem::IOVecOutput out_proxy(bytes);
-    auto out = OIIO::ImageOutput::create("tile.jpg");
-    if (!out) throw std::runtime_error("OpenImageIO has no JPEG writer: " + OIIO::geterror());
+    auto out = OIIO::ImageOutput::create(name);
+    if (!out) throw std::runtime_error(std::string("OpenImageIO has no writer for ") + name + ": " + OIIO::geterror());
     OIIO::ImageSpec spec(image.width, image.height, 3, OIIO::TypeDesc::UINT8);
-    spec.attribute("Compression", "jpeg:" + std::to_string(quality));
+    spec.attribute("Compression", compression);
     out->set_ioproxy(&out_proxy);
-    if (!out->open("tile.jpg", spec) || !out->write_image(OIIO::TypeDesc::UINT8, image.pixels.data()) || !out->close())
-        throw std::runtime_error("JPEG encoding failed: " + out->geterror());
+    if (!out->open(name, spec) || !out->write_image(OIIO::TypeDesc::UINT8, image.pixels.data()) || !out->close())
+        throw std::runtime_error(std::string("encoding ") + name + " failed: " + out->geterror());
     return bytes;
 }
+
+}  // namespace
+
+std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality) {
+    return encode_image(image, "tile.jpg", "jpeg:" + std::to_string(quality));
+}
+
+std::vector<std::uint8_t> encode_png(const RgbImage& image) { return encode_image(image, "texture.png", "zip:3"); }
 
 std::vector<std::uint32_t> vertex_materials(const Mesh& mesh) {
     std::vector<std::uint32_t> material(mesh.vertex_count(), 0);

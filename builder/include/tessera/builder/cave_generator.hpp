@@ -18,6 +18,10 @@ struct CaveOptions {
     // carry a deterministic jitter of up to 0.03 mm per axis, as independently computed tiles do
     // (their shared vertices agree only to about that).
     int context_capture_tiles = 0;
+    // With context_capture_tiles: each tile gets its own copy of the atlases, its sRGB values
+    // scaled by a fixed random gain in 1 ± brightness_jitter (as tiles textured from different
+    // photos differ in exposure); 0 keeps one shared set of atlases.
+    double brightness_jitter = 0;
 };
 
 // A niche carved into the wall: its centre on the wall surface, the unit inward normal of the

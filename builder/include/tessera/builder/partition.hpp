@@ -59,6 +59,13 @@ struct BucketTree {
 // triples); a tree of a single bucket when the sample fits.
 BucketTree make_bucket_tree(std::vector<float> sample_centroids, std::size_t max_samples);
 
+// A border vertex of a later part welded onto one of an earlier part: the texture points of the
+// same surface point on both sides of their seam (material and uv; colour_balance.hpp compares them).
+struct WeldMatch {
+    std::uint32_t material[2];
+    float uv[2][2];
+};
+
 // Vertices on the open border of one input part moved exactly onto the border vertices of earlier
 // parts within `tolerance` (metres), so that parts written as separate files (ContextCapture's
 // Tile_* folders) join into one surface: the same positions on both sides of their seam.
@@ -69,12 +76,17 @@ public:
     // the parts seen before, then registers this part's border. Returns the vertices moved.
     std::size_t weld(Mesh& mesh, std::size_t first_triangle, std::size_t end_triangle);
     std::size_t registered() const { return count_; }
+    // Every weld made, with the texture points of both sides (uv 0,0 for an input without uvs).
+    const std::vector<WeldMatch>& matches() const { return matches_; }
 
 private:
     struct Point {
         float p[3];
         int part;
+        std::uint32_t material;
+        float uv[2];
     };
+    std::vector<WeldMatch> matches_;
     double tolerance_;
     int parts_ = 0;
     std::size_t count_ = 0;

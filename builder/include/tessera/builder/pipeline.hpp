@@ -34,6 +34,7 @@ struct BuildOptions {
     std::filesystem::path temp_dir;                  // empty: the system's temporary folder
     bool resume = false;                             // reuse finished buckets of an interrupted build
     double weld_tolerance = 0.0001;                  // metres: border vertices of different input files closer than this are made one
+    bool colour_balance = true;                      // homogenise the colours of the input files' texture sets (colour_balance.hpp)
 };
 
 // Input files of the build: files as given; a folder as ContextCapture writes a tiled

@@ -78,5 +78,9 @@ bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, st
                      int& width, int& height);
 
 std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality);
+std::vector<std::uint8_t> encode_png(const RgbImage& image);  // lossless
+
+// The material's texture decoded to RGB8. Throws InputError naming the file when it cannot be read.
+RgbImage decode_texture(const Material& material);
 
 }  // namespace tessera
