@@ -99,7 +99,8 @@ TEST_F(LodFidelity, DeclaredErrorBoundsTheMeasuredDistanceTightly) {
 // shift: the finest inner level is held to ΔE 7, the others are only measured (printed above).
 TEST_F(LodFidelity, BakedTexturesMatchTheSource) {
     for (const auto& t : verified.tiles) {
-        if (!t.children.empty()) EXPECT_GE(t.delta_e, 0) << t.uri << " was not colour-checked";
+        if (t.children.empty()) continue;
+        EXPECT_GE(t.delta_e, 0) << t.uri << " was not colour-checked";
     }
     const auto& levels = verified.report["levels"];
     const auto& finest_inner = levels[levels.size() - 2];
