@@ -13,6 +13,7 @@ DEBIAN_PACKAGES=(
   libtinygltf-dev libstb-dev libembree-dev libopenimageio-dev openimageio-tools
   libboost-dev libboost-program-options-dev libproj-dev proj-data libmeshoptimizer-dev
   libsqlite3-dev nlohmann-json3-dev libgtest-dev libtbb-dev zlib1g-dev
+  libpq-dev postgresql
   chromium
 )
 command -v node >/dev/null 2>&1 || DEBIAN_PACKAGES+=(nodejs npm)

@@ -21,6 +21,7 @@ add_library(tessera_server STATIC
   src/annotation.cpp
   src/annotation_store.cpp
   src/sqlite_annotation_store.cpp
+  src/annotation_store.cpp
   src/atlas_reports.cpp
   src/annotation_api.cpp
   src/surface_measure.cpp
@@ -33,6 +34,20 @@ target_link_libraries(tessera_server
          tessera_tiles
   PRIVATE ZLIB::ZLIB tessera_warnings)
 target_compile_definitions(tessera_server PRIVATE TESSERA_VERSION="${PROJECT_VERSION}")
+
+# The PostgreSQL store (--db postgresql://…) when libpq is found; without it the server is built
+# with SQLite only and says so when given a postgresql:// URI.
+option(TESSERA_WITH_POSTGRESQL "Build the PostgreSQL annotation store (libpq)" ON)
+if(TESSERA_WITH_POSTGRESQL)
+  pkg_check_modules(LIBPQ IMPORTED_TARGET GLOBAL libpq)
+endif()
+if(LIBPQ_FOUND)
+  target_sources(tessera_server PRIVATE src/pg_database.cpp src/pg_annotation_store.cpp)
+  target_link_libraries(tessera_server PUBLIC PkgConfig::LIBPQ)
+  target_compile_definitions(tessera_server PUBLIC TESSERA_WITH_POSTGRESQL)
+else()
+  message(STATUS "libpq not found (Debian: libpq-dev): tessera-serve is built without the PostgreSQL store")
+endif()
 
 add_executable(tessera-serve src/main.cpp)
 target_link_libraries(tessera-serve PRIVATE tessera_server tessera_warnings)

@@ -10,18 +10,8 @@ target_compile_definitions(tessera_unit_tests PRIVATE
   TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}" TESSERA_BINARY_DIR="${PROJECT_BINARY_DIR}")
 gtest_discover_tests(tessera_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 
-# Server tests over real HTTP on loopback (see server/).
-file(GLOB SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/server/*.cpp)
-if(SERVER_TEST_SOURCES)
-  add_executable(tessera_server_tests ${SERVER_TEST_SOURCES})
-  target_link_libraries(tessera_server_tests PRIVATE tessera_server tessera_warnings GTest::gtest_main
-                        Boost::boost Threads::Threads)
-  target_compile_definitions(tessera_server_tests PRIVATE
-    TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}" TESSERA_BINARY_DIR="${PROJECT_BINARY_DIR}"
-    TESSERA_SERVE_EXE="$<TARGET_FILE:tessera-serve>")
-  add_dependencies(tessera_server_tests tessera-serve)
-  gtest_discover_tests(tessera_server_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS server)
-endif()
+# Server tests over real HTTP on loopback, against SQLite and PostgreSQL (see server/).
+add_subdirectory(server)
 
 # End-to-end and browser tests: node's test runner against the real programs.
 find_program(NODE_EXECUTABLE node)

@@ -1,7 +1,6 @@
 #include "tessera/server/annotation_api.hpp"
 
 #include "tessera/server/atlas_reports.hpp"
-#include "tessera/server/database.hpp"
 #include "tessera/server/sha256.hpp"
 #include "tessera/server/static_files.hpp"
 #include "tessera/server/surface_measure.hpp"
@@ -205,12 +204,12 @@ std::string base_url(const Req& req) {
 
 }  // namespace
 
-AnnotationApi::AnnotationApi(const ServerOptions& options, Database& db, std::filesystem::path tilesets_root)
+AnnotationApi::AnnotationApi(const ServerOptions& options, AnnotationStore& store, std::filesystem::path tilesets_root)
     : vocabulary_(Vocabulary::builtin()),
       tokens_(options.tokens),
       public_read_(options.public_read),
       tilesets_root_(std::move(tilesets_root)),
-      store_(make_sqlite_annotation_store(db)) {
+      store_(&store) {
     for (const auto& file : options.vocabulary) {
         std::ifstream in(file);
         if (!in) throw std::runtime_error("cannot read vocabulary file " + file.string());

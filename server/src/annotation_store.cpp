@@ -1,8 +1,48 @@
 #include "tessera/server/annotation_store.hpp"
+#include "tessera/server/database.hpp"
+#ifdef TESSERA_WITH_POSTGRESQL
+#include "tessera/server/pg_annotation_store.hpp"
+#endif
 
+#include <algorithm>
 #include <stdexcept>
 
 namespace tessera::server {
+namespace {
+
+// The SQLite store together with the database it works on.
+class SqliteFileStore final : public AnnotationStore {
+public:
+    explicit SqliteFileStore(const std::string& file) : db_(file), store_(make_sqlite_annotation_store(db_)) {}
+    void create(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) override {
+        store_->create(rec, author, snapshot);
+    }
+    WriteStatus replace(const AnnotationRecord& rec, long expected, const std::string& action, const std::string& author,
+                        const std::string& snapshot) override {
+        return store_->replace(rec, expected, action, author, snapshot);
+    }
+    std::optional<AnnotationRecord> get(const std::string& id) override { return store_->get(id); }
+    std::vector<AnnotationRecord> find(const AnnotationFilter& filter, std::size_t offset, std::size_t limit,
+                                       std::size_t* total) override {
+        return store_->find(filter, offset, limit, total);
+    }
+    std::vector<Revision> revisions(const std::string& id) override { return store_->revisions(id); }
+    std::vector<StoredAnnotation> find_listing(const AnnotationFilter& filter, std::size_t offset, std::size_t limit,
+                                               std::size_t* total) override {
+        return store_->find_listing(filter, offset, limit, total);
+    }
+    std::vector<std::string> purge(const std::string& tileset, const std::string& before, const std::string& author,
+                                   const std::string& at) override {
+        return store_->purge(tileset, before, author, at);
+    }
+    std::string check() override { return store_->check(); }
+
+private:
+    Database db_;
+    std::unique_ptr<AnnotationStore> store_;
+};
+
+}  // namespace
 
 std::vector<StoredAnnotation> AnnotationStore::find_listing(const AnnotationFilter& filter, std::size_t offset,
                                                             std::size_t limit, std::size_t* total) {
@@ -17,6 +57,41 @@ std::vector<StoredAnnotation> AnnotationStore::find_listing(const AnnotationFilt
 
 std::vector<std::string> AnnotationStore::purge(const std::string&, const std::string&, const std::string&, const std::string&) {
     throw std::runtime_error("this annotation store cannot purge deleted annotations");
+}
+
+bool is_postgresql_uri(const std::string& database) {
+    return database.starts_with("postgresql://") || database.starts_with("postgres://");
+}
+
+std::unique_ptr<AnnotationStore> open_annotation_store(const std::string& database) {
+    if (!is_postgresql_uri(database)) return std::make_unique<SqliteFileStore>(database);
+#ifdef TESSERA_WITH_POSTGRESQL
+    return make_pg_annotation_store(database);
+#else
+    throw std::runtime_error("--db " + database.substr(0, database.find(':')) +
+                             "://…: this tessera-serve was built without PostgreSQL support (install libpq-dev and configure again)");
+#endif
+}
+
+std::optional<Box3> index_box(const AnnotationFilter& f, bool& empty) {
+    std::optional<Box3> box = f.bbox;
+    for (const auto& region : f.within) {
+        const auto b = bounds(region);
+        if (!box) box = b;
+        else
+            for (int k = 0; k < 3; ++k) {
+                box->min[k] = std::max(box->min[k], b.min[k]);
+                box->max[k] = std::min(box->max[k], b.max[k]);
+            }
+    }
+    empty = box && (box->min[0] > box->max[0] || box->min[1] > box->max[1] || box->min[2] > box->max[2]);
+    return box;
+}
+
+bool meets_regions(const AnnotationFilter& f, const AnnotationRecord& r) {
+    if (f.within.empty()) return true;
+    const auto g = stored_geometry(r.json);
+    return std::all_of(f.within.begin(), f.within.end(), [&](const Region& region) { return intersects(region, g); });
 }
 
 }  // namespace tessera::server

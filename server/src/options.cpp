@@ -16,12 +16,12 @@ namespace {
 
 po::options_description make_description() {
     po::options_description desc(
-        "Usage: tessera-serve [options] --tilesets DIR --db FILE --port N\n\nOptions");
+        "Usage: tessera-serve [options] --tilesets DIR --db FILE|URI --port N\n\nOptions");
     desc.add_options()
         ("help", "print this help and exit")
         ("config", po::value<std::string>(), "JSON config file (keys = long option names); flags override it")
         ("tilesets", po::value<std::string>(), "folder whose sub-folders hold tileset.json (required)")
-        ("db", po::value<std::string>(), "SQLite database file, created if missing (required)")
+        ("db", po::value<std::string>(), "SQLite database file, created if missing, or a postgresql://user@host/dbname URI (required)")
         ("port", po::value<unsigned>(), "TCP port, 0 = any free port (required)")
         ("host", po::value<std::string>(), "address to listen on (default 127.0.0.1)")
         ("web", po::value<std::string>(), "built web viewer folder (default web/dist, relative to the working directory)")
@@ -206,7 +206,7 @@ ParseResult parse_options(const std::vector<std::string>& args) {
             o.tokens.insert(o.tokens.end(), tokens.begin(), tokens.end());
         }
         if (!have_tilesets) throw std::runtime_error("missing --tilesets DIR");
-        if (!have_db) throw std::runtime_error("missing --db FILE");
+        if (!have_db) throw std::runtime_error("missing --db FILE|URI");
         if (!have_port) throw std::runtime_error("missing --port N");
         result.options = std::move(o);
     } catch (const std::exception& e) {

@@ -175,13 +175,13 @@ void FileCache::put(const std::string& key, std::shared_ptr<const CachedFile> en
     entries_.emplace(key, std::move(entry));
 }
 
-RequestHandler::RequestHandler(const ServerOptions& options, Database& db)
+RequestHandler::RequestHandler(const ServerOptions& options, AnnotationStore& store)
     : cors_origin_(options.cors_origin),
       asset_cache_control_("public, max-age=" + std::to_string(options.max_age)),
-      db_(db),
+      store_(store),
       read_limit_(options.rate_read),
       write_limit_(options.rate_write),
-      annotations_(options, db, checked_tilesets_root(options.tilesets)) {
+      annotations_(options, store, checked_tilesets_root(options.tilesets)) {
     tilesets_root_ = checked_tilesets_root(options.tilesets);
     std::error_code ec;
     auto web = fs::canonical(options.web, ec);
@@ -346,7 +346,7 @@ Response RequestHandler::handle_api(const Request& req, std::string_view path, s
         return res;
     }
     if (path == "/api/health") {
-        const auto db_status = db_.check();
+        const auto db_status = store_.check();
         const bool ok = db_status == "ok";
         json body{{"status", ok ? "ok" : "error"},
                   {"version", TESSERA_VERSION},

@@ -283,8 +283,8 @@ tcp::endpoint resolve_endpoint(net::io_context& ioc, const std::string& host, st
 }  // namespace
 
 void run_server(const ServerOptions& options) {
-    Database db(options.db);
-    RequestHandler handler(options, db);
+    const auto store = open_annotation_store(options.db);
+    RequestHandler handler(options, *store);
     if (!handler.has_web_root())
         std::fprintf(stderr, "tessera-serve: web viewer folder %s not found; only /api and /tilesets are served\n",
                      options.web.c_str());

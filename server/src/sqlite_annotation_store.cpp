@@ -418,6 +418,7 @@ public:
         });
         return ids;
     }
+    std::string check() override { return db_.check(); }
 
 private:
     Database& db_;

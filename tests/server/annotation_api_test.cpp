@@ -107,7 +107,7 @@ protected:
         server_ = new ServerProcess(args("atlas.db"));
     }
     static std::vector<std::string> args(const std::string& db) {
-        return {"--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", (dir_ / db).string(), "--port", "0",
+        return {"--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", test_database(dir_, db), "--port", "0",
                 "--threads", "2", "--tokens", (dir_ / "tokens.json").string(), "--vocabulary",
                 (dir_ / "site-vocabulary.json").string(), "--cors-origin", "*", "--zones", (dir_ / "zones.json").string()};
     }

@@ -48,7 +48,7 @@ protected:
         write_file(dir_ / "secret/secret.txt", "TOP-SECRET");
         fs::create_directory_symlink(dir_ / "secret", dir_ / "tilesets/site/escape");
         fs::create_symlink(dir_ / "secret/secret.txt", dir_ / "tilesets/site/leak.txt");
-        server_ = new ServerProcess({"--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", (dir_ / "t.db").string(),
+        server_ = new ServerProcess({"--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", test_database(dir_, "t.db"),
                                      "--web", (dir_ / "web").string(), "--port", "0", "--threads", "2"});
     }
     static void TearDownTestSuite() {

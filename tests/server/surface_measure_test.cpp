@@ -150,7 +150,7 @@ TEST(SurfaceMeasureHttp, AnnotationsAreMeasuredOnTheLeafTiles) {
     const double r = 5, a = 30 * kPi / 180;
     write_cylinder_tileset(dir / "tilesets/wall", r);
     write_file(dir / "tokens.json", R"([{"token": "t", "user": "surveyor", "role": "surveyor"}])");
-    ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", (dir / "m.db").string(), "--port", "0",
+    ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", test_database(dir, "measure.db"), "--port", "0",
                           "--tokens", (dir / "tokens.json").string()});
     ASSERT_NE(server.port(), 0) << server.line();
     auto post = [&](const std::string& concept_id, const std::string& value) {
@@ -228,7 +228,7 @@ TEST(SurfaceMeasureHttp, MeasurementsFollowARebuiltTileset) {
     const auto wall = dir / "tilesets/relief";
     write_relief_tileset(wall, 0.2);
     write_file(dir / "tokens.json", R"([{"token": "s", "user": "li", "role": "surveyor"}, {"token": "a", "user": "root", "role": "admin"}])");
-    ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", (dir / "m.db").string(), "--port", "0",
+    ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", test_database(dir, "recompute.db"), "--port", "0",
                           "--tokens", (dir / "tokens.json").string()});
     ASSERT_NE(server.port(), 0) << server.line();
     auto call = [&](http::verb verb, const std::string& target, const std::string& token = "", const std::optional<std::string>& body = std::nullopt) {

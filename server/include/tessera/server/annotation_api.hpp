@@ -24,8 +24,6 @@
 
 namespace tessera::server {
 
-class Database;
-
 struct ApiReply {
     boost::beast::http::status status = boost::beast::http::status::ok;
     std::string body;
@@ -42,7 +40,7 @@ struct ApiError : std::runtime_error {
 class AnnotationApi {
 public:
     // Throws std::runtime_error when a vocabulary extension cannot be read.
-    AnnotationApi(const ServerOptions& options, Database& db, std::filesystem::path tilesets_root);
+    AnnotationApi(const ServerOptions& options, AnnotationStore& store, std::filesystem::path tilesets_root);
 
     // The Allow value of an annotation route, or nullptr if `segments` (decoded /api/... path) is none.
     static const char* allow(const std::vector<std::string>& segments);
@@ -88,7 +86,7 @@ private:
     std::vector<ApiToken> tokens_;
     bool public_read_ = true;
     std::filesystem::path tilesets_root_;
-    std::unique_ptr<AnnotationStore> store_;
+    AnnotationStore* store_;
     std::map<std::string, std::vector<Zone>> zones_;
     struct CachedIndex {
         std::string stat_key;

@@ -34,6 +34,12 @@ struct Revision {
     std::string snapshot;  // the annotation JSON after the action
 };
 
+// The box a store's spatial index is asked for: the filter's bbox narrowed to its regions' bounds
+// (nullopt: neither). `empty` is set when the two do not meet, so nothing can match.
+std::optional<Box3> index_box(const AnnotationFilter& filter, bool& empty);
+// The exact test after the index: the stored geometry meets every region of the filter.
+bool meets_regions(const AnnotationFilter& filter, const AnnotationRecord& record);
+
 enum class WriteStatus { ok, not_found, conflict };
 
 // One listed annotation as the store keeps it: the reply is written from `listing` as it is
@@ -75,8 +81,17 @@ public:
     // refuses (std::runtime_error); the operation is one transaction in any store.
     virtual std::vector<std::string> purge(const std::string& tileset, const std::string& before, const std::string& author,
                                            const std::string& at);
+    // "ok", or a message saying what is wrong with the database (for /api/health).
+    virtual std::string check() = 0;
 };
 
+// The store `database` names: a postgresql:// or postgres:// URI (libpq's connection URI) opens the
+// PostgreSQL store, anything else is a SQLite file. Both apply their pending migrations first.
+// Throws std::runtime_error saying what is wrong (never with the URI's password).
+std::unique_ptr<AnnotationStore> open_annotation_store(const std::string& database);
+bool is_postgresql_uri(const std::string& database);
+
+// A store over an open SQLite database that the caller keeps open.
 std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db);
 
 // Bulk import into the SQLite store (benchmarks, other tools' data): every record becomes

@@ -28,7 +28,7 @@ struct ApiToken {
 
 struct ServerOptions {
     std::filesystem::path tilesets;     // --tilesets DIR (required)
-    std::filesystem::path db;           // --db FILE (required)
+    std::string db;                     // --db FILE|URI (required): a SQLite file, or postgresql://… for PostgreSQL
     std::uint16_t port = 0;             // --port N (required; 0 = any free port)
     std::string host = "127.0.0.1";     // --host
     std::filesystem::path web = "web/dist";  // --web DIR (relative to the working directory)

@@ -124,7 +124,7 @@ private:
 class RequestHandler {
 public:
     // Throws std::runtime_error if the tilesets folder does not exist.
-    RequestHandler(const ServerOptions& options, Database& db);
+    RequestHandler(const ServerOptions& options, AnnotationStore& store);
 
     Response handle(const Request& req);
 
@@ -159,7 +159,7 @@ private:
     std::optional<std::filesystem::path> web_root_;
     std::string cors_origin_;
     std::string asset_cache_control_;
-    Database& db_;
+    AnnotationStore& store_;
     RateLimiter read_limit_, write_limit_;
     AnnotationApi annotations_;
     GzipCache gzip_cache_;
