@@ -1,6 +1,6 @@
 // The deterioration atlas over real HTTP: tessera-serve runs as a process with a temporary
 // SQLite file and a tokens file; each test uses its own tileset so the figures are its own.
-#include "server_process.hpp"
+#include "test_database.hpp"
 
 #include "tessera/server/atlas_reports.hpp"
 #include "tessera/server/options.hpp"

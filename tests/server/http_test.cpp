@@ -1,6 +1,6 @@
 // tessera-serve over real HTTP on loopback: the binary is started on --port 0 with a small
 // generated tileset and web folder, and checked with a synchronous Beast client.
-#include "server_process.hpp"
+#include "test_database.hpp"
 
 #include <nlohmann/json.hpp>
 #include <gtest/gtest.h>

@@ -1,7 +1,7 @@
 // tessera-serve under pressure, over real HTTP on loopback: rate limits per token (429 and
 // Retry-After), the request timeout against slow clients, group-committed writes racing on one
 // annotation, and graceful shutdown in the middle of a burst of writes.
-#include "server_process.hpp"
+#include "test_database.hpp"
 
 #include <nlohmann/json.hpp>
 #include <gtest/gtest.h>

@@ -1,6 +1,6 @@
 // Measurements on the full-resolution surface against analytic surfaces (cylinder and sphere
 // patches: within 0.5 %), and the same over HTTP with a tileset of Draco glb leaf tiles.
-#include "server_process.hpp"
+#include "test_database.hpp"
 
 #include "tessera/glb_writer.hpp"
 #include "tessera/server/surface_measure.hpp"
