@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <numeric>
 #include <stdexcept>
 #include <unordered_map>
@@ -288,8 +289,13 @@ BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint3
             }
     }
 
-    const RayCaster rays(source.positions, source.indices);
-    const SurfaceDistance nearest(source.positions, source.indices);
+    std::unique_ptr<RayCaster> own_rays;
+    std::unique_ptr<SurfaceDistance> own_nearest;
+    if (!source.rays) own_rays = std::make_unique<RayCaster>(source.positions, source.indices);
+    if (!source.nearest) own_nearest = std::make_unique<SurfaceDistance>(source.positions, source.indices);
+    const RayCaster& rays = source.rays ? *source.rays : *own_rays;
+    const SurfaceDistance& nearest = source.nearest ? *source.nearest : *own_nearest;
+    const TriangleRange range = source.range;
     auto source_colour = [&](std::uint32_t triangle, double u, double v) -> std::array<double, 3> {
         const std::uint32_t t = source.triangle_texture[triangle];
         const RgbImage* image = t < source.textures.size() ? source.textures[t] : nullptr;
@@ -316,14 +322,14 @@ BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint3
             const Vec3 p = w0 * at(tri[0]) + t.b1 * at(tri[1]) + t.b2 * at(tri[2]);
             Vec3 n = w0 * vertex_normal[weld[tri[0]]] + t.b1 * vertex_normal[weld[tri[1]]] + t.b2 * vertex_normal[weld[tri[2]]];
             n = n.squaredNorm() > 0 ? Vec3(n.normalized()) : Vec3::UnitZ();
-            const RayCaster::Hit front = rays.cast(p, n, 0, options.max_distance);
-            const RayCaster::Hit back = rays.cast(p, -n, 0, options.max_distance);
+            const RayCaster::Hit front = rays.cast(p, n, 0, options.max_distance, range);
+            const RayCaster::Hit back = rays.cast(p, -n, 0, options.max_distance, range);
             std::array<double, 3> colour;
             if (front.found() || back.found()) {
                 const RayCaster::Hit& h = front.distance <= back.distance ? front : back;
                 colour = source_colour(h.triangle, h.u, h.v);
             } else {
-                const SurfaceDistance::Closest c = nearest.closest(p);
+                const SurfaceDistance::Closest c = nearest.closest(p, range);
                 colour = source_colour(c.triangle, c.u, c.v);
                 missed[i] = 1;
             }

@@ -11,6 +11,7 @@
 #include <unistd.h>
 
 #include <tbb/global_control.h>
+#include <tbb/parallel_for.h>
 #include <tbb/parallel_for_each.h>
 
 #include "tessera/builder/colour_balance.hpp"
@@ -32,7 +33,10 @@ namespace fs = std::filesystem;
 namespace {
 
 struct NodeResult {
-    std::vector<std::uint32_t> full_resolution;  // leaf triangles under the node (leaves only keep theirs)
+    std::vector<std::uint32_t> lod_input;  // what the parent is built from (TileResult::lod_input), until it is
+    TexelArea texels;                      // of the full resolution under the node
+    double surface_area = 0;
+    std::size_t full_triangles = 0;
     double geometric_error = 0;  // declared: never below the children's, nor the texture's error
     double measured_error = 0;   // sampled two-sided distance to the surface it was measured against
     OrientedBox box;
@@ -114,13 +118,24 @@ TileOptions tile_options_of(const BuildOptions& options) {
     return t;
 }
 
+// Progress units of the LOD, about half a microsecond of one core each, so that the ETA holds from
+// the leaves to the root: a leaf costs about two per triangle (atlas, Draco), an inner tile its
+// error samples (the lattice and the reference vertices) and, textured, as many again to bake.
+std::uint64_t leaf_tile_work(std::uint64_t triangles) { return 2 * triangles; }
+std::uint64_t inner_tile_work(const TileOptions& tile_options, bool textured) {
+    return 5 * std::uint64_t(tile_options.error_samples) * (textured ? 2 : 1);
+}
+bool textured(const Mesh& mesh) {
+    if (!mesh.has_uvs()) return false;
+    return std::any_of(mesh.materials.begin(), mesh.materials.end(), [](const Material& m) { return m.has_texture(); });
+}
+
 // The LOD of one tree held in memory (the whole input, or one bucket): bottom-up by height, all
 // nodes of one height in parallel; every tile's glb is written under `partial`. Inner tiles are
-// measured against the tree's full-resolution triangles. Leaves' indices are consumed; on return
-// nodes[i].indices holds tile i's triangles.
+// measured against the tree's full-resolution triangles under them. Leaves' indices are consumed;
+// on return nodes[i].indices holds tile i's triangles.
 std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNode>& nodes, const TileOptions& tile_options,
                                    const fs::path& partial, Progress& progress, nlohmann::json* lod_timings) {
-    const Mesh& mesh = source.mesh;
     std::vector<NodeResult> results(nodes.size());
     for (std::size_t i = nodes.size(); i-- > 0;) {
         for (int c : nodes[i].children) results[i].height = std::max(results[i].height, results[std::size_t(c)].height + 1);
@@ -130,13 +145,30 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
     for (std::size_t i = 0; i < nodes.size(); ++i) by_height[std::size_t(results[i].height)].push_back(int(i));
     for (const TileNode& node : nodes) fs::create_directories((partial / tile_name(node.path, node.depth)).parent_path());
 
-    // One distance structure over the tree's full-resolution surface, built before the parallel
-    // loop so that Embree's build has every thread (none is left waiting inside a task).
-    std::unique_ptr<SurfaceDistance> full_surface;
-    if (nodes.size() > 1) full_surface = std::make_unique<SurfaceDistance>(mesh.positions, mesh.indices);
+    // The full resolution with the leaves in depth-first order, so that every node's is one run of
+    // it; its Embree scenes are built once, before the parallel loop, so that Embree's build has
+    // every thread (none is left waiting inside a task).
+    std::vector<TriangleRange> range(nodes.size());
+    std::unique_ptr<ReferenceSurface> reference;
+    if (nodes.size() > 1) {
+        std::vector<std::uint32_t> ordered;
+        ordered.reserve(source.mesh.indices.size());
+        std::function<void(int)> order = [&](int id) {
+            TileNode& n = nodes[std::size_t(id)];
+            range[std::size_t(id)].first = std::uint32_t(ordered.size() / 3);
+            ordered.insert(ordered.end(), n.indices.begin(), n.indices.end());
+            for (int c : n.children) order(c);
+            range[std::size_t(id)].last = std::uint32_t(ordered.size() / 3);
+        };
+        order(0);
+        reference = std::make_unique<ReferenceSurface>(source, std::move(ordered));
+    }
+    const std::uint64_t inner_weight = inner_tile_work(tile_options, textured(source.mesh));
     for (const auto& level : by_height) {
         StageTimer level_timer("level");
-        tbb::parallel_for_each(level.begin(), level.end(), [&](int id) {
+        std::vector<TileTimes> times(level.size());
+        tbb::parallel_for(std::size_t(0), level.size(), [&](std::size_t k) {
+            const int id = level[k];
             TileNode& node = nodes[std::size_t(id)];
             NodeResult& r = results[std::size_t(id)];
             TileResult tile;
@@ -144,30 +176,38 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
                 std::vector<std::uint32_t> merged;
                 std::vector<double> box_points;
                 InnerTileInput input;
+                std::size_t children_triangles = 0;
                 for (int c : node.children) {
-                    const TileNode& child = nodes[std::size_t(c)];
-                    merged.insert(merged.end(), child.indices.begin(), child.indices.end());
-                    auto& full = results[std::size_t(c)].full_resolution;
-                    r.full_resolution.insert(r.full_resolution.end(), full.begin(), full.end());
-                    input.child_error = std::max(input.child_error, results[std::size_t(c)].geometric_error);
-                    for (const auto& corner : results[std::size_t(c)].box.corners())
+                    const NodeResult& child = results[std::size_t(c)];
+                    merged.insert(merged.end(), child.lod_input.begin(), child.lod_input.end());
+                    children_triangles += nodes[std::size_t(c)].indices.size() / 3;
+                    input.child_error = std::max(input.child_error, child.geometric_error);
+                    r.texels += child.texels;
+                    r.surface_area += child.surface_area;
+                    r.full_triangles += child.full_triangles;
+                    for (const auto& corner : child.box.corners())
                         box_points.insert(box_points.end(), {corner.x(), corner.y(), corner.z()});
                 }
                 input.merged = merged;
-                input.target_triangles = std::max<std::size_t>(1, merged.size() / 12);
-                input.reference = r.full_resolution;
-                input.reference_surface = full_surface.get();
+                input.target_triangles = std::max<std::size_t>(1, children_triangles / 4);
+                input.reference = reference.get();
+                input.range = range[std::size_t(id)];
+                input.reference_triangle_area = r.surface_area / double(std::max<std::size_t>(1, r.full_triangles));
+                input.texels = r.texels;
                 input.child_box_points = box_points;
                 input.height = r.height;
                 tile = build_inner_tile(source, input, tile_options);
                 // Children keep only what their parent still needs.
-                for (int c : node.children)
-                    if (!nodes[std::size_t(c)].children.empty()) std::vector<std::uint32_t>().swap(results[std::size_t(c)].full_resolution);
+                for (int c : node.children) std::vector<std::uint32_t>().swap(results[std::size_t(c)].lod_input);
             } else {
-                r.full_resolution = node.indices;
                 tile = build_leaf_tile(source, node.indices, tile_options);
+                r.texels = tile.texels;
+                r.surface_area = tile.surface_area;
+                r.full_triangles = node.indices.size() / 3;
+                tile.lod_input = tile.indices;
             }
             node.indices = std::move(tile.indices);
+            r.lod_input = std::move(tile.lod_input);
             r.geometric_error = tile.geometric_error;
             r.measured_error = tile.measured_error;
             r.box = tile.box;
@@ -177,14 +217,33 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
             r.triangles = tile.triangles;
             r.skirt_triangles = tile.skirt_triangles;
             r.bytes = tile.glb.size();
-            progress.advance(node.children.empty() ? r.triangles : 0);
+            times[k] = tile.times;
+            progress.advance(node.children.empty() ? leaf_tile_work(r.full_triangles) : inner_weight);
         });
         nlohmann::json timing = level_timer.finish();
         timing["name"] = "lod height " + std::to_string(&level - by_height.data());
         timing["tiles"] = level.size();
+        TileTimes sum;
+        for (const TileTimes& t : times) sum += t;
+        timing["tile_seconds"] = {{"simplify", sum.simplify_s}, {"measure", sum.measure_s}, {"texture", sum.texture_s},
+                                  {"jpeg", sum.jpeg_s}, {"glb", sum.glb_s}};
         if (lod_timings) lod_timings->push_back(timing);
     }
     return results;
+}
+
+// Work units of build_tree's progress for a partition.
+std::uint64_t tree_work(const std::vector<TileNode>& nodes, const TileOptions& tile_options, bool textured) {
+    std::uint64_t work = 0;
+    for (const TileNode& n : nodes) work += n.children.empty() ? leaf_tile_work(n.indices.size() / 3) : inner_tile_work(tile_options, textured);
+    return work;
+}
+
+// The same, estimated from a triangle count alone (a bucket not yet partitioned): leaves are
+// filled to about three quarters of the budget, and there is one inner tile per three leaves.
+std::uint64_t estimated_tree_work(std::uint64_t triangles, const TileOptions& tile_options, bool textured) {
+    const std::uint64_t leaves = std::max<std::uint64_t>(1, triangles * 4 / (3 * tile_options.tile_triangles));
+    return leaf_tile_work(triangles) + (leaves > 1 ? (leaves - 1) / 3 + 1 : 0) * inner_tile_work(tile_options, textured);
 }
 
 Tile make_tile(const std::vector<TileNode>& nodes, const std::vector<NodeResult>& results, int id) {
@@ -621,7 +680,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             nlohmann::json lod_timings = nlohmann::json::array();
             std::vector<NodeResult> results;
             {
-                Progress progress("lod", mesh.triangle_count(), options.quiet);
+                Progress progress("lod", tree_work(nodes, tile_options, textured(mesh)), options.quiet, nodes.size(), "tiles");
                 results = build_tree(source, nodes, tile_options, partial, progress, &lod_timings);
             }
             report["stages"].push_back(lod_timer.finish());
@@ -641,8 +700,10 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             Mesh materials_only;
             materials_only.materials = materials;
             TextureCache texture_cache(materials_only);
-            std::uint64_t total = 0, done_before = 0;
-            for (auto n : bucket_triangles) total += n;
+            std::uint64_t total = 0;
+            const bool textured_input = report["input"].value("uvs", false) &&
+                                        std::any_of(materials.begin(), materials.end(), [](const Material& m) { return m.has_texture(); });
+            for (auto n : bucket_triangles) total += estimated_tree_work(n, tile_options, textured_input);
             std::size_t skipped = 0, built = 0;
             {
                 Progress progress("lod", total, options.quiet);
@@ -651,8 +712,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                     if (bucket_triangles[b] == 0) continue;
                     if (fs::exists(result_file)) {
                         ++skipped;
-                        progress.advance(bucket_triangles[b]);
-                        done_before += bucket_triangles[b];
+                        progress.advance(estimated_tree_work(bucket_triangles[b], tile_options, textured_input));
                         continue;
                     }
                     const BucketTree::Node& bn = tree.nodes[std::size_t(tree.bucket_nodes[b])];
@@ -766,11 +826,15 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                         for (const auto& corner : child.r.box.corners())
                             box_points.insert(box_points.end(), {corner.x(), corner.y(), corner.z()});
                     }
-                    const SurfaceDistance children_surface(top.positions, merged);
+                    // The children's tiles are the reference here (the full resolution is in the buckets).
+                    const ReferenceSurface reference(source, merged);
+                    const LocalMesh local = make_local(top, merged);
                     input.merged = merged;
                     input.target_triangles = std::max<std::size_t>(1, merged.size() / 12);
-                    input.reference = merged;
-                    input.reference_surface = &children_surface;
+                    input.reference = &reference;
+                    input.range = {0, std::uint32_t(merged.size() / 3)};
+                    input.reference_triangle_area = surface_area(local.positions, local.indices) / double(std::max<std::size_t>(1, merged.size() / 3));
+                    input.texels = texel_area(top, vertex_material, local, texture_cache);
                     input.reference_error = input.child_error;
                     input.child_box_points = box_points;
                     input.height = t.r.height;

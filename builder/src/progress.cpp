@@ -1,5 +1,6 @@
 #include "tessera/builder/progress.hpp"
 
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 #include <sys/resource.h>
@@ -7,13 +8,15 @@
 
 namespace tessera {
 
-Progress::Progress(std::string stage, std::uint64_t total, bool quiet)
-    : stage_(std::move(stage)), total_(total), quiet_(quiet), start_(std::chrono::steady_clock::now()), last_print_(start_) {}
+Progress::Progress(std::string stage, std::uint64_t total, bool quiet, std::uint64_t items, std::string item_name)
+    : stage_(std::move(stage)), total_(total), quiet_(quiet), items_total_(items), item_name_(std::move(item_name)),
+      start_(std::chrono::steady_clock::now()), last_print_(start_) {}
 
 Progress::~Progress() { print(done_.load(), true); }
 
-void Progress::advance(std::uint64_t done) {
-    std::uint64_t now_done = done_.fetch_add(done) + done;
+void Progress::advance(std::uint64_t work, std::uint64_t items) {
+    std::uint64_t now_done = done_.fetch_add(work) + work;
+    items_done_ += items;
     auto now = std::chrono::steady_clock::now();
     // A terminal gets a live line; a log file gets a line every 5 s.
     const auto interval = isatty(STDERR_FILENO) ? std::chrono::milliseconds(250) : std::chrono::milliseconds(5000);
@@ -26,15 +29,21 @@ void Progress::advance(std::uint64_t done) {
 void Progress::print(std::uint64_t done, bool final) {
     if (quiet_) return;
     const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    const double fraction = total_ ? double(done) / double(total_) : 1.0;
+    // Work estimates can run past their total: the line never shows more than all of it.
+    const double fraction = total_ ? std::min(1.0, double(done) / double(total_)) : 1.0;
+    char count[96];
+    if (items_total_)
+        std::snprintf(count, sizeof count, "%llu/%llu %s", (unsigned long long)items_done_.load(),
+                      (unsigned long long)items_total_, item_name_.c_str());
+    else
+        std::snprintf(count, sizeof count, "%llu/%llu", (unsigned long long)std::min(done, total_), (unsigned long long)total_);
     char line[256];
     if (final)
-        std::snprintf(line, sizeof line, "[%s] %llu/%llu done in %.1f s", stage_.c_str(), (unsigned long long)done,
-                      (unsigned long long)total_, elapsed);
+        std::snprintf(line, sizeof line, "[%s] %s done in %.1f s", stage_.c_str(), count, elapsed);
     else {
         const double eta = fraction > 0 ? elapsed * (1 - fraction) / fraction : 0;
-        std::snprintf(line, sizeof line, "[%s] %llu/%llu (%.0f%%) elapsed %.1f s, ETA %.1f s", stage_.c_str(),
-                      (unsigned long long)done, (unsigned long long)total_, 100 * fraction, elapsed, eta);
+        std::snprintf(line, sizeof line, "[%s] %s (%.0f%%%s) elapsed %.1f s, ETA %.1f s", stage_.c_str(), count, 100 * fraction,
+                      items_total_ ? " of the work" : "", elapsed, eta);
     }
     std::fprintf(stderr, isatty(STDERR_FILENO) ? "\r%-78s%s" : "%s%s", line, final || !isatty(STDERR_FILENO) ? "\n" : "");
     std::fflush(stderr);

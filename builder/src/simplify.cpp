@@ -38,7 +38,7 @@ std::vector<std::uint32_t> weld_by_position(std::span<const float> positions) {
 }
 
 std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                         std::size_t target_triangles, Seams seams) {
+                                         std::size_t target_triangles, Seams seams, Borders borders) {
     // meshopt_simplify asserts target ≤ input: a tile already within its target stays as it is.
     if (target_triangles * 3 >= indices.size()) return {indices.begin(), indices.end()};
     LocalMesh local = make_local(mesh, indices);
@@ -62,7 +62,7 @@ std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::
     const float no_error_limit = 1.0f;
     std::size_t count = meshopt_simplify(out.data(), local.indices.data(), local.indices.size(), local.positions.data(),
                                          local.source_vertex.size(), sizeof(float) * 3, target_triangles * 3,
-                                         no_error_limit, 0, nullptr);
+                                         no_error_limit, borders == Borders::lock ? meshopt_SimplifyLockBorder : 0, nullptr);
     out.resize(count);
     for (auto& v : out) v = local.source_vertex[v];
     return out;

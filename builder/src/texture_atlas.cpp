@@ -173,8 +173,13 @@ std::vector<std::uint32_t> vertex_materials(const Mesh& mesh) {
 
 double source_texel_size(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material, const LocalMesh& local,
                          TextureCache& textures) {
-    if (!mesh.has_uvs()) return 0;
-    double surface_area = 0, texel_area = 0;
+    return texel_area(mesh, source_vertex_material, local, textures).texel_size();
+}
+
+TexelArea texel_area(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material, const LocalMesh& local,
+                     TextureCache& textures) {
+    if (!mesh.has_uvs()) return {};
+    double surface_area = 0, texels = 0;
     const float* p = local.positions.data();
     for (std::size_t t = 0; t + 2 < local.indices.size(); t += 3) {
         const std::uint32_t i0 = local.indices[t], i1 = local.indices[t + 1], i2 = local.indices[t + 2];
@@ -189,9 +194,9 @@ double source_texel_size(const Mesh& mesh, std::span<const std::uint32_t> source
         const Eigen::Vector3d a(p[3 * i0], p[3 * i0 + 1], p[3 * i0 + 2]), b(p[3 * i1], p[3 * i1 + 1], p[3 * i1 + 2]),
             c(p[3 * i2], p[3 * i2 + 1], p[3 * i2 + 2]);
         surface_area += 0.5 * (b - a).cross(c - a).norm();
-        texel_area += 0.5 * std::abs(du1 * dv2 - du2 * dv1);
+        texels += 0.5 * std::abs(du1 * dv2 - du2 * dv1);
     }
-    return texel_area > 0 ? std::sqrt(surface_area / texel_area) : 0.0;
+    return {surface_area, texels};
 }
 
 int texture_shift_for_error(double error, double source_texel) {

@@ -1,6 +1,7 @@
 #include "tessera/builder/tile_builder.hpp"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 
 #include "tessera/builder/bake.hpp"
@@ -18,35 +19,11 @@ bool textured(const TileSource& source, const LocalMesh& local) {
     return false;
 }
 
-// The reference as a bake source: its own compact arrays, the source textures at full resolution.
-struct BakeSource {
-    LocalMesh mesh;
-    std::vector<float> uvs;
-    std::vector<std::uint32_t> triangle_texture;
-    SourceSurface surface;
-};
-
-void make_bake_source(const TileSource& source, BakeSource& b) {
-    const Mesh& mesh = source.mesh;
-    b.uvs.resize(b.mesh.source_vertex.size() * 2);
-    for (std::size_t i = 0; i < b.mesh.source_vertex.size(); ++i)
-        std::copy_n(&mesh.uvs[2 * std::size_t(b.mesh.source_vertex[i])], 2, &b.uvs[2 * i]);
-    b.triangle_texture.resize(b.mesh.indices.size() / 3);
-    b.surface.textures.assign(mesh.materials.size(), nullptr);
-    b.surface.solid.resize(mesh.materials.size());
-    for (std::size_t m = 0; m < mesh.materials.size(); ++m)
-        for (int k = 0; k < 3; ++k)
-            b.surface.solid[m][std::size_t(k)] =
-                std::uint8_t(std::clamp(std::pow(mesh.materials[m].color[std::size_t(k)], 1 / 2.2f), 0.0f, 1.0f) * 255 + 0.5f);
-    for (std::size_t t = 0; t < b.triangle_texture.size(); ++t) {
-        const std::uint32_t m = source.vertex_material[b.mesh.source_vertex[b.mesh.indices[3 * t]]];
-        b.triangle_texture[t] = m;
-        if (!b.surface.textures[m] && mesh.materials[m].has_texture()) b.surface.textures[m] = &source.textures.get(m, 0);
-    }
-    b.surface.positions = b.mesh.positions;
-    b.surface.uvs = b.uvs;
-    b.surface.indices = b.mesh.indices;
-    b.surface.triangle_texture = b.triangle_texture;
+double seconds_since(std::chrono::steady_clock::time_point& start) {
+    const auto now = std::chrono::steady_clock::now();
+    const double s = std::chrono::duration<double>(now - start).count();
+    start = now;
+    return s;
 }
 
 // Points inside the tile's triangles, on a barycentric lattice as fine as the reference's
@@ -78,6 +55,8 @@ std::vector<Eigen::Vector3d> lattice_samples(std::span<const float> positions, s
     return samples;
 }
 
+}  // namespace
+
 double surface_area(std::span<const float> positions, std::span<const std::uint32_t> indices) {
     double area = 0;
     for (std::size_t t = 0; t + 2 < indices.size(); t += 3) {
@@ -90,6 +69,8 @@ double surface_area(std::span<const float> positions, std::span<const std::uint3
     return area;
 }
 
+namespace {
+
 // Bounds of everything the tile draws (skirt included) and of its children.
 OrientedBox fit_box(const TileContent& content, std::vector<double> box_points) {
     box_points.insert(box_points.end(), content.positions.begin(), content.positions.end());
@@ -98,66 +79,111 @@ OrientedBox fit_box(const TileContent& content, std::vector<double> box_points) 
 
 }  // namespace
 
+ReferenceSurface::ReferenceSurface(const TileSource& source, std::vector<std::uint32_t> triangles)
+    : indices(std::move(triangles)), distance(source.mesh.positions, indices), rays(source.mesh.positions, indices),
+      mesh_(source.mesh) {
+    const Mesh& mesh = source.mesh;
+    triangle_texture_.resize(indices.size() / 3);
+    textures_.assign(mesh.materials.size(), nullptr);
+    solid_.resize(mesh.materials.size());
+    for (std::size_t m = 0; m < mesh.materials.size(); ++m) {
+        for (int k = 0; k < 3; ++k)
+            solid_[m][std::size_t(k)] =
+                std::uint8_t(std::clamp(std::pow(mesh.materials[m].color[std::size_t(k)], 1 / 2.2f), 0.0f, 1.0f) * 255 + 0.5f);
+        if (mesh.has_uvs() && mesh.materials[m].has_texture()) textures_[m] = &source.textures.get(m, 0);
+    }
+    for (std::size_t t = 0; t < triangle_texture_.size(); ++t) triangle_texture_[t] = source.vertex_material[indices[3 * t]];
+}
+
+SourceSurface ReferenceSurface::bake_source(TriangleRange range) const {
+    SourceSurface s;
+    s.positions = mesh_.positions;
+    s.uvs = mesh_.uvs;
+    s.indices = indices;
+    s.triangle_texture = triangle_texture_;
+    s.textures = textures_;
+    s.solid = solid_;
+    s.rays = &rays;
+    s.nearest = &distance;
+    s.range = range;
+    return s;
+}
+
 TileResult build_leaf_tile(const TileSource& source, std::vector<std::uint32_t> triangles, const TileOptions& options) {
     TileResult r;
+    auto clock = std::chrono::steady_clock::now();
     r.indices = std::move(triangles);
     const LocalMesh local = make_local(source.mesh, r.indices);
+    r.texels = texel_area(source.mesh, source.vertex_material, local, source.textures);
+    r.surface_area = surface_area(local.positions, local.indices);
     AtlasOptions atlas_options;
     atlas_options.max_size = options.max_texture_size;
     atlas_options.jpeg_quality = options.jpeg_quality;
     const TileContent content = make_tile_content(source.mesh, source.vertex_material, local, source.textures, atlas_options, &r.atlas);
     r.box = fit_box(content, {});
     r.triangles = content.indices.size() / 3;
+    r.times.texture_s = seconds_since(clock);
     r.glb = write_glb(content, options.glb);
+    r.times.glb_s = seconds_since(clock);
     return r;
 }
 
 TileResult build_inner_tile(const TileSource& source, const InnerTileInput& input, const TileOptions& options) {
     const Mesh& mesh = source.mesh;
+    const ReferenceSurface& reference = *input.reference;
     TileResult r;
-    // From the full resolution, not from the children: their borders were simplified on each side
-    // on its own, so siblings no longer weld, and gaps and error would pile up level by level.
-    r.indices = simplify_within_budget(mesh, input.reference, input.target_triangles, options.tile_triangles, Seams::ignore);
+    auto clock = std::chrono::steady_clock::now();
+    // From the children's lod_input, which kept their full-resolution borders: siblings weld where
+    // they meet, so the merged surface is whole and its border is the tile's own at full
+    // resolution. Each level thus simplifies about four tiles' worth of triangles, whatever the
+    // depth (simplifying every level from the full resolution costs the whole input per level).
+    r.indices = simplify_within_budget(mesh, input.merged, input.target_triangles, options.tile_triangles, Seams::ignore);
+    // Its locked border takes about a triangle per border edge: the interior keeps the tile's density.
+    const LocalMesh merged = make_local(mesh, input.merged);
+    const std::size_t border = border_edges(merged.positions, merged.indices).size();
+    r.lod_input = simplify_tile(mesh, input.merged, input.target_triangles + border, Seams::ignore, Borders::lock);
     const LocalMesh local = make_local(mesh, r.indices);
+    r.times.simplify_s = seconds_since(clock);
 
-    // Two-sided, against what the tile replaces only: the tile's surface against the reference
-    // (its vertices lie on it, so sample between them), and the reference against the tile.
-    BakeSource reference;
-    reference.mesh = make_local(mesh, input.reference);
-    const SurfaceDistance reference_surface(reference.mesh.positions, reference.mesh.indices);
+    // Two-sided, against the full resolution it replaces only (its run of the reference): the
+    // tile's surface sampled between its vertices (they lie on the reference), and the
+    // reference's vertices (its deviation from the tile peaks there) against the tile. Both
+    // sample counts are bounded, so a tile costs the same at any height.
     const SurfaceDistance tile_surface(local.positions, local.indices);
-    // The reference's deviation from the tile peaks at its vertices (each taken once); the tile's
-    // can peak anywhere under its large triangles.
     std::vector<Eigen::Vector3d> reference_vertices;
-    const std::size_t nv = reference.mesh.positions.size() / 3;
-    const std::size_t stride = std::max<std::size_t>(1, (nv + options.error_samples - 1) / std::max<std::size_t>(1, options.error_samples));
-    for (std::size_t v = 0; v < nv; v += stride)
-        reference_vertices.emplace_back(reference.mesh.positions[3 * v], reference.mesh.positions[3 * v + 1], reference.mesh.positions[3 * v + 2]);
-    const double measured = std::max(
-        max_distance(lattice_samples(local.positions, local.indices,
-                                     surface_area(reference.mesh.positions, reference.mesh.indices) /
-                                         double(std::max<std::size_t>(1, reference.mesh.indices.size() / 3)),
-                                     4 * options.error_samples),
-                     reference_surface),
-        max_distance(reference_vertices, tile_surface));
+    const std::size_t first = input.range.first, count = std::min<std::size_t>(input.range.last, reference.indices.size() / 3) - first;
+    const std::size_t samples = std::max<std::size_t>(1, options.error_samples);
+    const std::size_t stride = std::max<std::size_t>(1, (3 * count + samples - 1) / samples);
+    reference_vertices.reserve(3 * (count / stride + 1));
+    for (std::size_t t = first; t < first + count; t += stride)
+        for (int k = 0; k < 3; ++k) {
+            const float* p = &mesh.positions[3 * std::size_t(reference.indices[3 * t + std::size_t(k)])];
+            reference_vertices.emplace_back(p[0], p[1], p[2]);
+        }
+    const double measured =
+        std::max(max_distance(lattice_samples(local.positions, local.indices, input.reference_triangle_area, 4 * options.error_samples),
+                              reference.distance, input.range),
+                 max_distance(reference_vertices, tile_surface));
     r.measured_error = measured;
     r.geometric_error = std::max(measured + input.reference_error, input.child_error);
+    r.times.measure_s = seconds_since(clock);
 
     TileContent content;
     std::vector<std::uint32_t> content_source;  // content vertex → source mesh vertex
     if (textured(source, local)) {
-        make_bake_source(source, reference);
         // Texel size follows the error: half a texel stays within it, and no finer than the source.
-        const double source_texel = source_texel_size(mesh, source.vertex_material, reference.mesh, source.textures);
+        const double source_texel = input.texels.texel_size();
         BakeOptions bake;
         bake.texel_size = std::max({r.geometric_error, source_texel, 1e-4});
         bake.max_distance = 2 * measured + 2 * source_texel + 1e-3;
         bake.max_size = options.max_texture_size;
         BakeStats stats;
-        BakedTile baked = bake_tile(local.positions, local.indices, reference.surface, bake, &stats);
+        BakedTile baked = bake_tile(local.positions, local.indices, reference.bake_source(input.range), bake, &stats);
         content = std::move(baked.content);
+        r.times.texture_s = seconds_since(clock);
         content.image = encode_jpeg(baked.atlas, options.jpeg_quality);
         content.image_mime = "image/jpeg";
+        r.times.jpeg_s = seconds_since(clock);
         content_source.resize(baked.tile_vertex.size());
         for (std::size_t i = 0; i < baked.tile_vertex.size(); ++i) content_source[i] = local.source_vertex[baked.tile_vertex[i]];
         r.atlas = AtlasStats{stats.width, stats.height, 0, stats.used_fraction, stats.charts, stats.texel_size,
@@ -171,11 +197,13 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         atlas_options.jpeg_quality = options.jpeg_quality;
         content = make_tile_content(mesh, source.vertex_material, local, source.textures, atlas_options, &r.atlas);
         content_source = local.source_vertex;
+        r.times.texture_s = seconds_since(clock);
     }
     r.skirt_triangles = add_skirts(content, content_source, source.open_boundary, measured);
     r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()});
     r.triangles = content.indices.size() / 3;
     r.glb = write_glb(content, options.glb);
+    r.times.glb_s = seconds_since(clock);
     return r;
 }
 

@@ -133,6 +133,18 @@ TEST(Simplify, KeepsBoundaryOfMergedChildren) {
     EXPECT_LT(out.size(), merged.size() / 4);
 }
 
+// What a tile hands its parent: simplified inside, every border edge kept as it was, so that
+// siblings built on their own still weld along the border they share.
+TEST(Simplify, LockedBordersKeepEveryBorderEdge) {
+    const Mesh m = grid(32);
+    const auto border = boundary_edges(m, m.indices);
+    const auto out = tessera::simplify_tile(m, m.indices, 200, tessera::Seams::ignore, tessera::Borders::lock);
+    EXPECT_LT(out.size() / 3, m.triangle_count() / 4);
+    EXPECT_EQ(boundary_edges(m, out), border);
+    const auto free = tessera::simplify_tile(m, m.indices, 200, tessera::Seams::ignore);
+    EXPECT_LT(boundary_edges(m, free).size(), border.size());
+}
+
 TEST(Simplify, OutputIsSubsetOfInputVertices) {
     const Mesh mesh = grid(30);
     // Only the lower half of the triangles: vertices of the upper half must not appear.

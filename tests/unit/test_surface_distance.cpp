@@ -36,6 +36,10 @@ Soup plane(int n, float z) {
     return grid(n, [z](double u, double v) { return std::array<double, 3>{2 * u, 3 * v, z}; });
 }
 
+double plane_distance(const Soup& s, const Eigen::Vector3d& p) {
+    return tessera::SurfaceDistance(s.positions, s.indices).distance(p);
+}
+
 TEST(SurfaceDistance, PointToPlane) {
     const Soup p = plane(4, 0.0f);
     tessera::SurfaceDistance d(p.positions, p.indices);
@@ -44,6 +48,29 @@ TEST(SurfaceDistance, PointToPlane) {
     EXPECT_NEAR(d.distance({0.3, 2.9, -0.25}), 0.25, 1e-12);
     EXPECT_NEAR(d.distance({5.0, 1.0, 0.0}), 3.0, 1e-12);  // beyond the edge x = 2
     EXPECT_NEAR(d.distance({-3.0, -4.0, 0.0}), 5.0, 1e-12);  // nearest is the corner
+}
+
+// Two parallel planes in one structure: a query within the far plane's triangles sees only them,
+// even where the near plane is closer (one structure serves every tile of a tree this way).
+TEST(SurfaceDistance, QueriesWithinATriangleRangeSeeOnlyThoseTriangles) {
+    Soup both = plane(8, 0.0f);
+    const Soup far = plane(8, 0.5f);
+    const auto near_triangles = std::uint32_t(both.indices.size() / 3);
+    const auto base = std::uint32_t(both.positions.size() / 3);
+    both.positions.insert(both.positions.end(), far.positions.begin(), far.positions.end());
+    for (std::uint32_t v : far.indices) both.indices.push_back(base + v);
+    const auto all = std::uint32_t(both.indices.size() / 3);
+    const tessera::SurfaceDistance d(both.positions, both.indices);
+    const tessera::RayCaster rays(both.positions, both.indices);
+    for (const Eigen::Vector3d p : {Eigen::Vector3d(1.0, 1.0, 0.01), Eigen::Vector3d(0.3, 2.9, -0.2), Eigen::Vector3d(4.0, 1.0, 0.1)}) {
+        EXPECT_NEAR(d.distance(p), d.distance(p, {0, near_triangles}), 1e-12);
+        EXPECT_NEAR(d.distance(p, {near_triangles, all}), plane_distance(far, p), 1e-9);
+        EXPECT_GE(d.closest(p, {near_triangles, all}).triangle, near_triangles);
+    }
+    const Eigen::Vector3d up(0, 0, 1);
+    EXPECT_NEAR(rays.cast({1.0, 1.0, -1.0}, up).distance, 1.0, 1e-6);
+    EXPECT_NEAR(rays.cast({1.0, 1.0, -1.0}, up, 0, INFINITY, {near_triangles, all}).distance, 1.5, 1e-6);
+    EXPECT_FALSE(rays.cast({1.0, 1.0, -1.0}, up, 0, 1.2, {near_triangles, all}).found());
 }
 
 TEST(SurfaceDistance, PlaneToShiftedPlaneIsTheShift) {

@@ -57,6 +57,7 @@ struct TriangleScene {
 
 TriangleScene triangle_scene(std::span<const float> positions, const std::vector<std::uint32_t>& indices) {
     RTCScene scene = rtcNewScene(device());
+    rtcSetSceneFlags(scene, RTC_SCENE_FLAG_CONTEXT_FILTER_FUNCTION);  // for casts within a TriangleRange
     rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_MEDIUM);
     RTCGeometry geometry = rtcNewGeometry(device(), RTC_GEOMETRY_TYPE_TRIANGLE);
     const std::size_t nv = positions.size() / 3;
@@ -79,9 +80,12 @@ TriangleScene triangle_scene(std::span<const float> positions, const std::vector
 struct Query {
     const float* vertices;
     const std::uint32_t* triangles;
+    const std::uint32_t* input_triangle;
+    TriangleRange range;
     double best_squared;
     std::uint32_t best_primitive = 0;
     Eigen::Vector3d best_point = Eigen::Vector3d::Zero();
+    bool found = false;
 };
 
 }  // namespace
@@ -123,22 +127,18 @@ SurfaceDistance::~SurfaceDistance() = default;
 
 bool SurfaceDistance::empty() const { return impl_->count == 0; }
 
-double SurfaceDistance::distance(const Eigen::Vector3d& point) const { return closest(point).distance; }
+double SurfaceDistance::distance(const Eigen::Vector3d& point, TriangleRange range) const {
+    return closest(point, range).distance;
+}
 
-SurfaceDistance::Closest SurfaceDistance::closest(const Eigen::Vector3d& point) const {
+SurfaceDistance::Closest SurfaceDistance::closest(const Eigen::Vector3d& point, TriangleRange range) const {
     if (empty()) return {};
-    RTCPointQuery query;
-    query.x = float(point.x()), query.y = float(point.y()), query.z = float(point.z());
-    query.time = 0.0f;
-    query.radius = INFINITY;
-    RTCPointQueryContext context;
-    rtcInitPointQueryContext(&context);
-    Query state{impl_->vertices, impl_->triangles, INFINITY};
     // Distances are computed in double; Embree's float query point and bounds only prune the
     // search, so the radius handed back carries a margin of a few float roundings.
     auto callback = [](RTCPointQueryFunctionArguments* args) -> bool {
         auto* q = static_cast<std::pair<Query*, const Eigen::Vector3d*>*>(args->userPtr);
         Query& s = *q->first;
+        if (!s.range.contains(s.input_triangle[args->primID])) return false;
         const std::uint32_t* tri = s.triangles + 3 * std::size_t(args->primID);
         auto at = [&](std::uint32_t i) {
             return Eigen::Vector3d(s.vertices[3 * std::size_t(i)], s.vertices[3 * std::size_t(i) + 1], s.vertices[3 * std::size_t(i) + 2]);
@@ -148,16 +148,40 @@ SurfaceDistance::Closest SurfaceDistance::closest(const Eigen::Vector3d& point) 
         const double d2 = (c - p).squaredNorm();
         if (d2 >= s.best_squared) return false;
         s.best_squared = d2;
+        s.found = true;
         s.best_primitive = args->primID;
         s.best_point = c;
         const double margin = 4 * double(FLT_EPSILON) * (p.cwiseAbs().maxCoeff() + std::sqrt(d2));
         args->query->radius = float(std::sqrt(d2) + margin);
         return true;
     };
-    std::pair<Query*, const Eigen::Vector3d*> user{&state, &point};
-    rtcPointQuery(impl_->scene, &query, &context, callback, &user);
+    auto search = [&](TriangleRange within, float radius) {
+        RTCPointQuery query;
+        query.x = float(point.x()), query.y = float(point.y()), query.z = float(point.z());
+        query.time = 0.0f;
+        query.radius = radius;
+        RTCPointQueryContext context;
+        rtcInitPointQueryContext(&context);
+        // Nothing beyond the radius is taken: Embree hands over every triangle whose box meets it.
+        Query state{impl_->vertices, impl_->triangles, impl_->input_triangle.data(), within, double(radius) * double(radius)};
+        std::pair<Query*, const Eigen::Vector3d*> user{&state, &point};
+        rtcPointQuery(impl_->scene, &query, &context, callback, &user);
+        return state;
+    };
+    Query state = search(TriangleRange{}, INFINITY);
+    const bool nearest_in_range = state.found && range.contains(impl_->input_triangle[state.best_primitive]);
+    if (!nearest_in_range) {
+        // Rejected triangles do not shrink the search radius, so an unbounded search within a
+        // range would visit most of the scene: grow a bounded one from the nearest distance overall.
+        const double nearest = std::sqrt(state.best_squared);
+        double radius = 2 * nearest + 1e-6 + 8 * double(FLT_EPSILON) * point.cwiseAbs().maxCoeff();
+        for (int round = 0;; ++round, radius *= 4) {
+            state = search(range, round < 12 ? float(radius) : INFINITY);
+            if (state.found || round >= 12) break;
+        }
+    }
     Closest result;
-    if (!std::isfinite(state.best_squared)) return result;
+    if (!state.found) return result;
     result.distance = std::sqrt(state.best_squared);
     result.triangle = impl_->input_triangle[state.best_primitive];
     // Barycentrics of the closest point (least squares in the triangle's plane).
@@ -201,12 +225,34 @@ RayCaster::RayCaster(std::span<const float> positions, std::span<const std::uint
 
 RayCaster::~RayCaster() = default;
 
+namespace {
+
+// Embree hands the filter the context it was given: this one carries the range.
+struct RangeContext {
+    RTCIntersectContext context;
+    const std::uint32_t* input_triangle;
+    TriangleRange range;
+};
+
+void reject_outside_range(const RTCFilterFunctionNArguments* args) {
+    const auto* c = reinterpret_cast<const RangeContext*>(args->context);
+    for (unsigned i = 0; i < args->N; ++i)
+        if (args->valid[i] == -1 && !c->range.contains(c->input_triangle[RTCHitN_primID(args->hit, args->N, i)]))
+            args->valid[i] = 0;
+}
+
+}  // namespace
+
 RayCaster::Hit RayCaster::cast(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double t_min,
-                               double t_max) const {
+                               double t_max, TriangleRange range) const {
     Hit hit;
     if (!impl_->scene) return hit;
-    RTCIntersectContext context;
-    rtcInitIntersectContext(&context);
+    RangeContext ranged;
+    rtcInitIntersectContext(&ranged.context);
+    ranged.input_triangle = impl_->triangle.data();
+    ranged.range = range;
+    if (range.first > 0 || range.last < UINT32_MAX) ranged.context.filter = reject_outside_range;
+    RTCIntersectContext& context = ranged.context;
     RTCRayHit rh{};
     rh.ray.org_x = float(origin.x()), rh.ray.org_y = float(origin.y()), rh.ray.org_z = float(origin.z());
     rh.ray.dir_x = float(direction.x()), rh.ray.dir_y = float(direction.y()), rh.ray.dir_z = float(direction.z());
@@ -250,12 +296,12 @@ std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, st
     return samples;
 }
 
-double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to) {
+double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange within) {
     if (samples.empty()) return 0.0;
     return tbb::parallel_reduce(
         tbb::blocked_range<std::size_t>(0, samples.size(), 1024), 0.0,
         [&](const tbb::blocked_range<std::size_t>& range, double worst) {
-            for (std::size_t i = range.begin(); i != range.end(); ++i) worst = std::max(worst, to.distance(samples[i]));
+            for (std::size_t i = range.begin(); i != range.end(); ++i) worst = std::max(worst, to.distance(samples[i], within));
             return worst;
         },
         [](double a, double b) { return std::max(a, b); });

@@ -11,6 +11,13 @@
 
 namespace tessera {
 
+// A contiguous run [first, last) of the constructor's triangles: queries restricted to it see only
+// those (one structure over a whole mesh serves every tile whose triangles are a run of it).
+struct TriangleRange {
+    std::uint32_t first = 0, last = UINT32_MAX;
+    bool contains(std::uint32_t t) const { return t >= first && t < last; }
+};
+
 // Closest-point distance queries against a triangle soup (Embree BVH point queries, distances in
 // double). Queries are const and safe to run from several threads once constructed.
 class SurfaceDistance {
@@ -20,7 +27,7 @@ public:
     SurfaceDistance(const SurfaceDistance&) = delete;
     SurfaceDistance& operator=(const SurfaceDistance&) = delete;
 
-    double distance(const Eigen::Vector3d& point) const;
+    double distance(const Eigen::Vector3d& point, TriangleRange range = {}) const;
     bool empty() const;
 
     // The closest point itself: its triangle (index into the constructor's triangles) and the
@@ -30,7 +37,7 @@ public:
         std::uint32_t triangle = 0;
         double u = 0, v = 0;
     };
-    Closest closest(const Eigen::Vector3d& point) const;
+    Closest closest(const Eigen::Vector3d& point, TriangleRange range = {}) const;
 
 private:
     struct Impl;
@@ -51,9 +58,9 @@ public:
         double u = 0, v = 0;         // barycentrics of corners 1 and 2
         bool found() const { return distance < INFINITY; }
     };
-    // Nearest hit along origin + t·direction for t in [t_min, t_max].
+    // Nearest hit along origin + t·direction for t in [t_min, t_max], among `range` only.
     Hit cast(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double t_min = 0,
-             double t_max = INFINITY) const;
+             double t_max = INFINITY, TriangleRange range = {}) const;
 
 private:
     struct Impl;
@@ -71,8 +78,8 @@ enum class Sampling { all, vertices, interior, dense };
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,
                                             std::size_t max_samples, Sampling sampling = Sampling::all);
 
-// Largest distance from the samples to the surface (parallel).
-double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to);
+// Largest distance from the samples to the surface (or its triangles in `range`; parallel).
+double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range = {});
 
 // Sampled two-sided Hausdorff distance between surfaces A and B (max of both one-sided maxima).
 double hausdorff_distance(std::span<const float> positions_a, std::span<const std::uint32_t> indices_a,

@@ -9,6 +9,7 @@
 
 #include "tessera/builder/texture_atlas.hpp"
 #include "tessera/glb_writer.hpp"
+#include "tessera/surface_distance.hpp"
 
 namespace tessera {
 
@@ -21,6 +22,11 @@ struct SourceSurface {
     std::span<const std::uint32_t> triangle_texture; // 1 per triangle: index into `textures`
     std::vector<const RgbImage*> textures;           // nullptr: untextured, drawn in `solid`
     std::vector<std::array<std::uint8_t, 3>> solid;  // sRGB colour per texture index
+    // Structures over all of `indices` built once and shared by many bakes, each within its
+    // `range` of triangles; when null, bake_tile builds its own over the whole source.
+    const RayCaster* rays = nullptr;
+    const SurfaceDistance* nearest = nullptr;
+    TriangleRange range;
 };
 
 struct BakeOptions {

@@ -11,18 +11,22 @@
 
 namespace tessera {
 
+// `total` is in units of work, whose rate gives the ETA; with `items` (e.g. 85 "tiles") the line
+// counts those and shows the work done as a percentage.
 class Progress {
 public:
-    Progress(std::string stage, std::uint64_t total, bool quiet);
+    Progress(std::string stage, std::uint64_t total, bool quiet, std::uint64_t items = 0, std::string item_name = "");
     ~Progress();
-    void advance(std::uint64_t done = 1);  // thread-safe
+    void advance(std::uint64_t work = 1, std::uint64_t items = 1);  // thread-safe
 
 private:
     void print(std::uint64_t done, bool final);
     std::string stage_;
     std::uint64_t total_;
     bool quiet_;
-    std::atomic<std::uint64_t> done_{0};
+    std::uint64_t items_total_;
+    std::string item_name_;
+    std::atomic<std::uint64_t> done_{0}, items_done_{0};
     std::chrono::steady_clock::time_point start_, last_print_;
     std::mutex print_mutex_;
 };

@@ -18,9 +18,13 @@ namespace tessera {
 // split at equal positions) stay where they are, so the source uvs remain valid; Seams::ignore
 // welds them first (for a tile whose texture is baked anew), so they cost no triangles. Returns
 // indices into mesh's vertices (a subset of the input's).
+// Borders::lock keeps every border vertex (meshopt_SimplifyLockBorder): the LOD input a tile
+// hands to its parent, whose merged children then weld along their shared borders.
 enum class Seams { keep, ignore };
+enum class Borders { simplify, lock };
 std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                         std::size_t target_triangles, Seams seams = Seams::keep);
+                                         std::size_t target_triangles, Seams seams = Seams::keep,
+                                         Borders borders = Borders::simplify);
 
 // A parent tile: `indices` simplified towards `target_triangles`, and further if needed so that
 // the surface plus its skirt (2 triangles per border edge) stays within `budget` triangles.

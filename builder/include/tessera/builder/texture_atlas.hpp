@@ -2,6 +2,7 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -60,6 +61,16 @@ struct AtlasStats {
 TileContent make_tile_content(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material,
                               const LocalMesh& local, TextureCache& textures, const AtlasOptions& options,
                               AtlasStats* stats = nullptr);
+
+// The tile's textured surface in square metres and in source texels: sums over tiles combine
+// into the source texel size of their union.
+struct TexelArea {
+    double surface = 0, texels = 0;
+    double texel_size() const { return texels > 0 ? std::sqrt(surface / texels) : 0.0; }
+    TexelArea& operator+=(const TexelArea& o) { surface += o.surface, texels += o.texels; return *this; }
+};
+TexelArea texel_area(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material, const LocalMesh& local,
+                     TextureCache& textures);
 
 // Metres per source texel on the tile's textured surface (area-weighted), 0 if untextured.
 double source_texel_size(const Mesh& mesh, std::span<const std::uint32_t> source_vertex_material, const LocalMesh& local,
