@@ -184,20 +184,8 @@ Query query_of(const AnnotationFilter& f) {
     Query q;
     q.args.push_back(f.tileset);
     // Regions (tiles, zones) narrow the box the R*Tree is asked for; the exact test follows.
-    std::optional<Box3> box = f.bbox;
-    for (const auto& region : f.within) {
-        const auto b = bounds(region);
-        if (!box) box = b;
-        else
-            for (int k = 0; k < 3; ++k) {
-                box->min[k] = std::max(box->min[k], b.min[k]);
-                box->max[k] = std::min(box->max[k], b.max[k]);
-            }
-    }
-    if (box && (box->min[0] > box->max[0] || box->min[1] > box->max[1] || box->min[2] > box->max[2])) {
-        q.empty = true;
-        return q;
-    }
+    const std::optional<Box3> box = index_box(f, q.empty);
+    if (q.empty) return q;
     auto add = [&](const std::string& condition) {
         q.where += condition;
         q.only_tileset = false;
