@@ -1,5 +1,4 @@
 #include "tessera/server/annotation_store.hpp"
-#include "tessera/server/database.hpp"
 #ifdef TESSERA_WITH_POSTGRESQL
 #include "tessera/server/pg_annotation_store.hpp"
 #endif
@@ -8,42 +7,6 @@
 #include <stdexcept>
 
 namespace tessera::server {
-namespace {
-
-// The SQLite store together with the database it works on.
-class SqliteFileStore final : public AnnotationStore {
-public:
-    explicit SqliteFileStore(const std::string& file) : db_(file), store_(make_sqlite_annotation_store(db_)) {}
-    void create(const AnnotationRecord& rec, const std::string& author, const std::string& snapshot) override {
-        store_->create(rec, author, snapshot);
-    }
-    WriteStatus replace(const AnnotationRecord& rec, long expected, const std::string& action, const std::string& author,
-                        const std::string& snapshot) override {
-        return store_->replace(rec, expected, action, author, snapshot);
-    }
-    std::optional<AnnotationRecord> get(const std::string& id) override { return store_->get(id); }
-    std::vector<AnnotationRecord> find(const AnnotationFilter& filter, std::size_t offset, std::size_t limit,
-                                       std::size_t* total) override {
-        return store_->find(filter, offset, limit, total);
-    }
-    std::vector<Revision> revisions(const std::string& id) override { return store_->revisions(id); }
-    std::vector<StoredAnnotation> find_listing(const AnnotationFilter& filter, std::size_t offset, std::size_t limit,
-                                               std::size_t* total) override {
-        return store_->find_listing(filter, offset, limit, total);
-    }
-    std::vector<std::string> purge(const std::string& tileset, const std::string& before, const std::string& author,
-                                   const std::string& at) override {
-        return store_->purge(tileset, before, author, at);
-    }
-    std::string check() override { return store_->check(); }
-
-private:
-    Database db_;
-    std::unique_ptr<AnnotationStore> store_;
-};
-
-}  // namespace
-
 std::vector<StoredAnnotation> AnnotationStore::find_listing(const AnnotationFilter& filter, std::size_t offset,
                                                             std::size_t limit, std::size_t* total) {
     std::vector<StoredAnnotation> out;
@@ -64,7 +27,7 @@ bool is_postgresql_uri(const std::string& database) {
 }
 
 std::unique_ptr<AnnotationStore> open_annotation_store(const std::string& database) {
-    if (!is_postgresql_uri(database)) return std::make_unique<SqliteFileStore>(database);
+    if (!is_postgresql_uri(database)) return open_sqlite_annotation_store(database);
 #ifdef TESSERA_WITH_POSTGRESQL
     return make_pg_annotation_store(database);
 #else

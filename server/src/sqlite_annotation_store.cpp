@@ -295,6 +295,8 @@ std::vector<std::int64_t> page_seqs(sqlite3* db, const AnnotationFilter& f, std:
 class SqliteAnnotationStore final : public AnnotationStore {
 public:
     explicit SqliteAnnotationStore(Database& db) : db_(db) {}
+    // Owns the database: it lives exactly as long as the store.
+    explicit SqliteAnnotationStore(std::unique_ptr<Database> db) : owned_(std::move(db)), db_(*owned_) {}
 
     // Writes run on the database's writer thread, batched into group commits; each call returns
     // once its transaction is durable. The revision check happens inside that transaction.
@@ -409,6 +411,7 @@ public:
     std::string check() override { return db_.check(); }
 
 private:
+    std::unique_ptr<Database> owned_;  // null when the caller keeps the database open
     Database& db_;
 };
 
@@ -416,6 +419,10 @@ private:
 
 std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db) {
     return std::make_unique<SqliteAnnotationStore>(db);
+}
+
+std::unique_ptr<AnnotationStore> open_sqlite_annotation_store(const std::filesystem::path& file) {
+    return std::make_unique<SqliteAnnotationStore>(std::make_unique<Database>(file));
 }
 
 void create_annotations(Database& db, const std::vector<NewAnnotation>& batch) {

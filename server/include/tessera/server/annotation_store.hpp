@@ -5,6 +5,7 @@
 #include "tessera/server/annotation.hpp"
 
 #include <cstddef>
+#include <filesystem>
 #include <memory>
 #include <optional>
 #include <set>
@@ -93,6 +94,8 @@ bool is_postgresql_uri(const std::string& database);
 
 // A store over an open SQLite database that the caller keeps open.
 std::unique_ptr<AnnotationStore> make_sqlite_annotation_store(Database& db);
+// A store that opens (creating and migrating) the SQLite file and owns it.
+std::unique_ptr<AnnotationStore> open_sqlite_annotation_store(const std::filesystem::path& file);
 
 // Bulk import into the SQLite store (benchmarks, other tools' data): every record becomes
 // revision 1, with the same rows a create writes, all in one transaction.
