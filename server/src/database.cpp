@@ -107,6 +107,35 @@ CREATE TABLE purges(
   deleted_before TEXT NOT NULL,
   ids TEXT NOT NULL);
 )sql"},
+    // The R*Tree answers a box query alone: it holds only live annotations, and their tileset as
+    // a fourth dimension, so that neither the tileset nor the deletion needs the annotations row
+    // of every match. A tileset spans [id, id + 0.5] (exact in float32), not a single value:
+    // with no extent in one dimension every box has no volume, and the R*Tree, which places and
+    // splits its entries by volume, degrades to a list (a 0.2 m query then took 140 ms, not
+    // 0.1 ms, at 1 M annotations). Triggers keep it in step with the rows.
+    {4, "spatial index of live annotations per tileset",
+     R"sql(
+CREATE TABLE tileset_ids(id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE);
+INSERT INTO tileset_ids(name) SELECT DISTINCT tileset FROM annotations ORDER BY tileset;
+DROP TABLE annotation_boxes;
+CREATE VIRTUAL TABLE annotation_boxes USING rtree(seq, mint, maxt, minx, maxx, miny, maxy, minz, maxz);
+INSERT INTO annotation_boxes SELECT a.seq, t.id, t.id + 0.5, a.minx, a.maxx, a.miny, a.maxy, a.minz, a.maxz
+  FROM annotations a JOIN tileset_ids t ON t.name = a.tileset WHERE a.deleted = 0;
+CREATE TRIGGER annotation_boxes_insert AFTER INSERT ON annotations WHEN new.deleted = 0 BEGIN
+  INSERT OR IGNORE INTO tileset_ids(name) VALUES(new.tileset);
+  INSERT INTO annotation_boxes SELECT new.seq, id, id + 0.5, new.minx, new.maxx, new.miny, new.maxy, new.minz, new.maxz
+    FROM tileset_ids WHERE name = new.tileset;
+END;
+CREATE TRIGGER annotation_boxes_update AFTER UPDATE OF tileset, deleted, minx, miny, minz, maxx, maxy, maxz ON annotations BEGIN
+  DELETE FROM annotation_boxes WHERE seq = old.seq;
+  INSERT OR IGNORE INTO tileset_ids(name) SELECT new.tileset WHERE new.deleted = 0;
+  INSERT INTO annotation_boxes SELECT new.seq, id, id + 0.5, new.minx, new.maxx, new.miny, new.maxy, new.minz, new.maxz
+    FROM tileset_ids WHERE name = new.tileset AND new.deleted = 0;
+END;
+CREATE TRIGGER annotation_boxes_delete AFTER DELETE ON annotations BEGIN
+  DELETE FROM annotation_boxes WHERE seq = old.seq;
+END;
+)sql"},
 };
 
 // Writes queued while one transaction commits join the next one, up to this many.

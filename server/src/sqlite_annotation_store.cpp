@@ -4,7 +4,10 @@
 #include <nlohmann/json.hpp>
 #include <sqlite3.h>
 
+#include <algorithm>
+#include <cmath>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <variant>
 
@@ -111,8 +114,6 @@ constexpr const char* kUpdateAnnotation =
     "modified=?, severity=?, continues=?, search_text=?, geometry_type=?, length=?, area=?, minx=?, miny=?, minz=?, "
     "maxx=?, maxy=?, maxz=?, measured_version=?, wkt=? WHERE seq=?";
 constexpr const char* kWriteDocument = "INSERT OR REPLACE INTO annotation_documents(seq, listing) VALUES(?,?)";
-constexpr const char* kWriteBox =
-    "INSERT OR REPLACE INTO annotation_boxes(seq, minx, maxx, miny, maxy, minz, maxz) VALUES(?,?,?,?,?,?,?)";
 constexpr const char* kAppendRevision =
     "INSERT INTO revisions(annotation_seq, revision, action, author, at, snapshot) VALUES(?,?,?,?,?,?)";
 
@@ -125,11 +126,12 @@ struct StoredRow {
     std::string listing;
 };
 
-// The statements of a create or a replace (the annotations row, its JSON, its box, the
-// revision), prepared once for any number of annotations in one transaction.
+// The statements of a create or a replace (the annotations row, its JSON, the revision; the
+// row's triggers keep its box in the R*Tree), prepared once for any number of annotations in one
+// transaction.
 struct Writer {
     explicit Writer(sqlite3* db)
-        : db(db), insert_annotation(db, kInsertAnnotation), document(db, kWriteDocument), box(db, kWriteBox), revision(db, kAppendRevision) {}
+        : db(db), insert_annotation(db, kInsertAnnotation), document(db, kWriteDocument), revision(db, kAppendRevision) {}
 
     void insert(const StoredRow& row, const std::string& author, const std::string& snapshot) {
         insert_annotation.reset();
@@ -141,16 +143,13 @@ struct Writer {
     }
     void write_rest(std::int64_t seq, const StoredRow& row, long revision_number, const std::string& action,
                     const std::string& author, const std::string& snapshot) {
-        const auto& rec = row.record;
         document.reset();
         document.bind(1, seq).bind(2, row.listing).step();
-        box.reset();
-        box.bind_all({seq, rec.box.min[0], rec.box.max[0], rec.box.min[1], rec.box.max[1], rec.box.min[2], rec.box.max[2]}).step();
         revision.reset();
-        revision.bind_all({seq, static_cast<std::int64_t>(revision_number), action, author, rec.modified, snapshot}).step();
+        revision.bind_all({seq, static_cast<std::int64_t>(revision_number), action, author, row.record.modified, snapshot}).step();
     }
     sqlite3* db;
-    Statement insert_annotation, document, box, revision;
+    Statement insert_annotation, document, revision;
 };
 
 // A read transaction on a pooled connection: the count and the page see one committed state.
@@ -175,34 +174,40 @@ struct Query {
     std::string from = " FROM annotations a";
     std::string where = " WHERE a.tileset = ? AND a.deleted = 0";
     std::vector<Value> args;
-    bool spatial = false;
+    std::optional<Box3> box;   // the R*Tree drives the query
     bool only_tileset = true;  // no condition but the tileset: the live count answers `total`
-    bool empty = false;        // the regions' bounds do not meet
+    bool only_box = true;      // no condition but the tileset and the box: the R*Tree answers alone
+    bool empty = false;        // the regions' bounds do not meet, or the tileset has no live annotation
 };
 
-Query query_of(const AnnotationFilter& f) {
+// tileset_id: the tileset's dimension in the R*Tree (tileset_ids), if it has one.
+Query query_of(const AnnotationFilter& f, std::optional<std::int64_t> tileset_id) {
     Query q;
     q.args.push_back(f.tileset);
     // Regions (tiles, zones) narrow the box the R*Tree is asked for; the exact test follows.
-    const std::optional<Box3> box = index_box(f, q.empty);
+    q.box = index_box(f, q.empty);
+    if (q.box && !tileset_id) q.empty = true;
     if (q.empty) return q;
     auto add = [&](const std::string& condition) {
         q.where += condition;
-        q.only_tileset = false;
+        q.only_tileset = q.only_box = false;
     };
-    if (box) {
+    if (q.box) {
         // The R*Tree stores float32 boxes rounded outwards; the exact columns decide. CROSS JOIN
         // makes the R*Tree drive the query: left to itself, SQLite walks every row of the
         // tileset through annotations_tileset and probes the R*Tree for each.
         q.from = " FROM annotation_boxes b CROSS JOIN annotations a ON a.seq = b.seq";
-        add(" AND b.maxx >= ? AND b.minx <= ? AND b.maxy >= ? AND b.miny <= ? AND b.maxz >= ? AND b.minz <= ?"
-            " AND a.maxx >= ? AND a.minx <= ? AND a.maxy >= ? AND a.miny <= ? AND a.maxz >= ? AND a.minz <= ?");
+        q.where += " AND b.maxt >= ? AND b.mint <= ?"
+                   " AND b.maxx >= ? AND b.minx <= ? AND b.maxy >= ? AND b.miny <= ? AND b.maxz >= ? AND b.minz <= ?"
+                   " AND a.maxx >= ? AND a.minx <= ? AND a.maxy >= ? AND a.miny <= ? AND a.maxz >= ? AND a.minz <= ?";
+        q.only_tileset = false;
+        q.args.push_back(*tileset_id);
+        q.args.push_back(*tileset_id);
         for (int rep = 0; rep < 2; ++rep)
             for (int k = 0; k < 3; ++k) {
-                q.args.push_back(box->min[k]);
-                q.args.push_back(box->max[k]);
+                q.args.push_back(q.box->min[k]);
+                q.args.push_back(q.box->max[k]);
             }
-        q.spatial = true;
     }
     if (f.concepts) {
         std::string in = " AND a.concept IN (";
@@ -244,11 +249,52 @@ Query query_of(const AnnotationFilter& f) {
     return q;
 }
 
+std::optional<std::int64_t> tileset_id(sqlite3* db, const std::string& tileset) {
+    Statement s(db, "SELECT id FROM tileset_ids WHERE name = ?");
+    s.bind(1, tileset);
+    if (!s.step()) return std::nullopt;
+    return s.integer(0);
+}
+
+// The seqs of the live annotations of the tileset whose boxes meet `box`, from the R*Tree alone.
+// SQLite rounds its float32 boxes outwards by scaling with 1 ∓ 2^-23 and rounding, less than
+// 2^-21 of the value on each side; a box that meets the query even when shrunk by 2^-20 of its
+// values meets it exactly. Only the boxes that close to the query's faces (a handful, if any;
+// and any non-finite one) are decided by the exact columns of their rows.
+std::vector<std::int64_t> index_matches(sqlite3* db, std::int64_t tileset_id, const Box3& box) {
+    Statement s(db, "SELECT seq, minx, maxx, miny, maxy, minz, maxz FROM annotation_boxes WHERE maxt >= ?1 AND mint <= ?1"
+                    " AND maxx >= ?2 AND minx <= ?3 AND maxy >= ?4 AND miny <= ?5 AND maxz >= ?6 AND minz <= ?7");
+    s.bind_all({tileset_id, box.min[0], box.max[0], box.min[1], box.max[1], box.min[2], box.max[2]});
+    std::optional<Statement> exact;
+    auto slack = [](double v) { return std::abs(v) * 0x1p-20 + 1e-300; };
+    std::vector<std::int64_t> out;
+    while (s.step()) {
+        bool certain = true;
+        for (int k = 0; k < 3; ++k) {
+            const double lo = s.real(1 + 2 * k), hi = s.real(2 + 2 * k);
+            certain = certain && hi - slack(hi) >= box.min[k] && lo + slack(lo) <= box.max[k];
+        }
+        if (!certain) {
+            if (!exact)
+                exact.emplace(db, "SELECT 1 FROM annotations WHERE seq = ? AND maxx >= ? AND minx <= ? AND maxy >= ? AND miny <= ?"
+                                  " AND maxz >= ? AND minz <= ?");
+            exact->reset();
+            exact->bind_all({s.integer(0), box.min[0], box.max[0], box.min[1], box.max[1], box.min[2], box.max[2]});
+            if (!exact->step()) continue;
+        }
+        out.push_back(s.integer(0));
+    }
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
 // The seqs of the matches [offset, offset + limit), oldest first, and the count of all matches.
 // Only the narrow annotations rows are read: the JSON of the page is fetched after, by seq.
 std::vector<std::int64_t> page_seqs(sqlite3* db, const AnnotationFilter& f, std::size_t offset, std::size_t limit,
                                     std::size_t* total) {
-    auto q = query_of(f);
+    std::optional<std::int64_t> id;
+    if (f.bbox || !f.within.empty()) id = tileset_id(db, f.tileset);
+    auto q = query_of(f, id);
     std::vector<std::int64_t> out;
     std::size_t matched = 0;
     if (q.empty) {
@@ -269,7 +315,11 @@ std::vector<std::int64_t> page_seqs(sqlite3* db, const AnnotationFilter& f, std:
             for (const auto& region : f.within) in = in && intersects(region, g);
             if (in) keep(s.integer(0));
         }
-    } else if (q.spatial) {
+    } else if (q.box && q.only_box) {
+        const auto seqs = index_matches(db, *id, *q.box);
+        matched = seqs.size();
+        for (std::size_t i = std::min(offset, seqs.size()); i < seqs.size() && out.size() < limit; ++i) out.push_back(seqs[i]);
+    } else if (q.box) {
         // The R*Tree's matches are few next to the tileset; one pass counts them and keeps the page.
         Statement s(db, "SELECT a.seq" + q.from + q.where + " ORDER BY a.seq");
         s.bind_all(q.args);
@@ -395,10 +445,9 @@ public:
             }
             // Revisions first: their trigger lets them go only while the annotation is a deleted one.
             Statement revisions(db, "DELETE FROM revisions WHERE annotation_seq = ?"),
-                document(db, "DELETE FROM annotation_documents WHERE seq = ?"), box(db, "DELETE FROM annotation_boxes WHERE seq = ?"),
-                annotation(db, "DELETE FROM annotations WHERE seq = ?");
+                document(db, "DELETE FROM annotation_documents WHERE seq = ?"), annotation(db, "DELETE FROM annotations WHERE seq = ?");
             for (const auto seq : seqs)
-                for (auto* s : {&revisions, &document, &box, &annotation}) {
+                for (auto* s : {&revisions, &document, &annotation}) {
                     s->reset();
                     s->bind(1, seq).step();
                 }

@@ -64,7 +64,7 @@ protected:
         dir_ = fs::temp_directory_path() / ("tessera-atlas-test-" + std::to_string(getpid()));
         fs::remove_all(dir_);
         for (const char* t : {"crud", "race", "history", "filters", "paging", "stats", "compare", "overlap", "export", "auth", "errors",
-                              "listing", "prefer", "purge"})
+                              "listing", "prefer", "purge", "boxes", "boxes2"})
             write_file(dir_ / "tilesets" / t / "tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
         // Georeferenced: local east-north-up at lon 116°, lat 40° on the ellipsoid (column-major ENU -> ECEF).
         const double lon = 116 * M_PI / 180, lat = 40 * M_PI / 180, a = 6378137.0, e2 = 6.69437999014e-3;
@@ -794,7 +794,8 @@ TEST_F(Atlas, VersionOneDatabaseIsMigratedInPlace) {
                  &rows, nullptr);
     sqlite3_close(db);
     EXPECT_EQ(rows, (std::vector<std::string>{"1:meta table", "2:annotation store",
-                                              "3:listing documents, stored geometry, counts, purges", "3", "kept"}));
+                                              "3:listing documents, stored geometry, counts, purges",
+                                              "4:spatial index of live annotations per tileset", "4", "kept"}));
 }
 
 TEST_F(Atlas, EveryAcknowledgedWriteSurvivesKillNine) {
@@ -1036,3 +1037,54 @@ TEST_F(Atlas, DefaultZoneNamesAreUnique) {
 }
 
 }  // namespace
+
+// The box query is answered by the spatial index alone: it must follow every write (deletes,
+// restores, moves, purges), keep tilesets apart, and stay exact at its float32 faces.
+TEST_F(Atlas, BoxQueriesFollowEveryWriteAndAreExactAtTheFaces) {
+    const std::string base = "/api/tilesets/boxes/annotations?bbox=";
+    auto total = [&](const std::string& box, const std::string& tileset = "boxes") {
+        return get_json("/api/tilesets/" + tileset + "/annotations?bbox=" + box)["partOf"]["total"].get<int>();
+    };
+    // 0.1 is not a float32: the index rounds its box outwards, the answer must not.
+    const auto near = create("boxes", annotation("iscs:crack", point(0.1, 0.2, 0.3), "2024"));
+    EXPECT_EQ(total("0.1,0.2,0.3,1,1,1"), 1);
+    EXPECT_EQ(total("0.10000000000001,0,0,1,1,1"), 0);
+    EXPECT_EQ(total("0,0,0,0.09999999999999,1,1"), 0);
+    EXPECT_EQ(total("0,0,0.30000000000001,1,1,1"), 0);
+    EXPECT_EQ(total("-1,-1,-1,0.1,0.2,0.3"), 1);
+    // The same place in another tileset is not counted here.
+    EXPECT_EQ(total("0,0,0,1,1,1", "boxes2"), 0);  // no annotation there yet
+    create("boxes2", annotation("iscs:crack", point(0.1, 0.2, 0.3), "2024"));
+    EXPECT_EQ(total("0,0,0,1,1,1"), 1);
+    EXPECT_EQ(total("0,0,0,1,1,1", "boxes2"), 1);
+    // Deleted: gone from the answer; restored: back.
+    const auto second = create("boxes", annotation("iscs:flaking", square(0.5, 0.5, 0.2), "2024"));
+    EXPECT_EQ(total("0,-1,0,1,1,1"), 2);
+    ASSERT_EQ(call(http::verb::delete_, second, with_if_match(kEditor, header(get(port(), second), http::field::etag))).result_int(), 204);
+    EXPECT_EQ(total("0,-1,0,1,1,1"), 1);
+    auto page = get_json(base + "0,-1,0,1,1,1");
+    ASSERT_EQ(page["items"].size(), 1u);
+    EXPECT_EQ(page["items"][0]["id"], "http://127.0.0.1" + near);
+    ASSERT_EQ(call(http::verb::post, second + "/restore", kSecondEditor).result_int(), 200);
+    EXPECT_EQ(total("0,-1,0,1,1,1"), 2);
+    // Moved: found at its new place only.
+    auto moved = annotation("iscs:crack", point(7, 7, 7), "2024");
+    ASSERT_EQ(call(http::verb::put, near, with_if_match(kEditor, header(get(port(), near), http::field::etag)), moved.dump()).result_int(), 200);
+    EXPECT_EQ(total("0,0.1,0,1,1,1"), 0);
+    EXPECT_EQ(total("6.5,6.5,6.5,7.5,7.5,7.5"), 1);
+    // Paging over the index's answer: oldest first, every match once.
+    std::vector<std::string> made;
+    for (int i = 0; i < 5; ++i) made.push_back(create("boxes", annotation("iscs:crack", point(20 + 0.01 * i, 0, 0), "2024")));
+    std::vector<std::string> seen;
+    for (std::string next = base + "19,-1,-1,21,1,1&limit=2"; !next.empty();) {
+        const auto p = get_json(next.substr(next.find("/api/")));
+        EXPECT_EQ(p["partOf"]["total"], 5);
+        for (const auto& item : p["items"]) seen.push_back(item["id"].get<std::string>().substr(std::string("http://127.0.0.1").size()));
+        next = p.value("next", "");
+    }
+    EXPECT_EQ(seen, made);
+    // Purged: deleted for good, and not found by the index either.
+    ASSERT_EQ(call(http::verb::delete_, made[0], with_if_match(kEditor, header(get(port(), made[0]), http::field::etag))).result_int(), 204);
+    ASSERT_EQ(call(http::verb::post, "/api/tilesets/boxes/purge", kAdmin, R"({"before": "2999-01-01"})").result_int(), 200);
+    EXPECT_EQ(total("19,-1,-1,21,1,1"), 4);
+}

@@ -25,7 +25,7 @@ namespace tessera::server {
 
 class Database {
 public:
-    static constexpr int kSchemaVersion = 3;
+    static constexpr int kSchemaVersion = 4;
 
     // Opens or creates the file, switches it to WAL and applies pending migrations.
     // Throws std::runtime_error naming the file on failure (also for a file newer than this build).
