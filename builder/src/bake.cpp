@@ -322,12 +322,22 @@ BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint3
             const Vec3 p = w0 * at(tri[0]) + t.b1 * at(tri[1]) + t.b2 * at(tri[2]);
             Vec3 n = w0 * vertex_normal[weld[tri[0]]] + t.b1 * vertex_normal[weld[tri[1]]] + t.b2 * vertex_normal[weld[tri[2]]];
             n = n.squaredNorm() > 0 ? Vec3(n.normalized()) : Vec3::UnitZ();
-            const RayCaster::Hit front = rays.cast(p, n, 0, options.max_distance, range);
-            const RayCaster::Hit back = rays.cast(p, -n, 0, options.max_distance, range);
+            // Both rays start a little behind the point: a texel on a tile edge (all gutter texels
+            // are) lies on the source surface itself, where a ray from t = 0 slips through.
+            const double lead = std::max(1e-5, 1e-3 * options.max_distance);
+            auto nearer = [&](TriangleRange within) {
+                RayCaster::Hit front = rays.cast(p - lead * n, n, 0, options.max_distance + lead, within);
+                RayCaster::Hit back = rays.cast(p + lead * n, -n, 0, options.max_distance + lead, within);
+                return front.distance <= back.distance ? front : back;
+            };
+            RayCaster::Hit hit = nearer(range);
+            // Along the tile's border its simplified edge leaves the run of triangles it replaces
+            // (a chord across their jagged full-resolution border): there the neighbours' full
+            // resolution is the surface under the texel.
+            if (!hit.found() && (range.first > 0 || range.last < UINT32_MAX)) hit = nearer(TriangleRange{});
             std::array<double, 3> colour;
-            if (front.found() || back.found()) {
-                const RayCaster::Hit& h = front.distance <= back.distance ? front : back;
-                colour = source_colour(h.triangle, h.u, h.v);
+            if (hit.found()) {
+                colour = source_colour(hit.triangle, hit.u, hit.v);
             } else {
                 const SurfaceDistance::Closest c = nearest.closest(p, range);
                 colour = source_colour(c.triangle, c.u, c.v);

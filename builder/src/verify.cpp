@@ -13,7 +13,9 @@
 #include <tbb/parallel_for.h>
 
 #include "tessera/builder/bake.hpp"
+#include "tessera/builder/colour_balance.hpp"
 #include "tessera/builder/pipeline.hpp"
+#include "tessera/georeference.hpp"
 #include "tessera/readers.hpp"
 #include "tessera/surface_distance.hpp"
 
@@ -109,6 +111,30 @@ std::vector<Eigen::Vector3d> find_viewpoints(const Mesh& source, const RayCaster
     return out;
 }
 
+// The builder bakes from the colour-balanced textures: the source's textures get the same gain and
+// offset per input file (build-report.json → colour_balance), so that the ΔE measures the bake, not
+// the balance. The sets are matched to the source files by position and name.
+void apply_build_colour_balance(const json& entry, const std::vector<fs::path>& inputs, const std::vector<int>& material_input,
+                                std::vector<Material>& materials, VerifyResult& result) {
+    if (!entry.is_object() || !entry.contains("sets")) return;
+    ColourBalance balance;
+    balance.sets.resize(inputs.size());
+    for (const auto& set : entry["sets"]) {
+        const auto f = set.value("input", std::size_t(0));
+        const fs::path file = set.value("file", std::string());
+        if (f >= inputs.size() || file.filename() != inputs[f].filename())
+            throw InputError("verify: the build report's colour balance names input " + std::to_string(f) + " '" + file.string() +
+                             "', which is not the source's file " + (f < inputs.size() ? "'" + inputs[f].string() + "'" : "(too few files)") +
+                             ": give the same --source as the build");
+        for (int k = 0; k < 3; ++k) {
+            balance.sets[f].gain[std::size_t(k)] = set.at("gain")[std::size_t(k)].get<double>();
+            balance.sets[f].offset[std::size_t(k)] = set.at("offset")[std::size_t(k)].get<double>();
+        }
+    }
+    apply_colour_balance(balance, material_input, materials);
+    result.colour_balanced = true;
+}
+
 json optional_number(double v) { return std::isfinite(v) ? json(v) : json(); }
 
 }  // namespace
@@ -120,29 +146,57 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
     const json tileset = json::parse(in, nullptr, false);
     if (tileset.is_discarded() || !tileset.contains("root")) throw InputError(tileset_file.string() + ": not a tileset JSON");
     const fs::path folder = tileset_file.parent_path();
-    std::array<double, 3> offset{0, 0, 0};
-    if (tileset["root"].contains("transform")) {
-        const auto m = tileset["root"]["transform"].get<std::vector<double>>();
-        for (int c = 0; c < 3; ++c)
-            for (int r = 0; r < 3; ++r)
-                if (m.size() != 16 || std::abs(m[std::size_t(4 * c + r)] - (r == c ? 1.0 : 0.0)) > 1e-9)
-                    throw InputError(tileset_file.string() +
-                                     ": the root transform is not a translation (a georeferenced tileset); verify needs one "
-                                     "built in the source's frame (tessera-build --srs LOCAL)");
-        for (int k = 0; k < 3; ++k) offset[std::size_t(k)] = m[std::size_t(12 + k)];
-    }
     if (auto extras = tileset["asset"].value("extras", json()); extras.contains("tessera"))
         result.tile_triangles = extras["tessera"].value("tileTriangles", std::size_t(0));
-    double position_step = 1e-4;
+    json build_report = json::object();
     if (std::ifstream r(folder / "build-report.json"); r) {
-        const json report = json::parse(r, nullptr, false);
-        if (!report.is_discarded() && report.contains("options")) position_step = report["options"].value("position_step", position_step);
+        build_report = json::parse(r, nullptr, false);
+        if (!build_report.is_object()) build_report = json::object();
     }
+    double position_step = 1e-4;
+    if (build_report.contains("options")) position_step = build_report["options"].value("position_step", position_step);
+
+    // One frame for both: the source's floats after the builder's own georeference (ENU at the
+    // model's centre, or the model's frame for LOCAL), `source_frame` mapping them to the frame of
+    // the root transform (ECEF, or the model's); tile positions go through the root transform and back.
+    Eigen::Matrix4d tile_frame = Eigen::Matrix4d::Identity(), source_frame = Eigen::Matrix4d::Identity();
+    if (tileset["root"].contains("transform")) {
+        const auto m = tileset["root"]["transform"].get<std::vector<double>>();
+        if (m.size() != 16) throw InputError(tileset_file.string() + ": the root transform does not have 16 numbers");
+        tile_frame = Eigen::Map<const Eigen::Matrix4d>(m.data());
+    }
+    const json geo = build_report.value("georeference", json());
+    const bool georeferenced = geo.is_object() && geo.contains("srs");
+    if (!georeferenced && !tile_frame.topLeftCorner<3, 3>().isIdentity(1e-9))
+        throw InputError(tileset_file.string() + ": the root transform is not a translation and " + (folder / "build-report.json").string() +
+                         " names no georeference that would bring the source into the tileset's frame");
 
     Mesh source;
-    for (const fs::path& file : expand_inputs(source_files)) append_mesh(source, read_mesh(file));
+    std::vector<int> material_input;  // the input file of each source material (its colour set)
+    const std::vector<fs::path> inputs = expand_inputs(source_files);
+    for (std::size_t f = 0; f < inputs.size(); ++f) {
+        append_mesh(source, read_mesh(inputs[f]));
+        material_input.resize(source.materials.size(), int(f));
+    }
     if (source.triangle_count() == 0) throw InputError("verify: the source has no triangles");
     result.source_triangles = source.triangle_count();
+
+    if (georeferenced) {
+        Georeference georeference;
+        georeference.srs = geo["srs"].get<std::string>();
+        georeference.offset = geo.value("offset", std::array<double, 3>{0, 0, 0});
+        if (geo.contains("control_points"))
+            georeference.similarity = fit_similarity(read_control_points(geo["control_points"].at("file").get<std::string>())).transform;
+        const GeoreferenceResult placed = georeference_mesh(source, georeference);
+        source_frame = Eigen::Map<const Eigen::Matrix4d>(placed.root_transform.data());
+        result.frame = placed.on_earth ? "ENU at the model's centre (" + georeference.srs + ")" : "LOCAL";
+    } else {
+        source_frame.topRightCorner<3, 1>() = Eigen::Vector3d(source.origin[0], source.origin[1], source.origin[2]);
+        result.frame = "LOCAL";
+    }
+    const Eigen::Matrix4d tile_to_source = source_frame.inverse() * tile_frame;
+    if (options.colour_balanced_source)
+        apply_build_colour_balance(build_report.value("colour_balance", json()), inputs, material_input, source.materials, result);
 
     // The tiles, depth-first, in the source's frame.
     std::function<int(const json&, int)> walk = [&](const json& t, int depth) {
@@ -165,8 +219,12 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
         VerifiedTile& tile = result.tiles[i];
         const Mesh m = read_mesh(folder / tile.uri);
         tile.positions.resize(m.positions.size());
-        for (std::size_t k = 0; k < m.positions.size(); ++k)
-            tile.positions[k] = float(double(m.positions[k]) + m.origin[k % 3] + offset[k % 3] - source.origin[k % 3]);
+        for (std::size_t v = 0; v < m.vertex_count(); ++v) {
+            const Eigen::Vector4d p(double(m.positions[3 * v]) + m.origin[0], double(m.positions[3 * v + 1]) + m.origin[1],
+                                    double(m.positions[3 * v + 2]) + m.origin[2], 1.0);
+            const Eigen::Vector4d q = tile_to_source * p;
+            for (int k = 0; k < 3; ++k) tile.positions[3 * v + std::size_t(k)] = float(q[k]);
+        }
         tile.indices = m.indices;
         tile.uvs = m.uvs;
         if (!tile.children.empty() && m.has_uvs() && !m.materials.empty() && m.materials[0].has_texture())
@@ -347,7 +405,7 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
             level["budget_overrun"] = std::max(0.0, double(largest) / double(result.tile_triangles) - 1);
         levels.push_back(level);
     }
-    result.report = {{"tileset", tileset_file.string()}, {"tile_triangles", result.tile_triangles}, {"tiles", tiles.size()},
+    result.report = {{"tileset", tileset_file.string()}, {"frame", result.frame}, {"colour_balanced_source", result.colour_balanced}, {"tile_triangles", result.tile_triangles}, {"tiles", tiles.size()},
                      {"source_triangles", result.source_triangles}, {"leaf_triangles", result.leaf_triangles},
                      {"leaf_max_distance", result.leaf_max_distance}, {"position_step", position_step},
                      {"leaks", {{"rays", result.rays}, {"full_resolution_hits", result.full_hits}, {"leaks", result.leaks},
@@ -364,6 +422,7 @@ std::string verify_table(const VerifyResult& result) {
     std::snprintf(line, sizeof line, "%zu tiles; leaves: %zu of %zu source triangles, farthest vertex %.4f mm from the source\n",
                   result.tiles.size(), result.leaf_triangles, result.source_triangles, result.leaf_max_distance * 1e3);
     out += line;
+    out += "frame: " + result.frame + (result.colour_balanced ? "; source textures with the build's colour balance\n" : "\n");
     std::snprintf(line, sizeof line, "leaks: %zu of %zu rays (%zu hit the source) over %zu mixed-level cuts from %zu viewpoints\n",
                   result.leaks, result.rays, result.full_hits, result.mixed_cuts, result.viewpoints);
     out += line;

@@ -50,3 +50,17 @@ start=$(date +%s.%N)
   || { echo "verify failed"; exit 1; }
 end=$(date +%s.%N)
 echo "verify: $(awk "BEGIN{printf \"%.1f\", $end - $start}") s wall, peak $(( $(tail -1 "$BENCH_DIR/verify-time" | tr -dc 0-9) / 1024 )) MB, load $(cut -d' ' -f1-3 /proc/loadavg)"
+# The issue's figures in one place, from verify-report.json.
+python3 - "$out/verify-report.json" <<'PY'
+import json, sys
+v = json.load(open(sys.argv[1]))
+k = v['leaks']
+print(f"summary: leaks {k['leaks']} of {k['rays']:,} rays ({1e4 * k['leak_fraction']:.3f} per 10^4) over {k['mixed_cuts']} mixed-level cuts; "
+      f"leaves within {v['leaf_max_distance'] * 1e3:.3f} mm (step {v['position_step'] * 1e3:.2f} mm); frame {v.get('frame', '?')}; "
+      f"ΔE against the {'colour-balanced' if v.get('colour_balanced_source') else 'raw'} source")
+for l in v['levels']:
+    f = lambda key, fmt: (format(l[key], fmt) if l.get(key) is not None else "-")
+    print(f"  depth {l['depth']}: declared/measured {f('declared_over_measured_min', '.2f')}-{f('declared_over_measured_max', '.2f')}, "
+          f"mean ΔE {f('delta_e_mean', '.2f')} (worst tile {f('delta_e_max', '.2f')}), budget overrun {100 * l.get('budget_overrun', 0):.1f} %"
+          f" ({l['tiles_over_budget']} tiles over 1.1x)")
+PY

@@ -93,7 +93,7 @@ TEST_F(Bake, CoarseSurfaceGetsItsOwnAtlasMatchingTheSourceColours) {
                 local.indices.size() / 3, error * 1e3, stats.width, stats.height, stats.charts, 100 * stats.used_fraction,
                 stats.texel_size * 1e3, stats.texels, stats.misses, de);
     EXPECT_GE(stats.used_fraction, 0.7);
-    EXPECT_LE(double(stats.misses), 0.05 * double(stats.texels)) << "most texels find the source along the normal";
+    EXPECT_LE(double(stats.misses), 0.01 * double(stats.texels)) << "nearly every texel finds the source along the normal";
     EXPECT_LE(de, 3.0);
 
     // No texel is left at the background colour, whatever the mip level.

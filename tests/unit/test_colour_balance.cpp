@@ -6,6 +6,7 @@
 #include "tessera/builder/colour_balance.hpp"
 #include "tessera/builder/pipeline.hpp"
 #include "tessera/builder/texture_atlas.hpp"
+#include "tessera/builder/verify.hpp"
 #include "tessera/readers.hpp"
 
 #include <gtest/gtest.h>
@@ -146,6 +147,12 @@ struct ColourBalanceTest : ::testing::Test {
         return m;
     }
 
+    // The jittered cave built with the balance, built once.
+    static const json& balanced() {
+        static const json on = build("jitter", "on", true);
+        return on;
+    }
+
     static json build(const std::string& cave, const std::string& out, bool balance, std::uint64_t memory_limit = 4ull << 30) {
         tessera::BuildOptions b;
         b.inputs = {dir / cave};
@@ -185,7 +192,7 @@ TEST_F(ColourBalanceTest, GeneratorScalesEachTilesTextures) {
 }
 
 TEST_F(ColourBalanceTest, BalancingRemovesTheBrightnessStepsAtTileSeams) {
-    const json on = build("jitter", "on", true);
+    const json& on = balanced();
     const SeamMeasure& before = unbalanced();
     const SeamMeasure after = seam_delta_e(dir / "jitter", dir / "on");
     const json& report = on["colour_balance"];
@@ -205,6 +212,32 @@ TEST_F(ColourBalanceTest, BalancingRemovesTheBrightnessStepsAtTileSeams) {
     EXPECT_GT(report["pairs"].get<std::size_t>(), 100u);
     EXPECT_EQ(report["sets"].size(), std::size_t(kTiles));
     EXPECT_LE(report["seam_delta_e_after"].get<double>(), 0.3 * report["seam_delta_e_before"].get<double>());
+}
+
+// verify measures a baked tile against the source as the build saw it: with the build's colour
+// balance applied to the source textures (from build-report.json), the ΔE leaves out the balance's
+// change of brightness; against the raw source the same tiles are farther off.
+TEST_F(ColourBalanceTest, VerifyComparesBakedTilesWithTheBalancedSource) {
+    balanced();
+    tessera::VerifyOptions options;
+    options.cuts = 0;
+    options.hausdorff_samples = 20000;
+    const tessera::VerifyResult with = tessera::verify_tileset(dir / "on" / "tileset.json", {dir / "jitter"}, options);
+    options.colour_balanced_source = false;
+    const tessera::VerifyResult without = tessera::verify_tileset(dir / "on" / "tileset.json", {dir / "jitter"}, options);
+    EXPECT_TRUE(with.colour_balanced);
+    EXPECT_FALSE(without.colour_balanced);
+    double sum_with = 0, sum_without = 0;
+    std::size_t tiles = 0;
+    for (std::size_t i = 0; i < with.tiles.size(); ++i) {
+        if (with.tiles[i].delta_e < 0) continue;
+        ++tiles;
+        sum_with += with.tiles[i].delta_e, sum_without += without.tiles[i].delta_e;
+    }
+    std::printf("[ verify   ] %zu baked tiles: mean ΔE %.2f against the balanced source, %.2f against the raw source\n", tiles,
+                sum_with / double(tiles), sum_without / double(tiles));
+    ASSERT_GT(tiles, 0u);
+    EXPECT_LT(sum_with, sum_without);
 }
 
 TEST_F(ColourBalanceTest, OutOfCoreBuildBalancesTheSame) {

@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdio>
+#include <fstream>
 #include <map>
 
 #include <unistd.h>
@@ -97,6 +98,23 @@ TEST_F(LodFidelity, DeclaredErrorBoundsTheMeasuredDistanceTightly) {
 // size; here, with 600-triangle tiles, the coarse levels are centimetres to decimetres off the
 // surface and their texels as long, so the sharp mortar lines of the generated texture blur and
 // shift: the finest inner level is held to ΔE 7, the others are only measured (printed above).
+// Texels whose normal rays find no source (nearest-point fallbacks), per level of the build report:
+// at most 1 %. Gutter texels lie on the tiles' edges, on the source itself, and the tiles' simplified
+// borders leave the run of triangles they replace; both once missed up to 10 % at coarse levels.
+TEST_F(LodFidelity, BakeRaysFindTheSourceForNearlyEveryTexel) {
+    std::ifstream in(dir / "tiles" / "build-report.json");
+    const nlohmann::json report = nlohmann::json::parse(in);
+    std::size_t baked = 0;
+    for (const auto& l : report["levels"]) {
+        if (l.value("baked_texels", std::size_t(0)) == 0) continue;
+        baked += l["baked_texels"].get<std::size_t>();
+        std::printf("[ misses   ] depth %d: %zu of %zu baked texels (%.2f %%)\n", l["depth"].get<int>(), l["bake_misses"].get<std::size_t>(),
+                    l["baked_texels"].get<std::size_t>(), 100 * l["bake_miss_fraction"].get<double>());
+        EXPECT_LE(l["bake_miss_fraction"].get<double>(), 0.01) << "depth " << l["depth"];
+    }
+    EXPECT_GT(baked, 10000u);
+}
+
 TEST_F(LodFidelity, BakedTexturesMatchTheSource) {
     for (const auto& t : verified.tiles) {
         if (t.children.empty()) continue;
@@ -108,7 +126,53 @@ TEST_F(LodFidelity, BakedTexturesMatchTheSource) {
     EXPECT_LE(finest_inner["delta_e_mean"].get<double>(), 7.0);
 }
 
-TEST(Verify, RefusesAGeoreferencedTileset) {
+// A tileset georeferenced through PROJ (UTM zone 50N, 1.2° east of its central meridian: the ENU
+// frame is rotated and scaled against the grid coordinates) is measured in its own frame: verify
+// moves the source as the build did (build-report.json → georeference) and brings the tiles back
+// through the root transform. Leaves then lie on the source within the position step again, and
+// the errors and leaks read as on a LOCAL build.
+TEST(Verify, MeasuresAGeoreferencedTilesetInTheBuildsFrame) {
+    const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("verify-utm-" + std::to_string(::getpid()));
+    fs::remove_all(d);
+    tessera::CaveOptions o;
+    o.triangles = 12000;
+    o.atlases = 1;
+    o.texture_size = 256;
+    tessera::generate_cave(o, d / "cave");
+    tessera::BuildOptions b;
+    b.inputs = {d / "cave" / "cave.obj"};
+    b.output = d / "tiles";
+    b.tile_triangles = 1500;
+    b.srs = "EPSG:32650";
+    b.origin = std::array<double, 3>{600000, 4400000, 50};
+    b.quiet = true;
+    b.jobs = 2;
+    b.error_samples = 20000;
+    tessera::build_tileset(b);
+    tessera::VerifyOptions options;
+    options.cuts = 8;
+    options.rays_per_viewpoint = 2000;
+    options.hausdorff_samples = 50000;
+    const tessera::VerifyResult r = tessera::verify_tileset(d / "tiles" / "tileset.json", {d / "cave" / "cave.obj"}, options);
+    std::printf("%s", tessera::verify_table(r).c_str());
+    EXPECT_NE(r.frame.find("ENU"), std::string::npos) << r.frame;
+    EXPECT_LE(r.leaf_max_distance, 1e-4) << "leaves back on the source in the build's frame";
+    EXPECT_EQ(r.leaf_triangles, r.source_triangles);
+    EXPECT_GT(r.full_hits, r.rays * 9 / 10) << "viewpoints are inside the cave";
+    EXPECT_LE(double(r.leaks), 1e-4 * double(r.rays));
+    std::size_t inner = 0;
+    for (const auto& t : r.tiles) {
+        if (t.children.empty()) continue;
+        ++inner;
+        EXPECT_GE(t.geometric_error, 0.85 * t.measured_error - 2e-4) << t.uri;
+        EXPECT_LE(t.geometric_error, 2 * t.measured_error) << t.uri;
+        EXPECT_GE(t.delta_e, 0) << t.uri;
+    }
+    EXPECT_GT(inner, 2u);
+    fs::remove_all(d);
+}
+
+TEST(Verify, RefusesARotatedTilesetWithoutItsBuildReport) {
     const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("verify-geo-" + std::to_string(::getpid()));
     fs::create_directories(d);
     tessera::write_file_atomic(d / "tileset.json",

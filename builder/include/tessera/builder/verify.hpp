@@ -23,6 +23,7 @@ struct VerifyOptions {
     std::size_t hausdorff_samples = 400000;  // most surface samples per tile and direction
     std::size_t colour_samples = 4000;  // surface points per baked tile for the ΔE
     std::uint32_t seed = 7;
+    bool colour_balanced_source = true;  // give the source the build's colour balance before the ΔE
     bool quiet = true;                  // no progress on stderr
 };
 
@@ -50,12 +51,16 @@ struct VerifyResult {
     std::vector<std::size_t> shown_per_depth;  // tiles shown over the cast cuts
     double leaf_max_distance = 0;      // farthest leaf vertex from the source surface
     std::size_t leaf_triangles = 0, source_triangles = 0;
+    std::string frame;                 // the frame both are compared in: "LOCAL" or the ENU frame of the build
+    bool colour_balanced = false;      // the source's textures got the build's colour balance first
     nlohmann::json report;             // per level and overall figures (what `verify` prints and writes)
 };
 
 // Reads TILESET.json and every tile, reads the source files (as the builder would: a
-// ContextCapture folder is its tile files) and measures. The tileset must be in the source's frame
-// up to a translation (built with a LOCAL frame); otherwise throws InputError naming the transform.
+// ContextCapture folder is its tile files) and measures. The source is moved into the tileset's frame
+// as the build moved it (the georeference and colour balance recorded in build-report.json beside
+// the tileset); without a report the tileset must be in the source's frame up to a translation,
+// otherwise throws InputError naming the transform.
 VerifyResult verify_tileset(const std::filesystem::path& tileset, const std::vector<std::filesystem::path>& source,
                             const VerifyOptions& options = {});
 
