@@ -650,9 +650,17 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             // The items are the stored JSON as it is; only one measured on another version of the
             // tileset is read as a record, measured again and written out.
             const auto version = rows.empty() || iris ? std::string() : tileset_version(tileset);
-            std::string items;
-            for (const auto& row : rows) {
-                if (!items.empty()) items += ',';
+            // One buffer for the page, sized for it up front: growing a string of a few hundred
+            // kB by doubling copies it and faults in fresh pages at each step.
+            std::string items = envelope.dump();
+            items.pop_back();  // the closing brace: the items follow
+            std::size_t size = items.size() + 16;
+            for (const auto& row : rows) size += row.listing.size() + row.id.size() + row.continues.size() + 2 * base.size() + 512;
+            items.reserve(size);
+            items += ",\"items\":[";
+            for (std::size_t i = 0; i < rows.size(); ++i) {
+                const auto& row = rows[i];
+                if (i > 0) items += ',';
                 if (iris) {
                     items += json(base + "/api/annotations/" + row.id).dump();
                 } else if (!row.point && !version.empty() && row.measured_version != version) {
@@ -668,10 +676,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                     append_presented(items, row.listing, row.id, row.continues, base);
                 }
             }
-            auto page_text = envelope.dump();
-            page_text.pop_back();  // the closing brace: the items follow
-            page_text += ",\"items\":[" + items + "]}";
-            std::string body = std::move(page_text), location = page_url(page);
+            items += "]}";
+            std::string body = std::move(items), location = page_url(page);
             if (preference != ContainerPreference::none) {
                 json description{{"@context", annotation_context()}, {"id", collection},
                                  {"type", json::array({"BasicContainer", "AnnotationCollection"})},
