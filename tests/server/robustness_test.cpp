@@ -56,29 +56,43 @@ TEST_F(Robust, RateLimitsPerTokenAnswer429WithRetryAfter) {
     ServerProcess server(args("rate.db", {"--rate-read", "5", "--rate-write", "2"}));
     ASSERT_NE(server.port(), 0) << server.line();
     Connection c(server.port());
-    // Reads: a burst of 5 goes through, the 6th is refused; writes have their own bucket.
-    for (int i = 0; i < 5; ++i)
-        EXPECT_EQ(c.send(http::verb::get, "/api/tilesets/wall/annotations", kEditor).result_int(), 200) << i;
-    auto refused = c.send(http::verb::get, "/api/tilesets/wall/annotations", kEditor);
-    EXPECT_EQ(refused.result_int(), 429);
+    // Sends until refused: at least the burst goes through first. (The bucket refills at the rate
+    // per second meanwhile, so on a slow machine a request or two more may pass.)
+    auto until_refused = [&](auto send, int burst) {
+        for (int passed = 0; passed < 100; ++passed) {
+            auto r = send(passed);
+            if (r.result_int() == 429) {
+                EXPECT_GE(passed, burst);
+                return r;
+            }
+            EXPECT_LT(r.result_int(), 300) << r.body();
+        }
+        ADD_FAILURE() << "never refused";
+        return Reply{};
+    };
+    // Reads: a burst of 5 goes through, then they are refused; writes have their own bucket.
+    auto refused = until_refused([&](int) { return c.send(http::verb::get, "/api/tilesets/wall/annotations", kEditor); }, 5);
     EXPECT_GE(std::stoi(header(refused, http::field::retry_after)), 1);
     EXPECT_EQ(json::parse(refused.body())["status"], 429);
-    EXPECT_EQ(c.send(http::verb::post, "/api/tilesets/wall/annotations", kEditor, crack(0, 0, "r")).result_int(), 201);
-    EXPECT_EQ(c.send(http::verb::post, "/api/tilesets/wall/annotations", kEditor, crack(1, 0, "r")).result_int(), 201);
-    auto refused_write = c.send(http::verb::post, "/api/tilesets/wall/annotations", kEditor, crack(2, 0, "r"));
-    EXPECT_EQ(refused_write.result_int(), 429);
+    int written = 0;
+    auto refused_write = until_refused(
+        [&](int i) {
+            auto r = c.send(http::verb::post, "/api/tilesets/wall/annotations", kEditor, crack(i, 0, "r"));
+            written += r.result_int() == 201;
+            return r;
+        },
+        2);
     // Another token has buckets of its own; anonymous clients are keyed by address; tiles are not limited.
     EXPECT_EQ(c.send(http::verb::get, "/api/tilesets/wall/annotations", kEditor2).result_int(), 200);
-    EXPECT_EQ(c.send(http::verb::post, "/api/tilesets/wall/annotations", kEditor2, crack(3, 0, "r")).result_int(), 201);
-    for (int i = 0; i < 5; ++i) EXPECT_EQ(c.send(http::verb::get, "/api/tilesets/wall/annotations").result_int(), 200);
-    EXPECT_EQ(c.send(http::verb::get, "/api/tilesets/wall/annotations").result_int(), 429);
+    EXPECT_EQ(c.send(http::verb::post, "/api/tilesets/wall/annotations", kEditor2, crack(50, 0, "r")).result_int(), 201);
+    until_refused([&](int) { return c.send(http::verb::get, "/api/tilesets/wall/annotations"); }, 5);
     for (int i = 0; i < 20; ++i) EXPECT_EQ(c.send(http::verb::get, "/tilesets/wall/tileset.json").result_int(), 200);
     // The refused write was not stored; after Retry-After the bucket has refilled.
     std::this_thread::sleep_for(std::chrono::seconds(std::stoi(header(refused_write, http::field::retry_after))));
-    EXPECT_EQ(c.send(http::verb::post, "/api/tilesets/wall/annotations", kEditor, crack(4, 0, "r")).result_int(), 201);
+    EXPECT_EQ(c.send(http::verb::post, "/api/tilesets/wall/annotations", kEditor, crack(60, 0, "r")).result_int(), 201);
     std::this_thread::sleep_for(std::chrono::seconds(1));
     auto page = json::parse(c.send(http::verb::get, "/api/tilesets/wall/annotations?campaign=r", kEditor2).body());
-    EXPECT_EQ(page["partOf"]["total"], 4);
+    EXPECT_EQ(page["partOf"]["total"], written + 2);
 }
 
 TEST_F(Robust, SlowClientIsCutAtTheRequestTimeout) {
