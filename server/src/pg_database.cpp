@@ -1,6 +1,7 @@
 #include "tessera/server/pg_database.hpp"
 
 #include <libpq-fe.h>
+#include <poll.h>
 
 #include <charconv>
 #include <cstdio>
@@ -168,8 +169,11 @@ PgDatabase::Lease PgDatabase::lease() {
     auto* conn = idle_.back();
     idle_.pop_back();
     lock.unlock();
-    // A connection the server closed (restart, idle timeout) is reopened before use.
-    if (PQstatus(conn) != CONNECTION_OK) PQreset(conn);
+    // A connection the server closed (restart, failover, pg_terminate_backend, idle timeout) is
+    // reopened before use, not left to fail the request that would use it. An idle connection
+    // (no LISTEN here) has nothing to read unless the server said goodbye or hung up.
+    pollfd p{PQsocket(conn), POLLIN, 0};
+    if (PQstatus(conn) != CONNECTION_OK || poll(&p, 1, 0) != 0) PQreset(conn);
     if (PQstatus(conn) != CONNECTION_OK) {
         const std::string why = trimmed(PQerrorMessage(conn));
         PQfinish(conn);

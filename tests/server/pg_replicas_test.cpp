@@ -252,3 +252,33 @@ TEST_F(Pg, TwoReplicasShareOneDatabase) {
 }
 
 }  // namespace
+
+// The database server ends every connection (a restart or failover does the same): the pooled
+// connections are reopened as they are leased, so no request fails for it.
+TEST_F(Pg, LostDatabaseConnectionsAreReopenedUnnoticed) {
+    ServerProcess s(args("lost"));
+    ASSERT_NE(s.port(), 0) << s.line();
+    const Headers writer{{"Authorization", "Bearer client-0"}};
+    const std::string container = "/api/tilesets/site/annotations";
+    Connection c(s.port());
+    // Several connections in the pool: concurrent listings while writing.
+    std::vector<std::future<unsigned>> reads;
+    for (int i = 0; i < 4; ++i)
+        reads.push_back(std::async(std::launch::async, [&] { return Connection(s.port()).send(http::verb::get, container).result_int(); }));
+    ASSERT_EQ(c.send(http::verb::post, container, writer, point_annotation(0, 0, 0, "before").dump()).result_int(), 201);
+    for (auto& r : reads) ASSERT_EQ(r.get(), 200);
+    const auto uri = test_database(dir_, "lost");
+    const auto db = uri.substr(uri.rfind('/') + 1);
+    const auto ended = pg_rows(uri.substr(0, uri.rfind('/') + 1) + "postgres",
+                               "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = '" + db + "'");
+    ASSERT_FALSE(ended.empty());
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the goodbyes arrive
+    for (int i = 0; i < 8; ++i) {
+        auto r = c.send(http::verb::get, container);
+        ASSERT_EQ(r.result_int(), 200) << i << ": " << r.body();
+        EXPECT_EQ(json::parse(r.body())["partOf"]["total"], 1);
+    }
+    auto after = c.send(http::verb::post, container, writer, point_annotation(1, 0, 0, "after").dump());
+    EXPECT_EQ(after.result_int(), 201) << after.body();
+    EXPECT_EQ(json::parse(c.send(http::verb::get, container).body())["partOf"]["total"], 2);
+}
