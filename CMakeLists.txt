@@ -32,6 +32,12 @@ find_package(PkgConfig REQUIRED)
 # Debian's OpenImageIO CMake config is broken (points at opencv4 and iconvert); pkg-config is not.
 pkg_check_modules(OIIO REQUIRED IMPORTED_TARGET OpenImageIO)
 pkg_check_modules(STB REQUIRED IMPORTED_TARGET stb)  # stb_rect_pack for atlas packing
+# Optional: tessera-build --mpi (Debian: openmpi-bin libopenmpi-dev); without it the build stages
+# still run as separate processes (partition / subtrees --shard / merge).
+option(TESSERA_MPI "Build tessera-build --mpi when an MPI library is installed" ON)
+if(TESSERA_MPI)
+  find_package(MPI COMPONENTS C)
+endif()
 
 add_subdirectory(tiles)
 add_subdirectory(builder)

@@ -1,7 +1,7 @@
 # tessera_builder: the pipeline stages (ingest, partition, simplify, texture, write) as a library,
 # so tests call the stages directly; tessera-build is only the command line around it.
 file(GLOB BUILDER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
-list(REMOVE_ITEM BUILDER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/main.cpp)
+list(REMOVE_ITEM BUILDER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/main.cpp ${CMAKE_CURRENT_SOURCE_DIR}/src/mpi.cpp)
 add_library(tessera_builder STATIC ${BUILDER_SOURCES})
 target_include_directories(tessera_builder PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(tessera_builder
@@ -11,3 +11,12 @@ target_link_libraries(tessera_builder
 
 add_executable(tessera-build src/main.cpp)
 target_link_libraries(tessera-build PRIVATE tessera_builder tessera_warnings Boost::program_options)
+if(MPI_C_FOUND)
+  target_sources(tessera-build PRIVATE src/mpi.cpp)
+  target_link_libraries(tessera-build PRIVATE MPI::MPI_C)
+  # The C API only: no C++ bindings (OpenMPI and MPICH would pull them in from mpi.h).
+  target_compile_definitions(tessera-build PRIVATE TESSERA_WITH_MPI OMPI_SKIP_MPICXX=1 MPICH_SKIP_MPICXX=1)
+  message(STATUS "tessera-build --mpi: with ${MPI_C_LIBRARIES}")
+else()
+  message(STATUS "tessera-build --mpi: no MPI found (apt-get install openmpi-bin libopenmpi-dev), built without")
+endif()

@@ -14,6 +14,7 @@ DEBIAN_PACKAGES=(
   libboost-dev libboost-program-options-dev libproj-dev proj-data libmeshoptimizer-dev
   libsqlite3-dev nlohmann-json3-dev libgtest-dev libtbb-dev zlib1g-dev
   libpq-dev postgresql
+  openmpi-bin libopenmpi-dev
   chromium
 )
 command -v node >/dev/null 2>&1 || DEBIAN_PACKAGES+=(nodejs npm)

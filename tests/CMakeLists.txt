@@ -8,6 +8,9 @@ target_link_libraries(tessera_unit_tests PRIVATE tessera_builder tessera_tiles t
                       GTest::gtest_main PkgConfig::OIIO draco::draco TinyGLTF::TinyGLTF)
 target_compile_definitions(tessera_unit_tests PRIVATE
   TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}" TESSERA_BINARY_DIR="${PROJECT_BINARY_DIR}")
+if(MPI_C_FOUND AND MPIEXEC_EXECUTABLE)  # test_stages.cpp also builds under mpirun
+  target_compile_definitions(tessera_unit_tests PRIVATE TESSERA_MPIEXEC="${MPIEXEC_EXECUTABLE}")
+endif()
 gtest_discover_tests(tessera_unit_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 
 # Server tests over real HTTP on loopback, against SQLite and PostgreSQL (see server/).

@@ -1,13 +1,18 @@
 // tessera-build: the command line. It only parses options and calls the pipeline.
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <sstream>
 
 #include <boost/program_options.hpp>
 #include <nlohmann/json.hpp>
 
 #include "tessera/builder/cave_generator.hpp"
+#ifdef TESSERA_WITH_MPI
+#include "tessera/builder/mpi.hpp"
+#endif
 #include "tessera/builder/pipeline.hpp"
 #include "tessera/builder/verify.hpp"
 #include "tessera/georeference.hpp"
@@ -24,7 +29,12 @@ const char* usage =
     "  tessera-build [options] INPUT... -o OUTDIR   build a 3D Tiles 1.1 tileset from OBJ/PLY/glTF/glb\n"
     "  tessera-build sample [options] -o DIR          write a procedural textured cave (OBJ+MTL+JPEG)\n"
     "  tessera-build check TILESET.json               check a tileset's structure against 3D Tiles 1.1\n"
-    "  tessera-build verify TILESET.json --source INPUT...   measure a tileset against its source\n\n";
+    "  tessera-build verify TILESET.json --source INPUT...   measure a tileset against its source\n"
+    "Build stages over a shared work folder (the same tileset as one build; see README \"Running on a cluster\"):\n"
+    "  tessera-build partition [options] INPUT... --work DIR   ingest, colour balance, buckets on disk, manifest\n"
+    "  tessera-build subtrees --work DIR [--shard i/N]          build a share of the subtrees (finished ones are skipped)\n"
+    "  tessera-build merge --work DIR -o OUTDIR                 the top levels and tileset.json\n"
+    "  mpirun -np N tessera-build --mpi [options] INPUT... -o OUTDIR   all three under MPI\n\n";
 
 // Options from a JSON config file ({"tile-triangles": 20000, ...}) as if given as flags; values
 // given on the command line win because they are stored first.
@@ -163,9 +173,56 @@ int run_verify(int argc, char** argv) {
     return 0;
 }
 
-int run_build(int argc, char** argv) {
+// "i/N" → {i, N}.
+std::pair<int, int> parse_shard(const std::string& text) {
+    const auto slash = text.find('/');
+    try {
+        if (slash != std::string::npos) {
+            std::size_t a = 0, b = 0;
+            const int i = std::stoi(text.substr(0, slash), &a), n = std::stoi(text.substr(slash + 1), &b);
+            if (a == slash && b == text.size() - slash - 1 && n >= 1 && i >= 0 && i < n) return {i, n};
+        }
+    } catch (const std::exception&) {
+    }
+    throw tessera::InputError("--shard: expected i/N with 0 <= i < N (e.g. 0/3), got '" + text + "'");
+}
+
+int env_int(const char* name, const char* what) {
+    const char* value = std::getenv(name);
+    if (!value) return -1;
+    try {
+        std::size_t used = 0;
+        const int v = std::stoi(value, &used);
+        if (used == std::string(value).size() && v >= 0) return v;
+    } catch (const std::exception&) {
+    }
+    throw tessera::InputError(std::string(name) + "='" + value + "' is not " + what);
+}
+
+// The shard of a `subtrees` job: --shard i/N, else the scheduler's array index (Slurm:
+// SLURM_ARRAY_TASK_ID from SLURM_ARRAY_TASK_MIN, of SLURM_ARRAY_TASK_COUNT; Kubernetes Indexed
+// Job: JOB_COMPLETION_INDEX, of --shard-count); none: every subtree in this one job.
+std::optional<std::pair<int, int>> decide_shard(const std::string& shard, int shard_count) {
+    if (!shard.empty()) return parse_shard(shard);
+    if (const int id = env_int("SLURM_ARRAY_TASK_ID", "an array index"); id >= 0) {
+        const int count = env_int("SLURM_ARRAY_TASK_COUNT", "a task count");
+        const int min = std::max(0, env_int("SLURM_ARRAY_TASK_MIN", "an array index"));
+        if (count < 1) throw tessera::InputError("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not");
+        return parse_shard(std::to_string(id - min) + "/" + std::to_string(count));
+    }
+    if (const int index = env_int("JOB_COMPLETION_INDEX", "an index"); index >= 0) {
+        if (shard_count < 1) throw tessera::InputError("JOB_COMPLETION_INDEX is set: give the Job's completions as --shard-count N");
+        return parse_shard(std::to_string(index) + "/" + std::to_string(shard_count));
+    }
+    if (shard_count > 0) throw tessera::InputError("--shard-count needs JOB_COMPLETION_INDEX (or give --shard i/N)");
+    return std::nullopt;
+}
+
+// `command`: "" (the whole build, or --mpi), "partition", "subtrees" or "merge".
+int run_build(int argc, char** argv, const std::string& command) {
     tessera::BuildOptions options;
-    std::string output, origin_lla, config, origin, control_points, memory_limit, temp_dir;
+    std::string output, origin_lla, config, origin, control_points, memory_limit, temp_dir, work, shard;
+    int shard_count = 0;
     std::vector<std::string> inputs;
     po::options_description desc("options");
     desc.add_options()("help,h", "show this help")
@@ -189,6 +246,10 @@ int run_build(int argc, char** argv) {
         ("no-colour-balance", "keep the input files' texture colours as they are (no gain/offset homogenisation across their seams)")
         ("config", po::value<std::string>(&config), "JSON file with any of these options (flags win)")
         ("quiet,q", "no progress on stderr")
+        ("work", po::value<std::string>(&work), "partition/subtrees/merge, --mpi: the shared work folder of the stages (--mpi default: under --temp-dir)")
+        ("shard", po::value<std::string>(&shard), "subtrees: build share i of N (0-based), e.g. 2/8; default: from SLURM_ARRAY_TASK_ID/COUNT or JOB_COMPLETION_INDEX, else all")
+        ("shard-count", po::value<int>(&shard_count)->default_value(0), "subtrees: the number of shards when the index comes from JOB_COMPLETION_INDEX")
+        ("mpi", "run the stages under MPI (mpirun -np N): rank 0 partitions, every rank builds subtrees, rank 0 merges")
         ("input", po::value<std::vector<std::string>>(&inputs), "input files (OBJ, PLY, glTF, glb) or ContextCapture folders (Data/Tile_*/Tile_*.obj|ply)");
     po::positional_options_description positional;
     positional.add("input", -1);
@@ -203,8 +264,13 @@ int run_build(int argc, char** argv) {
         std::cout << usage << desc << "\n";
         return 0;
     }
-    if (inputs.empty()) throw tessera::InputError("no INPUT given (see --help)");
-    if (output.empty()) throw tessera::InputError("no output folder given: -o OUTDIR (see --help)");
+    const bool reads_input = command.empty() || command == "partition";
+    const bool writes_output = command.empty() || command == "merge";
+    if (reads_input && inputs.empty()) throw tessera::InputError("no INPUT given (see --help)");
+    if (!reads_input && !inputs.empty()) throw tessera::InputError(command + ": takes no INPUT (the partition has it): " + inputs.front());
+    if (writes_output && output.empty()) throw tessera::InputError("no output folder given: -o OUTDIR (see --help)");
+    if (!command.empty() && work.empty()) throw tessera::InputError(command + ": --work DIR is required");
+    if (command.empty() && !work.empty() && !vm.count("mpi")) throw tessera::InputError("--work is for the stages and --mpi");
     if (options.jpeg_quality < 1 || options.jpeg_quality > 100) throw tessera::InputError("--jpeg-quality must be 1-100");
     if (options.max_texture_size < 64 || options.max_texture_size > 16384)
         throw tessera::InputError("--max-texture-size must be 64-16384");
@@ -226,7 +292,41 @@ int run_build(int argc, char** argv) {
     options.resume = vm.count("resume") > 0;
     options.colour_balance = !vm.count("no-colour-balance");
     if (!(options.weld_tolerance >= 0)) throw tessera::InputError("--weld-tolerance must be 0 or more");
-    nlohmann::json report = tessera::build_tileset(options);
+    if (command == "partition") {
+        const nlohmann::json manifest = tessera::run_build_stage(options, {tessera::BuildStage::partition, work, {}, {}});
+        std::printf("partitioned %zu input triangles into %zu subtrees in %s\n", manifest["input"]["triangles"].get<std::size_t>(),
+                    tessera::subtrees_largest_first(manifest).size(), work.c_str());
+        return 0;
+    }
+    if (command == "subtrees") {
+        tessera::BuildStage stage{tessera::BuildStage::subtrees, work, {}, {}};
+        if (const auto s = decide_shard(shard, shard_count)) {
+            stage.share = tessera::shard_subtrees(tessera::read_manifest(work), s->first, s->second);
+            if (stage.share.empty()) {
+                std::printf("shard %d/%d: no subtrees to build\n", s->first, s->second);
+                return 0;
+            }
+        }
+        const nlohmann::json report = tessera::run_build_stage(options, stage);
+        const auto& b = report["stages"].back()["buckets"];
+        std::printf("subtrees in %s: %zu built, %zu already built, %.1f s, peak %.0f MB\n", work.c_str(), b["built"].get<std::size_t>(),
+                    b["resumed"].get<std::size_t>(), report["wall_s"].get<double>(), report["peak_rss_mb"].get<double>());
+        return 0;
+    }
+    if (!shard.empty() || shard_count > 0) throw tessera::InputError("--shard and --shard-count are for the subtrees stage");
+    nlohmann::json report;
+    if (command == "merge") {
+        report = tessera::run_build_stage(options, {tessera::BuildStage::merge, work, {}, {}});
+    } else if (vm.count("mpi")) {
+#ifdef TESSERA_WITH_MPI
+        report = tessera::build_with_mpi(options, work);
+        if (report.is_null()) return 0;  // ranks other than 0
+#else
+        throw tessera::InputError("--mpi: this tessera-build was built without MPI (install libopenmpi-dev and rebuild)");
+#endif
+    } else {
+        report = tessera::build_tileset(options);
+    }
     std::printf("built %s: %zu tiles, %zu levels, %zu input triangles, %.1f s, peak %.0f MB\n",
                 (fs::path(output) / "tileset.json").string().c_str(), report["tile_count"].get<std::size_t>(),
                 report["levels"].size(), report["input"]["triangles"].get<std::size_t>(), report["wall_s"].get<double>(),
@@ -241,11 +341,13 @@ int main(int argc, char** argv) {
         if (argc >= 2 && std::string(argv[1]) == "sample") return run_sample(argc - 1, argv + 1);
         if (argc >= 2 && std::string(argv[1]) == "check") return run_check(argc - 1, argv + 1);
         if (argc >= 2 && std::string(argv[1]) == "verify") return run_verify(argc - 1, argv + 1);
+        for (const char* stage : {"partition", "subtrees", "merge"})
+            if (argc >= 2 && std::string(argv[1]) == stage) return run_build(argc - 1, argv + 1, stage);
         if (argc < 2) {
             std::cerr << usage << "Run tessera-build --help for the options.\n";
             return 2;
         }
-        return run_build(argc, argv);
+        return run_build(argc, argv, "");
     } catch (const tessera::InputError& e) {
         std::cerr << "tessera-build: error: " << e.what() << "\n";
         return 2;

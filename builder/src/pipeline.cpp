@@ -7,7 +7,11 @@
 #include <cstdlib>
 #include <fstream>
 #include <functional>
+#include <atomic>
+#include <condition_variable>
 #include <map>
+#include <mutex>
+#include <thread>
 #include <unistd.h>
 
 #include <tbb/global_control.h>
@@ -75,6 +79,20 @@ void commit_output(const fs::path& partial, const fs::path& out) {
         if (out.has_parent_path()) fs::create_directories(out.parent_path());
         fs::rename(partial, out);
     }
+}
+
+// Moves the folder `from` to `to` (which must not exist), copying when they are on different
+// filesystems (a shared work folder and the output's disk).
+void move_folder(const fs::path& from, const fs::path& to) {
+    std::error_code ec;
+    fs::rename(from, to, ec);
+    if (!ec) return;
+    if (ec != std::errc::cross_device_link) throw fs::filesystem_error("cannot move the tiles", from, to, ec);
+    const fs::path copy = to.string() + ".copy-" + std::to_string(::getpid());
+    fs::remove_all(copy);
+    fs::copy(from, copy, fs::copy_options::recursive);
+    fs::rename(copy, to);
+    fs::remove_all(from);
 }
 
 nlohmann::json tile_record(const std::string& uri, int depth, bool leaf, const NodeResult& r) {
@@ -359,6 +377,18 @@ nlohmann::json build_signature(const BuildOptions& options) {
             {"error_samples", options.error_samples}, {"colour_balance", options.colour_balance}};
 }
 
+// The options a partition's subtrees and top levels are built with, from its signature: every
+// stage builds with the partition's options, whatever it is given.
+void apply_signature(BuildOptions& options, const nlohmann::json& signature) {
+    options.tile_triangles = signature.at("tile_triangles").get<std::size_t>();
+    options.glb.draco = signature.at("draco").get<bool>();
+    options.glb.position_step = signature.at("position_step").get<double>();
+    options.jpeg_quality = signature.at("jpeg_quality").get<int>();
+    options.max_texture_size = signature.at("max_texture_size").get<int>();
+    options.error_samples = signature.at("error_samples").get<std::size_t>();
+    options.colour_balance = signature.at("colour_balance").get<bool>();
+}
+
 // Parts of the input as read; kept in memory while they fit one bucket, else spilled to disk.
 struct Ingest {
     std::vector<Mesh> held;
@@ -421,14 +451,70 @@ std::uint64_t bucket_capacity(std::uint64_t memory_limit) {
     return std::max<std::uint64_t>(memory_limit / 300, 4096);
 }
 
-nlohmann::json build_tileset(const BuildOptions& given) {
-    if (given.inputs.empty()) throw InputError("no input files given");
-    BuildOptions options = given;
-    options.inputs = expand_inputs(given.inputs);
-    if (options.output.empty()) throw std::runtime_error("no output folder given (-o)");
-    if (options.tile_triangles < 64) throw std::runtime_error("--tile-triangles must be at least 64");
+fs::path default_work_folder(const BuildOptions& options) {
     const fs::path out = fs::absolute(options.output).lexically_normal();
-    check_output_folder(out);
+    const fs::path temp_root = options.temp_dir.empty() ? fs::temp_directory_path() : fs::absolute(options.temp_dir);
+    char hash[32];
+    std::snprintf(hash, sizeof hash, "%016zx", std::hash<std::string>{}(out.string()));
+    return temp_root / ("tessera-build-" + std::string(hash));
+}
+
+nlohmann::json read_manifest(const fs::path& work) {
+    const fs::path file = work / "partition.json";
+    std::ifstream in(file);
+    if (!in)
+        throw InputError(work.string() + " holds no partition (partition.json): run `tessera-build partition INPUT... --work " +
+                         work.string() + "` first");
+    nlohmann::json manifest = nlohmann::json::parse(in, nullptr, false);
+    if (manifest.is_discarded() || !manifest.contains("bucket_triangles") || !manifest.contains("signature"))
+        throw InputError(file.string() + ": not a partition manifest of tessera-build");
+    return manifest;
+}
+
+std::vector<std::size_t> subtrees_largest_first(const nlohmann::json& manifest) {
+    const auto triangles = manifest.at("bucket_triangles").get<std::vector<std::uint64_t>>();
+    std::vector<std::size_t> ids;
+    for (std::size_t b = 0; b < triangles.size(); ++b)
+        if (triangles[b] > 0) ids.push_back(b);
+    std::stable_sort(ids.begin(), ids.end(), [&](std::size_t a, std::size_t b) { return triangles[a] > triangles[b]; });
+    return ids;
+}
+
+std::vector<std::size_t> shard_subtrees(const nlohmann::json& manifest, int index, int count) {
+    if (count < 1 || index < 0 || index >= count)
+        throw InputError("shard " + std::to_string(index) + "/" + std::to_string(count) + ": expected i/N with 0 <= i < N");
+    const auto triangles = manifest.at("bucket_triangles").get<std::vector<std::uint64_t>>();
+    std::vector<std::uint64_t> load(std::size_t(count), 0);
+    std::vector<std::size_t> share;
+    for (std::size_t b : subtrees_largest_first(manifest)) {
+        const auto k = std::size_t(std::min_element(load.begin(), load.end()) - load.begin());
+        load[k] += triangles[b];
+        if (k == std::size_t(index)) share.push_back(b);
+    }
+    return share;
+}
+
+nlohmann::json build_tileset(const BuildOptions& options) { return run_build_stage(options, BuildStage{}); }
+
+nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stage) {
+    const bool staged = stage.kind != BuildStage::all;
+    const bool reads_input = stage.kind == BuildStage::all || stage.kind == BuildStage::partition;
+    const bool writes_output = stage.kind == BuildStage::all || stage.kind == BuildStage::merge;
+    if (staged && stage.work.empty()) throw InputError("no work folder given (--work DIR)");
+    BuildOptions options = given;
+    nlohmann::json partition;  // the manifest: null while the input is built in memory
+    if (reads_input) {
+        if (given.inputs.empty()) throw InputError("no input files given");
+        options.inputs = expand_inputs(given.inputs);
+        if (stage.kind == BuildStage::partition) options.out_of_core = true;
+    } else {
+        partition = read_manifest(stage.work);
+        apply_signature(options, partition["signature"]);
+    }
+    if (writes_output && options.output.empty()) throw std::runtime_error("no output folder given (-o)");
+    if (options.tile_triangles < 64) throw std::runtime_error("--tile-triangles must be at least 64");
+    const fs::path out = writes_output ? fs::absolute(options.output).lexically_normal() : fs::path();
+    if (writes_output) check_output_folder(out);
     std::optional<tbb::global_control> limit;
     if (options.jobs > 0) limit.emplace(tbb::global_control::max_allowed_parallelism, std::size_t(options.jobs));
 
@@ -437,29 +523,34 @@ nlohmann::json build_tileset(const BuildOptions& given) {
     report["generator"] = "tessera-build 0.1.0";
     report["stages"] = nlohmann::json::array();
     const std::uint64_t capacity = bucket_capacity(options.memory_limit);
-    const fs::path temp_root = options.temp_dir.empty() ? fs::temp_directory_path() : fs::absolute(options.temp_dir);
-    char hash[32];
-    std::snprintf(hash, sizeof hash, "%016zx", std::hash<std::string>{}(out.string()));
-    const fs::path work = temp_root / ("tessera-build-" + std::string(hash));
+    const fs::path work = staged ? fs::absolute(stage.work).lexically_normal() : default_work_folder(options);
     const fs::path partition_file = work / "partition.json";
-    const nlohmann::json signature = build_signature(options);
+    const nlohmann::json signature = reads_input ? build_signature(options) : partition["signature"];
     std::uint64_t temp_peak = 0;
-    const auto note_temp = [&] { temp_peak = std::max(temp_peak, folder_bytes(work)); };
+    std::mutex temp_mutex;
+    const auto note_temp = [&] {
+        const std::uint64_t bytes = folder_bytes(work);
+        std::lock_guard lock(temp_mutex);
+        temp_peak = std::max(temp_peak, bytes);
+    };
 
-    bool resumed = false;
-    nlohmann::json partition;
-    if (options.resume && fs::exists(partition_file)) {
+    bool resumed = !reads_input;
+    if (reads_input && options.resume && fs::exists(partition_file)) {
         std::ifstream in(partition_file);
         partition = nlohmann::json::parse(in, nullptr, false);
         resumed = !partition.is_discarded() && partition.value("signature", nlohmann::json()) == signature;
         if (!resumed && !options.quiet)
             std::fprintf(stderr, "--resume: %s was made for other inputs or options; building from the start\n",
                          partition_file.c_str());
+        if (!resumed) partition = nlohmann::json();
     }
     if (!resumed) {
+        if (stage.kind == BuildStage::partition && fs::exists(work) &&
+            (!fs::is_directory(work) || (!fs::is_empty(work) && !fs::exists(partition_file))))
+            throw InputError(work.string() + " exists, is not empty and holds no partition; refusing to overwrite it");
         std::error_code ec;
         fs::remove_all(work, ec);
-        fs::remove_all(fs::path(out.string() + ".partial"), ec);
+        if (!staged) fs::remove_all(fs::path(out.string() + ".partial"), ec);
     }
 
     Mesh mesh;  // the whole input when it fits one bucket
@@ -495,7 +586,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                 const std::uint64_t bytes = fs::file_size(file, ec);
                 // An OBJ that may not fit (OBJ text takes ~60 bytes or more per triangle) is read in
                 // chunks straight into staging files: memory holds its vertex lists and one chunk.
-                if (ext == ".obj" && !ec && (!ingest.staged.empty() || ingest.triangles + bytes / 60 > capacity)) {
+                if (ext == ".obj" && !ec && (options.out_of_core || !ingest.staged.empty() || ingest.triangles + bytes / 60 > capacity)) {
                     fs::create_directories(work);
                     for (Mesh& held : ingest.held) ingest.stage(held, work);
                     ingest.held.clear();
@@ -519,7 +610,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                 report["inputs"].push_back({{"file", file.string()}, {"triangles", part.triangle_count()},
                                             {"vertices", part.vertex_count()}, {"materials", part.materials.size()}});
                 account(part);
-                if (ingest.staged.empty() && ingest.triangles <= capacity) {
+                if (!options.out_of_core && ingest.staged.empty() && ingest.triangles <= capacity) {
                     ingest.held.push_back(std::move(part));
                 } else {
                     fs::create_directories(work);
@@ -599,10 +690,11 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             }
             placed.vertices_per_second = vertex_seconds > 0 ? double(ingest.vertices) / vertex_seconds : 0;
             mesh.origin = origin;
-            // Buckets: cells of the sample's k-d tree holding at most `capacity` triangles.
+            // Buckets: cells of the sample's k-d tree holding at most half of `capacity` triangles,
+            // so that two subtrees can always be built at once within --memory-limit.
             const std::size_t samples = sample.size() / 3;
             const BucketTree tree = make_bucket_tree(std::move(sample),
-                                                     std::size_t(double(capacity) * double(samples) / double(ingest.triangles)));
+                                                     std::size_t(0.5 * double(capacity) * double(samples) / double(ingest.triangles)));
             std::vector<std::uint64_t> bucket_triangles(tree.bucket_nodes.size(), 0);
             for (std::size_t i = 0; i < ingest.staged.size(); ++i) {
                 Mesh part = read_bucket(ingest.staged[i], ingest.materials, false);
@@ -632,7 +724,12 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             report["georeference"] = geo;
             if (options.colour_balance) report["colour_balance"] = balance_colours(welder, ingest.materials, report["inputs"], work / "balanced");
             write_materials(work / "materials.json", ingest.materials);
+            nlohmann::json subtrees = nlohmann::json::array();
+            for (std::size_t b = 0; b < tree.bucket_nodes.size(); ++b)
+                subtrees.push_back({{"id", b}, {"triangles", bucket_triangles[b]},
+                                    {"path", tree.nodes[std::size_t(tree.bucket_nodes[b])].path}});
             partition = {{"signature", signature}, {"tree", tree.to_json()}, {"bucket_triangles", bucket_triangles},
+                         {"subtrees", subtrees},
                          {"origin", origin}, {"georeference", geo}, {"inputs", report["inputs"]}, {"input", report["input"]},
                          {"colour_balance", report.value("colour_balance", nlohmann::json())}};
             write_file_atomic(partition_file, partition.dump());
@@ -648,7 +745,13 @@ nlohmann::json build_tileset(const BuildOptions& given) {
         fs::remove_all(work, ec);  // an unfinished partition cannot be resumed
         throw;
     }
+    if (!resumed && !partition.is_null()) {
+        partition["stages"] = report["stages"];  // read and georeference, for the merge's report
+        write_file_atomic(partition_file, partition.dump());
+    }
+    if (stage.kind == BuildStage::partition) return partition;
     if (!partition.is_null()) {
+        if (stage.kind == BuildStage::merge) report["stages"] = partition.value("stages", nlohmann::json::array());
         report["georeference"] = partition["georeference"];
         report["inputs"] = partition["inputs"];
         report["input"] = partition["input"];
@@ -658,8 +761,10 @@ nlohmann::json build_tileset(const BuildOptions& given) {
     }
     const TileOptions tile_options = tile_options_of(options);
     const bool out_of_core = !partition.is_null();
-    const fs::path partial = out_of_core ? fs::path(out.string() + ".partial")
-                                         : fs::path(out.string() + ".partial-" + std::to_string(::getpid()));
+    // Where the tiles are written: beside the output, or (stages) in the shared work folder.
+    const fs::path partial = staged        ? work / "tiles"
+                             : out_of_core ? fs::path(out.string() + ".partial")
+                                           : fs::path(out.string() + ".partial-" + std::to_string(::getpid()));
     if (!out_of_core) fs::remove_all(partial);
     fs::create_directories(partial / "Data");
     nlohmann::json tiles = nlohmann::json::array();
@@ -701,57 +806,145 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             Mesh materials_only;
             materials_only.materials = materials;
             TextureCache texture_cache(materials_only);
-            std::uint64_t total = 0;
             const bool textured_input = report["input"].value("uvs", false) &&
                                         std::any_of(materials.begin(), materials.end(), [](const Material& m) { return m.has_texture(); });
-            for (auto n : bucket_triangles) total += estimated_tree_work(n, tile_options, textured_input);
-            std::size_t skipped = 0, built = 0;
-            {
-                Progress progress("lod", total, options.quiet);
-                for (std::size_t b = 0; b < tree.bucket_nodes.size(); ++b) {
-                    const fs::path result_file = work / ("bucket-" + std::to_string(b) + ".json");
-                    if (bucket_triangles[b] == 0) continue;
-                    if (fs::exists(result_file)) {
-                        ++skipped;
-                        progress.advance(estimated_tree_work(bucket_triangles[b], tile_options, textured_input));
-                        continue;
-                    }
-                    const BucketTree::Node& bn = tree.nodes[std::size_t(tree.bucket_nodes[b])];
-                    Mesh bucket = read_bucket(work / ("bucket-" + std::to_string(b) + ".bin"), materials);
-                    bucket.origin = mesh.origin;
-                    std::vector<TileNode> nodes = partition_kdtree(bucket, options.tile_triangles);
-                    for (TileNode& n : nodes) {
-                        n.path = bn.path + n.path;
-                        n.depth += bn.depth;
-                    }
-                    const std::vector<std::uint32_t> vertex_material = vertex_materials(bucket);
-                    const TileSource source{bucket, vertex_material, texture_cache};
-                    std::vector<NodeResult> results = build_tree(source, nodes, tile_options, partial, progress, nullptr);
-                    nlohmann::json records = nlohmann::json::array();
-                    for (std::size_t i = 0; i < nodes.size(); ++i)
-                        records.push_back(tile_record(results[i].uri, nodes[i].depth, nodes[i].children.empty(), results[i]));
-                    std::vector<std::uint32_t> root_material;
-                    for (std::size_t i = 0; i < nodes[0].indices.size(); i += 3) root_material.push_back(vertex_material[nodes[0].indices[i]]);
-                    const fs::path root_file = work / ("bucket-" + std::to_string(b) + ".root");
-                    fs::remove(root_file);
-                    append_bucket_block(root_file, bucket, nodes[0].indices, root_material, bucket.has_uvs(), bucket.has_colors());
-                    const nlohmann::json result = {{"tile", tile_to_json(make_tile(nodes, results, 0))}, {"tiles", records},
-                                                   {"height", results[0].height}, {"error", results[0].geometric_error},
-                                                   {"leaf", nodes[0].children.empty()}, {"box", results[0].box.to_array()},
-                                                   {"root_triangles", root_material.size()}};
-                    note_temp();
-                    write_file_atomic(result_file, result.dump());
-                    ++built;
-                    if (const char* stop = std::getenv("TESSERA_TEST_EXIT_AFTER_BUCKETS"); stop && std::size_t(std::atoll(stop)) == built)
-                        std::_Exit(75);  // test hook: an interrupted build, as if killed
+            const auto result_file = [&](std::size_t b) { return work / ("bucket-" + std::to_string(b) + ".json"); };
+            std::atomic<std::size_t> skipped{0}, built{0};
+            // One subtree: built in memory like a small input; what the top levels need of it is
+            // its root's locked-border LOD input (as an inner tile's parent gets it), in
+            // bucket-B.root, and its result file, written last.
+            const auto build_bucket = [&](std::size_t b, Progress& progress) {
+                const auto bucket_start = std::chrono::steady_clock::now();
+                const BucketTree::Node& bn = tree.nodes[std::size_t(tree.bucket_nodes[b])];
+                Mesh bucket = read_bucket(work / ("bucket-" + std::to_string(b) + ".bin"), materials);
+                bucket.origin = mesh.origin;
+                std::vector<TileNode> nodes = partition_kdtree(bucket, options.tile_triangles);
+                for (TileNode& n : nodes) {
+                    n.path = bn.path + n.path;
+                    n.depth += bn.depth;
                 }
+                const std::vector<std::uint32_t> vertex_material = vertex_materials(bucket);
+                const TileSource source{bucket, vertex_material, texture_cache};
+                std::vector<NodeResult> results = build_tree(source, nodes, tile_options, partial, progress, nullptr);
+                nlohmann::json records = nlohmann::json::array();
+                for (std::size_t i = 0; i < nodes.size(); ++i)
+                    records.push_back(tile_record(results[i].uri, nodes[i].depth, nodes[i].children.empty(), results[i]));
+                const std::vector<std::uint32_t>& lod_input = results[0].lod_input;
+                std::vector<std::uint32_t> root_material;
+                for (std::size_t i = 0; i < lod_input.size(); i += 3) root_material.push_back(vertex_material[lod_input[i]]);
+                const fs::path root_file = work / ("bucket-" + std::to_string(b) + ".root");
+                fs::remove(root_file);
+                append_bucket_block(root_file, bucket, lod_input, root_material, bucket.has_uvs(), bucket.has_colors());
+                const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - bucket_start).count();
+                const nlohmann::json result = {{"tile", tile_to_json(make_tile(nodes, results, 0))}, {"tiles", records},
+                                               {"height", results[0].height}, {"error", results[0].geometric_error},
+                                               {"leaf", nodes[0].children.empty()}, {"box", results[0].box.to_array()},
+                                               {"root_triangles", root_material.size()},
+                                               {"tile_triangles", nodes[0].indices.size() / 3}, {"wall_s", seconds}};
+                note_temp();
+                write_file_atomic(result_file(b), result.dump());
+                const std::size_t done = ++built;
+                if (const char* stop = std::getenv("TESSERA_TEST_EXIT_AFTER_BUCKETS"); stop && std::size_t(std::atoll(stop)) == done)
+                    std::_Exit(75);  // test hook: an interrupted build, as if killed
+            };
+            if (stage.kind != BuildStage::merge) {
+                // Which subtrees: the given share, or all, largest first; or what `next` hands out.
+                const std::vector<std::size_t> share = stage.share.empty() ? subtrees_largest_first(partition) : stage.share;
+                std::uint64_t total = 0;
+                for (std::size_t b : stage.next ? subtrees_largest_first(partition) : share)
+                    total += estimated_tree_work(bucket_triangles.at(b), tile_options, textured_input);
+                std::atomic<std::size_t> position{0};
+                const std::function<std::optional<std::size_t>()> next =
+                    stage.next ? stage.next : std::function<std::optional<std::size_t>()>([&]() -> std::optional<std::size_t> {
+                        const std::size_t k = position++;
+                        if (k < share.size()) return share[k];
+                        return std::nullopt;
+                    });
+                // Up to --jobs subtrees at once (TBB's threads shared among them), while their
+                // triangles together fit the --memory-limit budget; one always runs.
+                const std::uint64_t budget = capacity;
+                std::mutex mutex;
+                std::condition_variable released;
+                std::uint64_t in_use = 0;
+                int running = 0;
+                std::exception_ptr failure;
+                Progress progress("lod", total, options.quiet);
+                const auto worker = [&] {
+                    try {
+                        for (;;) {
+                            {
+                                std::lock_guard lock(mutex);
+                                if (failure) return;
+                            }
+                            const std::optional<std::size_t> id = next();
+                            if (!id) return;
+                            const std::size_t b = *id;
+                            if (b >= bucket_triangles.size() || bucket_triangles[b] == 0)
+                                throw std::runtime_error("subtree " + std::to_string(b) + " is not in the partition");
+                            const std::uint64_t n = bucket_triangles[b];
+                            if (fs::exists(result_file(b))) {
+                                ++skipped;
+                                progress.advance(estimated_tree_work(n, tile_options, textured_input));
+                                continue;
+                            }
+                            {
+                                std::unique_lock lock(mutex);
+                                released.wait(lock, [&] { return running == 0 || in_use + n <= budget || failure; });
+                                if (failure) return;
+                                in_use += n;
+                                ++running;
+                            }
+                            const auto release = [&] {
+                                std::lock_guard lock(mutex);
+                                in_use -= n;
+                                --running;
+                                released.notify_all();
+                            };
+                            try {
+                                build_bucket(b, progress);
+                            } catch (...) {
+                                release();
+                                throw;
+                            }
+                            release();
+                        }
+                    } catch (...) {
+                        std::lock_guard lock(mutex);
+                        if (!failure) failure = std::current_exception();
+                        released.notify_all();
+                    }
+                };
+                const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
+                const std::size_t concurrency =
+                    std::min<std::size_t>(options.jobs > 0 ? std::size_t(options.jobs) : cores, std::max<std::size_t>(1, stage.next ? cores : share.size()));
+                std::vector<std::thread> threads;
+                for (std::size_t k = 1; k < concurrency; ++k) threads.emplace_back(worker);
+                worker();
+                for (std::thread& t : threads) t.join();
+                if (failure) std::rethrow_exception(failure);
             }
             report["stages"].push_back(bucket_timer.finish());
-            report["stages"].back()["buckets"] = {{"count", tree.bucket_nodes.size()}, {"built", built}, {"resumed", skipped},
+            report["stages"].back()["buckets"] = {{"count", tree.bucket_nodes.size()}, {"built", built.load()}, {"resumed", skipped.load()},
                                                   {"capacity_triangles", capacity}};
+            if (stage.kind == BuildStage::subtrees) {
+                report["wall_s"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+                report["peak_rss_mb"] = peak_rss_mb();
+                return report;
+            }
+            std::vector<std::size_t> missing;
+            for (std::size_t b = 0; b < bucket_triangles.size(); ++b)
+                if (bucket_triangles[b] > 0 && !fs::exists(result_file(b))) missing.push_back(b);
+            if (!missing.empty()) {
+                std::string list;
+                for (std::size_t k = 0; k < missing.size() && k < 10; ++k) list += (k ? ", " : "") + std::to_string(missing[k]);
+                throw std::runtime_error(std::to_string(missing.size()) + " of the subtrees are not built yet (" + list +
+                                         (missing.size() > 10 ? ", …" : "") + "): run `tessera-build subtrees --work " +
+                                         work.string() + "` for them first");
+            }
 
-            // Stage: top — the levels above the buckets, built from the buckets' root tiles. Their
-            // error is measured against those tiles and adds the tiles' own declared error: an
+            // Stage: top — the levels above the buckets, built like inner tiles from the buckets'
+            // roots' LOD inputs (their borders kept, so that neighbouring buckets weld). Their
+            // error is measured against those surfaces and adds the roots' own declared error: an
             // upper bound of the distance to the full resolution (triangle inequality).
             StageTimer top_timer("top");
             std::vector<nlohmann::json> bucket_result(tree.bucket_nodes.size());
@@ -771,20 +964,25 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             top.origin = mesh.origin;
             const std::vector<std::uint32_t> vertex_material = vertex_materials(top);
             const TileSource source{top, vertex_material, texture_cache};
-            // Per tree node: its triangles in `top`, declared error, box, height.
+            // Per tree node: its LOD input's triangles in `top`, its tile's triangle count, declared
+            // error, box, height.
             struct TopNode {
                 std::vector<std::uint32_t> indices;
+                std::size_t tile_triangles = 0;
                 NodeResult r;
                 bool present = false;
             };
             std::vector<TopNode> top_nodes(tree.nodes.size());
             std::size_t first = 0;
+            double subtree_seconds = 0;
             for (std::size_t b = 0; b < tree.bucket_nodes.size(); ++b) {
                 if (bucket_triangles[b] == 0) continue;
                 TopNode& t = top_nodes[std::size_t(tree.bucket_nodes[b])];
                 const std::size_t n = bucket_result[b]["root_triangles"].get<std::size_t>();
                 t.indices.assign(top.indices.begin() + std::ptrdiff_t(3 * first), top.indices.begin() + std::ptrdiff_t(3 * (first + n)));
                 first += n;
+                t.tile_triangles = bucket_result[b]["tile_triangles"].get<std::size_t>();
+                subtree_seconds += bucket_result[b].value("wall_s", 0.0);
                 t.r.geometric_error = bucket_result[b]["error"].get<double>();
                 t.r.box = box_from_array(bucket_result[b]["box"].get<std::array<double, 12>>());
                 t.r.height = bucket_result[b]["height"].get<int>();
@@ -792,6 +990,9 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                 for (const auto& rec : bucket_result[b]["tiles"]) tiles.push_back(rec);
                 tile_count += bucket_result[b]["tiles"].size();
             }
+            // The subtrees' own wall seconds, summed (built by other processes when merging).
+            for (auto& st : report["stages"])
+                if (st.contains("buckets")) st["buckets"]["subtree_wall_s"] = subtree_seconds;
             // Levels above the buckets, lowest first: a node is built once all its children are.
             std::vector<std::vector<int>> by_height;
             std::function<int(int)> place = [&](int id) {  // returns the node's level, -1 for a bucket or an empty node
@@ -819,10 +1020,12 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                     std::vector<std::uint32_t> merged;
                     std::vector<double> box_points;
                     InnerTileInput input;
+                    std::size_t children_triangles = 0;
                     for (int c : n.children) {
                         const TopNode& child = top_nodes[std::size_t(c)];
                         if (!child.present) continue;
                         merged.insert(merged.end(), child.indices.begin(), child.indices.end());
+                        children_triangles += child.tile_triangles;
                         input.child_error = std::max(input.child_error, child.r.geometric_error);
                         for (const auto& corner : child.r.box.corners())
                             box_points.insert(box_points.end(), {corner.x(), corner.y(), corner.z()});
@@ -831,7 +1034,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                     const ReferenceSurface reference(source, merged);
                     const LocalMesh local = make_local(top, merged);
                     input.merged = merged;
-                    input.target_triangles = std::max<std::size_t>(1, merged.size() / 12);
+                    input.target_triangles = std::max<std::size_t>(1, children_triangles / 4);
                     input.reference = &reference;
                     input.range = {0, std::uint32_t(merged.size() / 3)};
                     input.reference_triangle_area = surface_area(local.positions, local.indices) / double(std::max<std::size_t>(1, merged.size() / 3));
@@ -840,7 +1043,9 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                     input.child_box_points = box_points;
                     input.height = t.r.height;
                     TileResult tile = build_inner_tile(source, input, tile_options);
-                    t.indices = std::move(tile.indices);
+                    t.tile_triangles = tile.indices.size() / 3;
+                    t.indices = std::move(tile.lod_input);
+                    for (int c : n.children) std::vector<std::uint32_t>().swap(top_nodes[std::size_t(c)].indices);
                     t.r.geometric_error = tile.geometric_error;
                     t.r.measured_error = tile.measured_error;
                     t.r.box = tile.box;
@@ -920,7 +1125,7 @@ nlohmann::json build_tileset(const BuildOptions& given) {
                              {"max_texture_size", options.max_texture_size}, {"jobs", options.jobs},
                              {"memory_limit", options.memory_limit}, {"colour_balance", options.colour_balance}};
         report["out_of_core"] = out_of_core;
-        report["resumed"] = resumed;
+        report["resumed"] = resumed && reads_input;
         report["stages"].push_back(write_timer.finish());
         const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
         report["wall_s"] = wall;
@@ -933,7 +1138,17 @@ nlohmann::json build_tileset(const BuildOptions& given) {
             if (stage["wall_s"].get<double>() > 0) stage["triangles_per_second"] = input_triangles / stage["wall_s"].get<double>();
         write_file_atomic(partial / "build-report.json", report.dump(2));
         write_file_atomic(partial / "tileset.json", to_json(tileset).dump(1));  // last: its presence means complete
-        commit_output(partial, out);
+        if (staged) {
+            // The tiles are in the work folder, perhaps on another filesystem: moved beside the
+            // output first, then put in place of it.
+            const fs::path beside = fs::path(out.string() + ".partial-" + std::to_string(::getpid()));
+            fs::remove_all(beside);
+            if (out.has_parent_path()) fs::create_directories(out.parent_path());
+            move_folder(partial, beside);
+            commit_output(beside, out);
+        } else {
+            commit_output(partial, out);
+        }
         std::error_code ec;
         fs::remove_all(work, ec);
     } catch (...) {
