@@ -309,8 +309,9 @@ int run_build(int argc, char** argv, const std::string& command) {
         }
         const nlohmann::json report = tessera::run_build_stage(options, stage);
         const auto& b = report["stages"].back()["buckets"];
-        std::printf("subtrees in %s: %zu built, %zu already built, %.1f s, peak %.0f MB\n", work.c_str(), b["built"].get<std::size_t>(),
-                    b["resumed"].get<std::size_t>(), report["wall_s"].get<double>(), report["peak_rss_mb"].get<double>());
+        std::printf("subtrees in %s: %zu built, %zu already built, at most %d at once, %.1f s, peak %.0f MB\n", work.c_str(),
+                    b["built"].get<std::size_t>(), b["resumed"].get<std::size_t>(), b["concurrent_max"].get<int>(),
+                    report["wall_s"].get<double>(), report["peak_rss_mb"].get<double>());
         return 0;
     }
     if (!shard.empty() || shard_count > 0) throw tessera::InputError("--shard and --shard-count are for the subtrees stage");

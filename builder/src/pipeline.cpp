@@ -810,6 +810,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                                         std::any_of(materials.begin(), materials.end(), [](const Material& m) { return m.has_texture(); });
             const auto result_file = [&](std::size_t b) { return work / ("bucket-" + std::to_string(b) + ".json"); };
             std::atomic<std::size_t> skipped{0}, built{0};
+            int concurrent_max = 0;  // subtrees built at once, at most
             // One subtree: built in memory like a small input; what the top levels need of it is
             // its root's locked-border LOD input (as an inner tile's parent gets it), in
             // bucket-B.root, and its result file, written last.
@@ -892,7 +893,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                                 released.wait(lock, [&] { return running == 0 || in_use + n <= budget || failure; });
                                 if (failure) return;
                                 in_use += n;
-                                ++running;
+                                concurrent_max = std::max(concurrent_max, ++running);
                             }
                             const auto release = [&] {
                                 std::lock_guard lock(mutex);
@@ -925,7 +926,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             }
             report["stages"].push_back(bucket_timer.finish());
             report["stages"].back()["buckets"] = {{"count", tree.bucket_nodes.size()}, {"built", built.load()}, {"resumed", skipped.load()},
-                                                  {"capacity_triangles", capacity}};
+                                                  {"capacity_triangles", capacity}, {"concurrent_max", concurrent_max}};
             if (stage.kind == BuildStage::subtrees) {
                 report["wall_s"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
                 report["peak_rss_mb"] = peak_rss_mb();
@@ -1136,6 +1137,13 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
         report["triangles_per_second"] = input_triangles / wall;
         for (auto& stage : report["stages"])
             if (stage["wall_s"].get<double>() > 0) stage["triangles_per_second"] = input_triangles / stage["wall_s"].get<double>();
+        if (out_of_core) {
+            // Temporary files of a killed process (write_file_atomic's NAME.tmp-PID) are no tiles.
+            std::vector<fs::path> stray;
+            for (const auto& e : fs::recursive_directory_iterator(partial))
+                if (e.is_regular_file() && e.path().filename().string().find(".tmp-") != std::string::npos) stray.push_back(e.path());
+            for (const fs::path& f : stray) fs::remove(f);
+        }
         write_file_atomic(partial / "build-report.json", report.dump(2));
         write_file_atomic(partial / "tileset.json", to_json(tileset).dump(1));  // last: its presence means complete
         if (staged) {

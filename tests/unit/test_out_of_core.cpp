@@ -9,6 +9,8 @@
 
 #include <gtest/gtest.h>
 
+#include "test_files.hpp"
+
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -23,24 +25,10 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-fs::path work_dir(const std::string& name) {
-    const fs::path dir = fs::path(TESSERA_BINARY_DIR) / ("out-of-core-tests-" + std::to_string(::getpid())) / name;
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-    return dir;
-}
+using tessera::test::bytes_of;
+using tessera::test::read_json;
 
-json read_json(const fs::path& file) {
-    std::ifstream in(file);
-    return json::parse(in);
-}
-
-std::string bytes_of(const fs::path& file) {
-    std::ifstream in(file, std::ios::binary);
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
-}
+fs::path work_dir(const std::string& name) { return tessera::test::fresh_dir("out-of-core-tests", name); }
 
 std::string joined(const std::vector<std::string>& v) {
     std::string s;

@@ -8,6 +8,8 @@
 
 #include <gtest/gtest.h>
 
+#include "test_files.hpp"
+
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -22,24 +24,10 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-fs::path work_dir(const std::string& name) {
-    const fs::path dir = fs::path(TESSERA_BINARY_DIR) / ("stages-tests-" + std::to_string(::getpid())) / name;
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-    return dir;
-}
+using tessera::test::bytes_of;
+using tessera::test::read_json;
 
-json read_json(const fs::path& file) {
-    std::ifstream in(file);
-    return json::parse(in);
-}
-
-std::string bytes_of(const fs::path& file) {
-    std::ifstream in(file, std::ios::binary);
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
-}
+fs::path work_dir(const std::string& name) { return tessera::test::fresh_dir("stages-tests", name); }
 
 // Exit code of a shell command (its output to `log`).
 int run(const std::string& command, const fs::path& log) {
@@ -132,8 +120,14 @@ TEST(Stages, ShardsAndMpiBuildTheSingleProcessTileset) {
     ASSERT_EQ(run("TESSERA_TEST_EXIT_AFTER_BUCKETS=1 " + exe.string() + " subtrees" + w + " --shard 0/3 -j 2 -q", log), 75);
     ASSERT_EQ(run(exe.string() + " subtrees" + w + " --shard 0/3 -j 2 -q", log), 0) << bytes_of(log);
     EXPECT_NE(bytes_of(log).find("1 already built"), std::string::npos) << bytes_of(log);
-    // Shard 1 from a Kubernetes Indexed Job's index, shard 2 from a Slurm array's.
-    ASSERT_EQ(run("JOB_COMPLETION_INDEX=1 " + exe.string() + " subtrees" + w + " --shard-count 3 -j 2 -q", log), 0) << bytes_of(log);
+    // Shard 1 from a Kubernetes Indexed Job's index, with 4 threads but a budget (5,000 triangles)
+    // that holds only two of its subtrees at once; shard 2 from a Slurm array's.
+    const std::size_t before = bytes_of(log).size();
+    ASSERT_EQ(run("JOB_COMPLETION_INDEX=1 " + exe.string() + " subtrees" + w + " --shard-count 3 -j 4 --memory-limit 1500000 -q", log), 0)
+        << bytes_of(log);
+    const std::string shard1 = bytes_of(log).substr(before);
+    EXPECT_TRUE(shard1.find("at most 2 at once") != std::string::npos || shard1.find("at most 1 at once") != std::string::npos)
+        << shard1;
     ASSERT_EQ(run("SLURM_ARRAY_TASK_ID=3 SLURM_ARRAY_TASK_MIN=1 SLURM_ARRAY_TASK_COUNT=3 " + exe.string() + " subtrees" + w +
                   " -j 1 -q", log), 0) << bytes_of(log);
     ASSERT_EQ(run(exe.string() + " merge" + w + " -o " + (root / "sharded").string() + " -j 2 -q", log), 0) << bytes_of(log);
