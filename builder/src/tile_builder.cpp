@@ -27,9 +27,15 @@ double seconds_since(std::chrono::steady_clock::time_point& start) {
 }
 
 // Points inside the tile's triangles, on a barycentric lattice as fine as the reference's
-// triangles (its detail can peak anywhere under a large coarse triangle), at most `limit` in all.
-std::vector<Eigen::Vector3d> lattice_samples(std::span<const float> positions, std::span<const std::uint32_t> indices,
-                                             double reference_triangle_area, std::size_t limit) {
+// triangles (its detail can peak anywhere under a large coarse triangle), at most `limit` in all;
+// each with its distance to the nearest corner of its triangle.
+struct Lattice {
+    std::vector<Eigen::Vector3d> points;
+    std::vector<double> corner_distance;
+};
+
+Lattice lattice_samples(std::span<const float> positions, std::span<const std::uint32_t> indices, double reference_triangle_area,
+                        std::size_t limit) {
     auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
     std::vector<int> order(indices.size() / 3);
     std::size_t total = 0;
@@ -44,15 +50,20 @@ std::vector<Eigen::Vector3d> lattice_samples(std::span<const float> positions, s
         }
         if (total <= limit || scale < 0.1) break;
     }
-    std::vector<Eigen::Vector3d> samples;
-    samples.reserve(total);
+    Lattice lattice;
+    lattice.points.reserve(total);
+    lattice.corner_distance.reserve(total);
     for (std::size_t t = 0; t < order.size(); ++t) {
         const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
         const int n = order[t];
         for (int i = 0; i <= n; ++i)
-            for (int j = 0; i + j <= n; ++j) samples.push_back(a + (b - a) * (double(i) / n) + (c - a) * (double(j) / n));
+            for (int j = 0; i + j <= n; ++j) {
+                const Eigen::Vector3d p = a + (b - a) * (double(i) / n) + (c - a) * (double(j) / n);
+                lattice.points.push_back(p);
+                lattice.corner_distance.push_back(std::min({(p - a).norm(), (p - b).norm(), (p - c).norm()}));
+            }
     }
-    return samples;
+    return lattice;
 }
 
 }  // namespace
@@ -147,23 +158,35 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
 
     // Two-sided, against the full resolution it replaces only (its run of the reference): the
     // tile's surface sampled between its vertices (they lie on the reference), and the
-    // reference's vertices (its deviation from the tile peaks there) against the tile. Both
-    // sample counts are bounded, so a tile costs the same at any height.
+    // reference's vertices (its deviation from the tile peaks there; each once, though about six
+    // triangles share one) against the tile. Both sample counts follow what the tile replaces,
+    // up to a bound, and a sample that lies within the largest distance so far costs one early-out
+    // query (max_distance).
     const SurfaceDistance tile_surface(local.positions, local.indices);
-    std::vector<Eigen::Vector3d> reference_vertices;
     const std::size_t first = input.range.first, count = std::min<std::size_t>(input.range.last, reference.indices.size() / 3) - first;
+    std::vector<std::uint32_t> replaced(reference.indices.begin() + std::ptrdiff_t(3 * first),
+                                        reference.indices.begin() + std::ptrdiff_t(3 * (first + count)));
+    std::sort(replaced.begin(), replaced.end());
+    replaced.erase(std::unique(replaced.begin(), replaced.end()), replaced.end());
     const std::size_t samples = std::max<std::size_t>(1, options.error_samples);
-    const std::size_t stride = std::max<std::size_t>(1, (3 * count + samples - 1) / samples);
-    reference_vertices.reserve(3 * (count / stride + 1));
-    for (std::size_t t = first; t < first + count; t += stride)
-        for (int k = 0; k < 3; ++k) {
-            const float* p = &mesh.positions[3 * std::size_t(reference.indices[3 * t + std::size_t(k)])];
-            reference_vertices.emplace_back(p[0], p[1], p[2]);
-        }
+    const std::size_t stride = std::max<std::size_t>(1, (replaced.size() + samples - 1) / samples);
+    std::vector<Eigen::Vector3d> reference_vertices;
+    reference_vertices.reserve(replaced.size() / stride + 1);
+    for (std::size_t i = 0; i < replaced.size(); i += stride) {
+        const float* p = &mesh.positions[3 * std::size_t(replaced[i])];
+        reference_vertices.emplace_back(p[0], p[1], p[2]);
+    }
+    // The distance to the reference is 1-Lipschitz: a lattice point is no farther from it than from
+    // a corner of its triangle plus the farthest corner's distance, so points near a corner need no
+    // query once the maximum has grown past that (the result is the same).
+    std::vector<Eigen::Vector3d> corners(local.positions.size() / 3);
+    for (std::size_t v = 0; v < corners.size(); ++v) corners[v] = {local.positions[3 * v], local.positions[3 * v + 1], local.positions[3 * v + 2]};
+    const double corners_off = max_distance(corners, reference.distance, input.range);
+    Lattice lattice = lattice_samples(local.positions, local.indices, input.reference_triangle_area, 4 * options.error_samples);
+    for (double& b : lattice.corner_distance) b += corners_off;
     const double measured =
-        std::max(max_distance(lattice_samples(local.positions, local.indices, input.reference_triangle_area, 4 * options.error_samples),
-                              reference.distance, input.range),
-                 max_distance(reference_vertices, tile_surface));
+        max_distance(lattice.points, reference.distance, input.range, max_distance(reference_vertices, tile_surface, {}, corners_off),
+                     lattice.corner_distance);
     r.measured_error = measured;
     r.geometric_error = std::max(measured + input.reference_error, input.child_error);
     r.times.measure_s = seconds_since(clock);

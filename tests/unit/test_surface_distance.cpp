@@ -4,9 +4,11 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <set>
+#include <stdexcept>
 
 namespace {
 
@@ -71,6 +73,51 @@ TEST(SurfaceDistance, QueriesWithinATriangleRangeSeeOnlyThoseTriangles) {
     EXPECT_NEAR(rays.cast({1.0, 1.0, -1.0}, up).distance, 1.0, 1e-6);
     EXPECT_NEAR(rays.cast({1.0, 1.0, -1.0}, up, 0, INFINITY, {near_triangles, all}).distance, 1.5, 1e-6);
     EXPECT_FALSE(rays.cast({1.0, 1.0, -1.0}, up, 0, 1.2, {near_triangles, all}).found());
+}
+
+// within(): a triangle of the range within the radius, or none; the far plane only in its range.
+TEST(SurfaceDistance, WithinAnswersWhetherATriangleOfTheRangeIsThatClose) {
+    Soup both = plane(8, 0.0f);
+    const Soup far = plane(8, 0.5f);
+    const auto near_triangles = std::uint32_t(both.indices.size() / 3);
+    const auto base = std::uint32_t(both.positions.size() / 3);
+    both.positions.insert(both.positions.end(), far.positions.begin(), far.positions.end());
+    for (std::uint32_t v : far.indices) both.indices.push_back(base + v);
+    const tessera::SurfaceDistance d(both.positions, both.indices);
+    const Eigen::Vector3d p(1.0, 1.0, 0.125);
+    EXPECT_TRUE(d.within(p, 0.126));
+    EXPECT_FALSE(d.within(p, 0.124));
+    EXPECT_FALSE(d.within(p, 0.37, {near_triangles, UINT32_MAX})) << "the near plane is outside the range";
+    EXPECT_TRUE(d.within(p, 0.38, {near_triangles, UINT32_MAX}));
+    EXPECT_TRUE(d.within({5.0, 1.0, 0.0}, 3.0 + 1e-9));  // beyond the edge x = 2
+    EXPECT_FALSE(d.within({5.0, 1.0, 0.0}, 3.0 - 1e-9));
+    EXPECT_FALSE(d.within(p, -1.0));
+}
+
+// max_distance skips samples by early-out queries and by their bounds, and still returns the
+// largest distance of all, whatever the order the samples come in.
+TEST(SurfaceDistance, MaxDistanceIsTheLargestOfAllSamples) {
+    const Soup wavy = grid(40, [](double u, double v) { return std::array<double, 3>{u, v, 0.05 * std::sin(9 * u) * std::cos(7 * v)}; });
+    const Soup z0 = plane(3, 0.0f);
+    const tessera::SurfaceDistance flat(z0.positions, z0.indices);
+    std::vector<Eigen::Vector3d> samples;
+    double expected = 0;
+    for (std::size_t v = 0; v < wavy.positions.size() / 3; ++v) {
+        samples.emplace_back(wavy.positions[3 * v], wavy.positions[3 * v + 1], wavy.positions[3 * v + 2]);
+        expected = std::max(expected, flat.distance(samples.back()));
+    }
+    EXPECT_NEAR(tessera::max_distance(samples, flat), expected, 1e-12);
+    std::reverse(samples.begin(), samples.end());
+    EXPECT_NEAR(tessera::max_distance(samples, flat), expected, 1e-12);
+    EXPECT_NEAR(tessera::max_distance(samples, flat, {}, 1.0), 1.0, 1e-12) << "at least at_least";
+    // Bounds that are true upper bounds change nothing; a bound within the maximum skips a sample.
+    std::vector<double> bounds(samples.size());
+    for (std::size_t i = 0; i < samples.size(); ++i) bounds[i] = std::abs(samples[i].z()) + 0.01;
+    EXPECT_NEAR(tessera::max_distance(samples, flat, {}, 0, bounds), expected, 1e-12);
+    std::vector<double> zero(samples.size(), 0.0);
+    EXPECT_NEAR(tessera::max_distance(samples, flat, {}, 0.001, zero), 0.001, 1e-12) << "every sample bounded by 0";
+    EXPECT_THROW(tessera::max_distance(samples, flat, {}, 0, std::span<const double>(bounds).first(3)), std::invalid_argument);
+    EXPECT_EQ(tessera::max_distance({}, flat, {}, 0.5), 0.5);
 }
 
 TEST(SurfaceDistance, PlaneToShiftedPlaneIsTheShift) {

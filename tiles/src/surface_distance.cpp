@@ -1,6 +1,7 @@
 #include "tessera/surface_distance.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cfloat>
 #include <cmath>
 #include <stdexcept>
@@ -8,7 +9,7 @@
 #include <Eigen/Geometry>
 #include <embree3/rtcore.h>
 #include <tbb/blocked_range.h>
-#include <tbb/parallel_reduce.h>
+#include <tbb/parallel_for.h>
 
 namespace tessera {
 
@@ -34,6 +35,16 @@ Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen:
     if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
     const double denom = 1.0 / (va + vb + vc);
     return a + ab * (vb * denom) + ac * (vc * denom);
+}
+
+// Squared distance from p to triangle `t` of an Embree geometry's buffers.
+double squared_distance(const float* vertices, const std::uint32_t* triangles, std::uint32_t t, const Eigen::Vector3d& p) {
+    auto at = [&](std::uint32_t i) {
+        const float* v = vertices + 3 * std::size_t(i);
+        return Eigen::Vector3d(v[0], v[1], v[2]);
+    };
+    const std::uint32_t* tri = triangles + 3 * std::size_t(t);
+    return (closest_point_on_triangle(p, at(tri[0]), at(tri[1]), at(tri[2])) - p).squaredNorm();
 }
 
 // One Embree device for the process: creating one per query structure costs milliseconds.
@@ -129,6 +140,43 @@ bool SurfaceDistance::empty() const { return impl_->count == 0; }
 
 double SurfaceDistance::distance(const Eigen::Vector3d& point, TriangleRange range) const {
     return closest(point, range).distance;
+}
+
+bool SurfaceDistance::within(const Eigen::Vector3d& point, double radius, TriangleRange range) const {
+    if (empty() || !(radius >= 0)) return false;
+    // Queries come in runs of nearby points: the triangle that answered this thread's last query
+    // on this surface is tried first (the answer is the same; only the search is saved).
+    thread_local std::pair<const Impl*, std::uint32_t> last{nullptr, 0};
+    if (last.first == impl_.get() && last.second < impl_->count && range.contains(impl_->input_triangle[last.second]) &&
+        squared_distance(impl_->vertices, impl_->triangles, last.second, point) <= radius * radius)
+        return true;
+    struct Within {
+        const Impl* impl;
+        const Eigen::Vector3d* point;
+        TriangleRange range;
+        double radius_squared;
+        bool found = false;
+        std::uint32_t primitive = 0;
+    } state{impl_.get(), &point, range, radius * radius};
+    auto callback = [](RTCPointQueryFunctionArguments* args) -> bool {
+        auto& s = *static_cast<Within*>(args->userPtr);
+        if (s.found || !s.range.contains(s.impl->input_triangle[args->primID])) return false;
+        if (squared_distance(s.impl->vertices, s.impl->triangles, args->primID, *s.point) > s.radius_squared) return false;
+        s.found = true;
+        s.primitive = args->primID;
+        args->query->radius = 0.0f;  // nothing more to visit
+        return true;
+    };
+    RTCPointQuery query;
+    query.x = float(point.x()), query.y = float(point.y()), query.z = float(point.z());
+    query.time = 0.0f;
+    // The float sphere only prunes: a margin of a few float roundings keeps every candidate.
+    query.radius = float(radius + 4 * double(FLT_EPSILON) * (point.cwiseAbs().maxCoeff() + radius));
+    RTCPointQueryContext context;
+    rtcInitPointQueryContext(&context);
+    rtcPointQuery(impl_->scene, &query, &context, callback, &state);
+    if (state.found) last = {impl_.get(), state.primitive};
+    return state.found;
 }
 
 SurfaceDistance::Closest SurfaceDistance::closest(const Eigen::Vector3d& point, TriangleRange range) const {
@@ -296,15 +344,34 @@ std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, st
     return samples;
 }
 
-double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange within) {
-    if (samples.empty()) return 0.0;
-    return tbb::parallel_reduce(
-        tbb::blocked_range<std::size_t>(0, samples.size(), 1024), 0.0,
-        [&](const tbb::blocked_range<std::size_t>& range, double worst) {
-            for (std::size_t i = range.begin(); i != range.end(); ++i) worst = std::max(worst, to.distance(samples[i], within));
-            return worst;
-        },
-        [](double a, double b) { return std::max(a, b); });
+double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range,
+                    double at_least, std::span<const double> bounds) {
+    if (samples.empty()) return at_least;
+    if (to.empty()) return INFINITY;
+    if (!bounds.empty() && bounds.size() != samples.size()) throw std::invalid_argument("max_distance: one bound per sample");
+    std::atomic<double> worst{at_least};
+    auto raise = [&](double d) {
+        double known = worst.load(std::memory_order_relaxed);
+        while (d > known && !worst.compare_exchange_weak(known, d, std::memory_order_relaxed)) {
+        }
+    };
+    auto bounded = [&](std::size_t i, double known) { return !bounds.empty() && bounds[i] <= known; };
+    // Every 64th sample exactly: the largest of them bounds the rest from below, and a sample with
+    // a triangle within the running maximum cannot raise it, so it needs no distance.
+    constexpr std::size_t stride = 64;
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, (samples.size() + stride - 1) / stride, 64), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i)
+            if (!bounded(i * stride, worst.load(std::memory_order_relaxed))) raise(to.distance(samples[i * stride], range));
+    });
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, samples.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i != r.end(); ++i) {
+            if (i % stride == 0) continue;
+            const double known = worst.load(std::memory_order_relaxed);
+            if (bounded(i, known) || to.within(samples[i], known, range)) continue;
+            raise(to.distance(samples[i], range));
+        }
+    });
+    return worst.load();
 }
 
 double hausdorff_distance(std::span<const float> positions_a, std::span<const std::uint32_t> indices_a,

@@ -30,6 +30,10 @@ public:
     double distance(const Eigen::Vector3d& point, TriangleRange range = {}) const;
     bool empty() const;
 
+    // Whether some triangle (of `range`) lies within `radius` of the point: the search stops at the
+    // first one found, so it costs far less than the distance when the answer is yes.
+    bool within(const Eigen::Vector3d& point, double radius, TriangleRange range = {}) const;
+
     // The closest point itself: its triangle (index into the constructor's triangles) and the
     // barycentrics of corners 1 and 2; distance INFINITY when the surface is empty.
     struct Closest {
@@ -78,8 +82,13 @@ enum class Sampling { all, vertices, interior, dense };
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,
                                             std::size_t max_samples, Sampling sampling = Sampling::all);
 
-// Largest distance from the samples to the surface (or its triangles in `range`; parallel).
-double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range = {});
+// Largest distance from the samples to the surface (or its triangles in `range`; parallel), and at
+// least `at_least`. Exact (the same as the largest of every sample's distance): a strided subset is
+// measured first, and any other sample only has its distance computed if no triangle lies within
+// the largest so far, nor its bound (`bounds`, when given: an upper bound of each sample's
+// distance) is within it.
+double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range = {},
+                    double at_least = 0, std::span<const double> bounds = {});
 
 // Sampled two-sided Hausdorff distance between surfaces A and B (max of both one-sided maxima).
 double hausdorff_distance(std::span<const float> positions_a, std::span<const std::uint32_t> indices_a,
