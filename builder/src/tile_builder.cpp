@@ -82,6 +82,15 @@ double surface_area(std::span<const float> positions, std::span<const std::uint3
 
 namespace {
 
+// Texture coordinates on a step of an eighth of a texel of the tile's atlas (no finer than the
+// option's): a small atlas needs fewer bits than a 4096² one.
+GlbOptions glb_options(const TileOptions& options, const AtlasStats& atlas) {
+    GlbOptions glb = options.glb;
+    const int side = std::max(atlas.width, atlas.height);
+    if (side > 0) glb.uv_bits = std::min(glb.uv_bits, int(std::ceil(std::log2(8.0 * side + 1))));
+    return glb;
+}
+
 // Bounds of everything the tile draws (skirt included) and of its children.
 OrientedBox fit_box(const TileContent& content, std::vector<double> box_points) {
     box_points.insert(box_points.end(), content.positions.begin(), content.positions.end());
@@ -134,7 +143,7 @@ TileResult build_leaf_tile(const TileSource& source, std::vector<std::uint32_t> 
     r.box = fit_box(content, {});
     r.triangles = content.indices.size() / 3;
     r.times.texture_s = seconds_since(clock);
-    r.glb = write_glb(content, options.glb);
+    r.glb = write_glb(content, glb_options(options, r.atlas));
     r.times.glb_s = seconds_since(clock);
     return r;
 }
@@ -232,7 +241,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     r.skirt_triangles = add_skirts(content, content_source, source.open_boundary, measured);
     r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()});
     r.triangles = content.indices.size() / 3;
-    r.glb = write_glb(content, options.glb);
+    r.glb = write_glb(content, glb_options(options, r.atlas));
     r.times.glb_s = seconds_since(clock);
     return r;
 }
