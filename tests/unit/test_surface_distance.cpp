@@ -73,22 +73,12 @@ TEST(SurfaceDistance, QueriesWithinATriangleRangeSeeOnlyThoseTriangles) {
     EXPECT_NEAR(rays.cast({1.0, 1.0, -1.0}, up).distance, 1.0, 1e-6);
     EXPECT_NEAR(rays.cast({1.0, 1.0, -1.0}, up, 0, INFINITY, {near_triangles, all}).distance, 1.5, 1e-6);
     EXPECT_FALSE(rays.cast({1.0, 1.0, -1.0}, up, 0, 1.2, {near_triangles, all}).found());
-}
-
-// within(): a triangle of the range within the radius, or none; the far plane only in its range.
-TEST(SurfaceDistance, WithinAnswersWhetherATriangleOfTheRangeIsThatClose) {
-    Soup both = plane(8, 0.0f);
-    const Soup far = plane(8, 0.5f);
-    const auto near_triangles = std::uint32_t(both.indices.size() / 3);
-    const auto base = std::uint32_t(both.positions.size() / 3);
-    both.positions.insert(both.positions.end(), far.positions.begin(), far.positions.end());
-    for (std::uint32_t v : far.indices) both.indices.push_back(base + v);
-    const tessera::SurfaceDistance d(both.positions, both.indices);
+    // within(): whether a triangle of the range lies within the radius.
     const Eigen::Vector3d p(1.0, 1.0, 0.125);
     EXPECT_TRUE(d.within(p, 0.126));
     EXPECT_FALSE(d.within(p, 0.124));
-    EXPECT_FALSE(d.within(p, 0.37, {near_triangles, UINT32_MAX})) << "the near plane is outside the range";
-    EXPECT_TRUE(d.within(p, 0.38, {near_triangles, UINT32_MAX}));
+    EXPECT_FALSE(d.within(p, 0.37, {near_triangles, all})) << "the near plane is outside the range";
+    EXPECT_TRUE(d.within(p, 0.38, {near_triangles, all}));
     EXPECT_TRUE(d.within({5.0, 1.0, 0.0}, 3.0 + 1e-9));  // beyond the edge x = 2
     EXPECT_FALSE(d.within({5.0, 1.0, 0.0}, 3.0 - 1e-9));
     EXPECT_FALSE(d.within(p, -1.0));
