@@ -5,6 +5,7 @@
 #include <sqlite3.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <optional>
@@ -256,36 +257,54 @@ std::optional<std::int64_t> tileset_id(sqlite3* db, const std::string& tileset) 
     return s.integer(0);
 }
 
-// The seqs of the live annotations of the tileset whose boxes meet `box`, from the R*Tree alone.
-// SQLite rounds its float32 boxes outwards by scaling with 1 ∓ 2^-23 and rounding, less than
-// 2^-21 of the value on each side; a box that meets the query even when shrunk by 2^-20 of its
-// values meets it exactly. Only the boxes that close to the query's faces (a handful, if any;
-// and any non-finite one) are decided by the exact columns of their rows.
-std::vector<std::int64_t> index_matches(sqlite3* db, std::int64_t tileset_id, const Box3& box) {
-    Statement s(db, "SELECT seq, minx, maxx, miny, maxy, minz, maxz FROM annotation_boxes WHERE maxt >= ?1 AND mint <= ?1"
-                    " AND maxx >= ?2 AND minx <= ?3 AND maxy >= ?4 AND miny <= ?5 AND maxz >= ?6 AND minz <= ?7");
-    s.bind_all({tileset_id, box.min[0], box.max[0], box.min[1], box.max[1], box.min[2], box.max[2]});
-    std::optional<Statement> exact;
-    auto slack = [](double v) { return std::abs(v) * 0x1p-20 + 1e-300; };
-    std::vector<std::int64_t> out;
-    while (s.step()) {
-        bool certain = true;
-        for (int k = 0; k < 3; ++k) {
-            const double lo = s.real(1 + 2 * k), hi = s.real(2 + 2 * k);
-            certain = certain && hi - slack(hi) >= box.min[k] && lo + slack(lo) <= box.max[k];
-        }
-        if (!certain) {
-            if (!exact)
-                exact.emplace(db, "SELECT 1 FROM annotations WHERE seq = ? AND maxx >= ? AND minx <= ? AND maxy >= ? AND miny <= ?"
-                                  " AND maxz >= ? AND minz <= ?");
-            exact->reset();
-            exact->bind_all({s.integer(0), box.min[0], box.max[0], box.min[1], box.max[1], box.min[2], box.max[2]});
-            if (!exact->step()) continue;
-        }
-        out.push_back(s.integer(0));
+// The live annotations of the tileset whose boxes meet `box`, from the R*Tree alone: their
+// count and the seqs [offset, offset + limit) of them, oldest first. SQLite rounds its float32
+// boxes outwards by less than 2^-21 of a value (it scales by 1 ∓ 2^-23, then rounds). So with
+// S = 2^-19 (|min| + |max|) of the query in each dimension, a stored box that meets the query
+// shrunk by S meets the query exactly: the index's answer to the shrunk query is certain, and
+// reads nothing but row ids. What else meets the query lies in the six slabs of width S inside
+// its faces (boxes within tens of µm of a face; any non-finite one): those few are decided by
+// the exact columns of their rows.
+std::vector<std::int64_t> index_matches(sqlite3* db, std::int64_t tileset_id, const Box3& box, std::size_t offset,
+                                        std::size_t limit, std::size_t& total) {
+    std::array<double, 3> lo{}, hi{};  // the shrunk query: maxx >= lo, minx <= hi
+    for (int k = 0; k < 3; ++k) {
+        const double margin = 0x1p-19 * (std::abs(box.min[k]) + std::abs(box.max[k])) + 1e-300;
+        lo[k] = box.min[k] + margin;
+        hi[k] = box.max[k] - margin;
     }
-    std::sort(out.begin(), out.end());
-    return out;
+    constexpr const char* kQuery = "SELECT seq FROM annotation_boxes WHERE maxt >= ?1 AND mint <= ?1"
+                                   " AND maxx >= ?2 AND minx <= ?3 AND maxy >= ?4 AND miny <= ?5 AND maxz >= ?6 AND minz <= ?7";
+    std::vector<std::int64_t> out;
+    Statement certain(db, kQuery);
+    certain.bind_all({tileset_id, lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]});
+    while (certain.step()) out.push_back(certain.integer(0));
+    // The slabs: in the query, and outside the shrunk query on one side of one dimension.
+    const char* const sides[] = {" AND maxx < ?8", " AND minx > ?8", " AND maxy < ?8", " AND miny > ?8", " AND maxz < ?8", " AND minz > ?8"};
+    std::vector<std::int64_t> near;
+    for (int side = 0; side < 6; ++side) {
+        Statement slab(db, std::string(kQuery) + sides[side]);
+        slab.bind_all({tileset_id, box.min[0], box.max[0], box.min[1], box.max[1], box.min[2], box.max[2],
+                       side % 2 ? hi[std::size_t(side / 2)] : lo[std::size_t(side / 2)]});
+        while (slab.step()) near.push_back(slab.integer(0));
+    }
+    std::sort(near.begin(), near.end());
+    near.erase(std::unique(near.begin(), near.end()), near.end());
+    if (!near.empty()) {
+        Statement exact(db, "SELECT 1 FROM annotations WHERE seq = ? AND maxx >= ? AND minx <= ? AND maxy >= ? AND miny <= ?"
+                            " AND maxz >= ? AND minz <= ?");
+        for (const auto seq : near) {
+            exact.reset();
+            exact.bind_all({seq, box.min[0], box.max[0], box.min[1], box.max[1], box.min[2], box.max[2]});
+            if (exact.step()) out.push_back(seq);
+        }
+    }
+    // Only the page needs an order: the smallest offset + limit seqs, sorted.
+    total = out.size();
+    const std::size_t first = std::min(offset, out.size()), last = offset + std::min(limit, out.size() - first);
+    std::nth_element(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(last), out.end());
+    std::sort(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(last));
+    return {out.begin() + static_cast<std::ptrdiff_t>(first), out.begin() + static_cast<std::ptrdiff_t>(last)};
 }
 
 // The seqs of the matches [offset, offset + limit), oldest first, and the count of all matches.
@@ -316,9 +335,7 @@ std::vector<std::int64_t> page_seqs(sqlite3* db, const AnnotationFilter& f, std:
             if (in) keep(s.integer(0));
         }
     } else if (q.box && q.only_box) {
-        const auto seqs = index_matches(db, *id, *q.box);
-        matched = seqs.size();
-        for (std::size_t i = std::min(offset, seqs.size()); i < seqs.size() && out.size() < limit; ++i) out.push_back(seqs[i]);
+        out = index_matches(db, *id, *q.box, offset, limit, matched);
     } else if (q.box) {
         // The R*Tree's matches are few next to the tileset; one pass counts them and keeps the page.
         Statement s(db, "SELECT a.seq" + q.from + q.where + " ORDER BY a.seq");
