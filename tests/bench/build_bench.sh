@@ -44,7 +44,8 @@ for n in "${sizes[@]}"; do
 import json
 r = json.load(open('$BENCH_DIR/tiles-$n/build-report.json'))
 b = [s['buckets']['count'] for s in r['stages'] if 'buckets' in s]
-print(round(r['levels'][-1]['bytes'] / 2**20, 1), round(r['bytes_output'] / r['levels'][-1]['bytes'], 2), b[0] if b else 1, round(r.get('temp_disk_peak_mb', 0)))")
+leaves = sum(t['bytes'] for t in r['tiles'] if t['geometric_error'] == 0)  # leaves may sit at several depths
+print(round(leaves / 2**20, 1), round(r['bytes_output'] / leaves, 2), b[0] if b else 1, round(r.get('temp_disk_peak_mb', 0)))")
     printf "%-12s %10.1f %12.0f %14s %12s %12s %9s %8s %8s %10s\n" "$n" "$secs" "$(awk "BEGIN{print $n / $secs}")" "$rss_mb" "$out_mb" "$leaves_mb" "$overhead" "$buckets" "$temp_mb" ok
     [ "$n" = "$first" ] && tessera_s=$secs
   else
