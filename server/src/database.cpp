@@ -1,4 +1,5 @@
 #include "tessera/server/database.hpp"
+#include "tessera/server/migration.hpp"
 
 #include <sqlite3.h>
 
@@ -7,12 +8,6 @@
 
 namespace tessera::server {
 namespace {
-
-struct Migration {
-    int version;
-    const char* name;
-    const char* sql;
-};
 
 // Append only: a released migration is never edited, a change is a new entry.
 constexpr Migration kMigrations[] = {

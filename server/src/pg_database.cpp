@@ -1,4 +1,5 @@
 #include "tessera/server/pg_database.hpp"
+#include "tessera/server/migration.hpp"
 
 #include <libpq-fe.h>
 #include <poll.h>
@@ -10,12 +11,6 @@
 
 namespace tessera::server {
 namespace {
-
-struct Migration {
-    int version;
-    const char* name;
-    const char* sql;
-};
 
 // Append only, like the SQLite migrations: a released migration is never edited. PostgreSQL has
 // its own sequence of versions (its schema is not the SQLite file's).

@@ -19,6 +19,24 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// Generates a cave of `triangles` (textures of 256²) in dir/cave; the options build it into dir/tiles.
+tessera::BuildOptions generated_cave(const fs::path& dir, std::size_t triangles, int atlases, std::size_t tile_triangles,
+                                     std::size_t error_samples) {
+    tessera::CaveOptions o;
+    o.triangles = triangles;
+    o.atlases = atlases;
+    o.texture_size = 256;
+    tessera::generate_cave(o, dir / "cave");
+    tessera::BuildOptions b;
+    b.inputs = {dir / "cave" / "cave.obj"};
+    b.output = dir / "tiles";
+    b.tile_triangles = tile_triangles;
+    b.quiet = true;
+    b.jobs = 2;
+    b.error_samples = error_samples;
+    return b;
+}
+
 struct LodFidelity : ::testing::Test {
     static inline fs::path dir;
     static inline tessera::VerifyResult verified;
@@ -28,19 +46,7 @@ struct LodFidelity : ::testing::Test {
         dir = fs::path(TESSERA_BINARY_DIR) / ("lod-fidelity-" + std::to_string(::getpid()));
         fs::remove_all(dir);
         fs::create_directories(dir);
-        tessera::CaveOptions o;
-        o.triangles = 40000;
-        o.atlases = 2;
-        o.texture_size = 256;
-        tessera::generate_cave(o, dir / "cave");
-        tessera::BuildOptions b;
-        b.inputs = {dir / "cave" / "cave.obj"};
-        b.output = dir / "tiles";
-        b.tile_triangles = budget;  // a deep tree: 5 levels
-        b.quiet = true;
-        b.jobs = 2;
-        b.error_samples = 50000;
-        tessera::build_tileset(b);
+        tessera::build_tileset(generated_cave(dir, 40000, 2, budget, 50000));  // a deep tree: 5 levels
         verified = tessera::verify_tileset(dir / "tiles" / "tileset.json", {dir / "cave" / "cave.obj"});
         std::printf("%s", tessera::verify_table(verified).c_str());
     }
@@ -134,20 +140,9 @@ TEST_F(LodFidelity, BakedTexturesMatchTheSource) {
 TEST(Verify, MeasuresAGeoreferencedTilesetInTheBuildsFrame) {
     const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("verify-utm-" + std::to_string(::getpid()));
     fs::remove_all(d);
-    tessera::CaveOptions o;
-    o.triangles = 12000;
-    o.atlases = 1;
-    o.texture_size = 256;
-    tessera::generate_cave(o, d / "cave");
-    tessera::BuildOptions b;
-    b.inputs = {d / "cave" / "cave.obj"};
-    b.output = d / "tiles";
-    b.tile_triangles = 1500;
+    tessera::BuildOptions b = generated_cave(d, 12000, 1, 1500, 20000);
     b.srs = "EPSG:32650";
     b.origin = std::array<double, 3>{600000, 4400000, 50};
-    b.quiet = true;
-    b.jobs = 2;
-    b.error_samples = 20000;
     tessera::build_tileset(b);
     tessera::VerifyOptions options;
     options.cuts = 8;
