@@ -301,7 +301,7 @@ std::vector<std::int64_t> index_matches(sqlite3* db, std::int64_t tileset_id, co
     }
     // Only the page needs an order: the smallest offset + limit seqs, sorted.
     total = out.size();
-    const std::size_t first = std::min(offset, out.size()), last = offset + std::min(limit, out.size() - first);
+    const std::size_t first = std::min(offset, out.size()), last = first + std::min(limit, out.size() - first);
     std::nth_element(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(last), out.end());
     std::sort(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(last));
     return {out.begin() + static_cast<std::ptrdiff_t>(first), out.begin() + static_cast<std::ptrdiff_t>(last)};

@@ -1083,6 +1083,9 @@ TEST_F(Atlas, BoxQueriesFollowEveryWriteAndAreExactAtTheFaces) {
         next = p.value("next", "");
     }
     EXPECT_EQ(seen, made);
+    const auto beyond = get_json(base + "19,-1,-1,21,1,1&limit=2&page=7");  // past the last page
+    EXPECT_EQ(beyond["partOf"]["total"], 5);
+    EXPECT_TRUE(beyond["items"].empty());
     // Purged: deleted for good, and not found by the index either.
     ASSERT_EQ(call(http::verb::delete_, made[0], with_if_match(kEditor, header(get(port(), made[0]), http::field::etag))).result_int(), 204);
     ASSERT_EQ(call(http::verb::post, "/api/tilesets/boxes/purge", kAdmin, R"({"before": "2999-01-01"})").result_int(), 200);
