@@ -100,21 +100,14 @@ fs::path checked_tilesets_root(const fs::path& folder) {
     return root;
 }
 
+// Whether `st` is still the file the cache entry was made from.
+bool unchanged(const struct stat& st, const CachedFile& f) {
+    return S_ISREG(st.st_mode) && static_cast<std::uint64_t>(st.st_ino) == f.inode && static_cast<std::uint64_t>(st.st_dev) == f.device &&
+           static_cast<std::uint64_t>(st.st_size) == f.size &&
+           static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec == f.mtime_ns;
+}
+
 }  // namespace
-
-FileReply& FileReply::operator=(FileReply&& o) noexcept {
-    if (this != &o) {
-        if (fd >= 0) ::close(fd);
-        file = std::move(o.file);
-        fd = std::exchange(o.fd, -1);
-        keep_alive = o.keep_alive;
-    }
-    return *this;
-}
-
-FileReply::~FileReply() {
-    if (fd >= 0) ::close(fd);
-}
 
 std::shared_ptr<const std::string> GzipCache::get(const std::string& key, const std::string& etag) {
     std::lock_guard lock(mutex_);
@@ -372,10 +365,7 @@ Response RequestHandler::handle_static(const Request& req, std::string_view path
     if (auto hit = file_cache_.get(key)) {
         if (auto whole = send_whole(req, hit)) return std::move(*whole);
         struct stat st {};
-        if (::stat(hit->file.c_str(), &st) == 0 && S_ISREG(st.st_mode) && static_cast<std::uint64_t>(st.st_ino) == hit->inode &&
-            static_cast<std::uint64_t>(st.st_dev) == hit->device && static_cast<std::uint64_t>(st.st_size) == hit->size &&
-            static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec == hit->mtime_ns)
-            return serve_cached(req, *hit);
+        if (::stat(hit->file.c_str(), &st) == 0 && unchanged(st, *hit)) return serve_cached(req, *hit);
     }
     auto segments = decode_path_segments(path);
     if (!segments) return error(req, http::status::bad_request, "malformed or escaping path", false);
@@ -469,17 +459,11 @@ std::optional<Response> RequestHandler::send_whole(const Request& req, const std
         req.count(http::field::if_none_match) || req.count(http::field::if_modified_since) ||
         (f->compressible && f->size >= kMinGzipBytes && accepts_gzip(field(req, http::field::accept_encoding))))
         return std::nullopt;
-    // Opening the file checks it as stat() would (a rebuilt tileset is served at once) and gives
-    // the descriptor to send from.
-    const int fd = ::open(f->file.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) return std::nullopt;
-    FileReply reply(f, fd, req.keep_alive());
+    // One stat(2) tells whether the entry still is the file (a rebuilt tileset is served at once);
+    // the bytes sent are the entry's, so they always match its ETag.
     struct stat st {};
-    if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode) || static_cast<std::uint64_t>(st.st_ino) != f->inode ||
-        static_cast<std::uint64_t>(st.st_dev) != f->device || static_cast<std::uint64_t>(st.st_size) != f->size ||
-        static_cast<std::int64_t>(st.st_mtim.tv_sec) * 1'000'000'000 + st.st_mtim.tv_nsec != f->mtime_ns)
-        return std::nullopt;
-    return Response(std::move(reply));
+    if (::stat(f->file.c_str(), &st) != 0 || !unchanged(st, *f)) return std::nullopt;
+    return Response(FileReply{f, req.keep_alive()});
 }
 
 Response RequestHandler::serve_cached(const Request& req, const CachedFile& f) {

@@ -12,7 +12,8 @@
 #include <boost/asio/post.hpp>
 #include <boost/beast/core.hpp>
 
-#include <sys/sendfile.h>
+#include <sys/socket.h>
+#include <sys/uio.h>
 #include <sys/socket.h>
 
 #include <array>
@@ -159,28 +160,25 @@ private:
             *res);
     }
 
-    // The prepared header, then the file by sendfile(2), both without waiting (the socket is
-    // non-blocking); the header goes out with the first bytes of the file (MSG_MORE). Whatever
-    // the socket does not take now is written from the cached bytes as any other reply.
+    // The prepared header and the entry's bytes in one sendmsg(2), without waiting (the socket is
+    // non-blocking); whatever the socket does not take now follows as any other reply.
     void send_whole(FileReply&& reply) {
         const auto& file = *reply.file;
         const bool close = !reply.keep_alive || ctx_.stopping;
         const std::string& head = close ? file.head_close : file.head_keep_alive;
         status_ = 200;
         bytes_ = file.size;
-        const int socket = stream_.socket().native_handle();
-        std::size_t head_sent = 0;
-        off_t offset = 0;
-        const auto sent = ::send(socket, head.data(), head.size(), MSG_MORE | MSG_NOSIGNAL | MSG_DONTWAIT);
-        if (sent > 0) head_sent = static_cast<std::size_t>(sent);
-        if (head_sent == head.size())
-            while (static_cast<std::uint64_t>(offset) < file.size &&
-                   ::sendfile(socket, reply.fd, &offset, static_cast<std::size_t>(file.size - offset)) > 0) {
-            }
-        if (head_sent == head.size() && static_cast<std::uint64_t>(offset) == file.size) return on_write({}, close, {}, 0);
-        const std::array<net::const_buffer, 2> rest{
-            net::buffer(head.data() + head_sent, head.size() - head_sent),
-            net::buffer(file.data->data() + offset, static_cast<std::size_t>(file.size - offset))};
+        const std::size_t total = head.size() + file.data->size();
+        iovec parts[2] = {{const_cast<char*>(head.data()), head.size()}, {const_cast<char*>(file.data->data()), file.data->size()}};
+        msghdr message{};
+        message.msg_iov = parts;
+        message.msg_iovlen = 2;
+        const auto sent = ::sendmsg(stream_.socket().native_handle(), &message, MSG_NOSIGNAL | MSG_DONTWAIT);
+        const std::size_t done = sent > 0 ? static_cast<std::size_t>(sent) : 0;
+        if (done == total) return on_write({}, close, {}, 0);
+        const std::size_t in_head = std::min(done, head.size());
+        const std::array<net::const_buffer, 2> rest{net::buffer(head.data() + in_head, head.size() - in_head),
+                                                    net::buffer(file.data->data() + (done - in_head), file.data->size() - (done - in_head))};
         stream_.expires_after(ctx_.request_timeout + std::chrono::seconds(bytes_ / kMinWriteBytesPerSecond));
         net::async_write(stream_, rest, [self = shared_from_this(), keep = reply.file, close](beast::error_code ec, std::size_t n) {
             self->on_write({}, close, ec, n);

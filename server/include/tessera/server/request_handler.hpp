@@ -33,20 +33,11 @@ using EmptyResponse = http::response<http::empty_body>;
 using SharedResponse = http::response<SharedBufferBody>;
 struct CachedFile;
 
-// The whole of a cached file for a plain GET over HTTP/1.1 (no range, no validators, no gzip):
-// the session sends the header prepared with the cache entry and then the file with sendfile(2)
-// from `fd`, the file as just opened and checked against the entry; what the socket does not take
-// at once follows from the entry's bytes in memory. Owns `fd`.
+// The whole of a cached file for a plain GET over HTTP/1.1 (no range, no validators, no gzip),
+// its file just checked unchanged: the session sends the header prepared with the cache entry and
+// the entry's bytes together, in one call while the socket takes them.
 struct FileReply {
-    FileReply(std::shared_ptr<const CachedFile> file, int fd, bool keep_alive)
-        : file(std::move(file)), fd(fd), keep_alive(keep_alive) {}
-    FileReply(FileReply&& o) noexcept : file(std::move(o.file)), fd(std::exchange(o.fd, -1)), keep_alive(o.keep_alive) {}
-    FileReply& operator=(FileReply&& o) noexcept;
-    FileReply(const FileReply&) = delete;
-    FileReply& operator=(const FileReply&) = delete;
-    ~FileReply();
     std::shared_ptr<const CachedFile> file;
-    int fd = -1;
     bool keep_alive = true;
 };
 using Response = std::variant<StringResponse, SpanResponse, EmptyResponse, SharedResponse, FileReply>;
