@@ -6,18 +6,33 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <numeric>
 #include <span>
 #include <unordered_set>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 namespace tessera {
 
 namespace {
 
+// Below this many triangles a node's subtree is built on the calling thread.
+constexpr std::size_t kParallelTriangles = 1 << 16;
+
 struct Partitioner {
     const std::vector<float>& centroids;  // 3 per triangle
+    const std::vector<std::uint32_t>& indices;
     std::size_t max_triangles;
-    std::vector<TileNode> nodes;
+
+    // A node before numbering: subtrees are built on TBB's threads (disjoint spans of the
+    // triangle order), then numbered depth-first, root first, as a serial build would number them.
+    struct Node {
+        std::vector<std::uint32_t> indices;
+        std::vector<Node> children;
+    };
 
     // Median split of `tris` along the longest axis of their centroid bounds.
     std::array<std::span<std::uint32_t>, 2> split(std::span<std::uint32_t> tris) const {
@@ -37,25 +52,38 @@ struct Partitioner {
         return {tris.subspan(0, mid), tris.subspan(mid)};
     }
 
-    int build(std::span<std::uint32_t> tris, const std::string& path, int depth, const std::vector<std::uint32_t>& indices) {
-        const int id = int(nodes.size());
-        nodes.push_back(TileNode{path, depth, {}, {}});
+    void build(std::span<std::uint32_t> tris, int depth, Node& node) const {
         if (tris.size() <= max_triangles || depth >= 30) {
-            auto& leaf = nodes[std::size_t(id)].indices;
+            auto& leaf = node.indices;
             leaf.reserve(tris.size() * 3);
             std::sort(tris.begin(), tris.end());  // keeps the source order: better vertex locality
             for (std::uint32_t t : tris)
                 for (int c = 0; c < 3; ++c) leaf.push_back(indices[3 * std::size_t(t) + c]);
-            return id;
+            return;
         }
         std::vector<std::span<std::uint32_t>> parts;
-        for (auto half : split(tris))
-            for (auto quarter : split(half))
+        const auto halves = split(tris);
+        std::array<std::span<std::uint32_t>, 2> quarters[2];
+        tbb::parallel_invoke([&] { quarters[0] = split(halves[0]); }, [&] { quarters[1] = split(halves[1]); });
+        for (const auto& half : quarters)
+            for (auto quarter : half)
                 if (!quarter.empty()) parts.push_back(quarter);
-        for (std::size_t i = 0; i < parts.size(); ++i) {
-            int child = build(parts[i], path + char('0' + i), depth + 1, indices);
+        node.children.resize(parts.size());
+        if (tris.size() < kParallelTriangles) {
+            for (std::size_t i = 0; i < parts.size(); ++i) build(parts[i], depth + 1, node.children[i]);
+            return;
+        }
+        tbb::parallel_for(std::size_t(0), parts.size(), [&](std::size_t i) { build(parts[i], depth + 1, node.children[i]); });
+    }
+
+    static int number(Node& node, const std::string& path, int depth, std::vector<TileNode>& nodes) {
+        const int id = int(nodes.size());
+        nodes.push_back(TileNode{path, depth, {}, std::move(node.indices)});
+        for (std::size_t i = 0; i < node.children.size(); ++i) {
+            const int child = number(node.children[i], path + char('0' + i), depth + 1, nodes);
             nodes[std::size_t(id)].children.push_back(child);
         }
+        node.children.clear();
         return id;
     }
 };
@@ -66,17 +94,22 @@ std::vector<TileNode> partition_kdtree(const Mesh& mesh, std::size_t max_triangl
     assert(max_triangles > 0);
     const std::size_t n = mesh.triangle_count();
     std::vector<float> centroids(3 * n);
-    for (std::size_t t = 0; t < n; ++t)
-        for (int k = 0; k < 3; ++k) {
-            float s = 0;
-            for (int c = 0; c < 3; ++c) s += mesh.positions[3 * std::size_t(mesh.indices[3 * t + c]) + k];
-            centroids[3 * t + k] = s / 3.0f;
-        }
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t t = r.begin(); t < r.end(); ++t)
+            for (int k = 0; k < 3; ++k) {
+                float s = 0;
+                for (int c = 0; c < 3; ++c) s += mesh.positions[3 * std::size_t(mesh.indices[3 * t + c]) + k];
+                centroids[3 * t + k] = s / 3.0f;
+            }
+    });
     std::vector<std::uint32_t> order(n);
     std::iota(order.begin(), order.end(), 0u);
-    Partitioner p{centroids, max_triangles, {}};
-    p.build(order, "", 0, mesh.indices);
-    return std::move(p.nodes);
+    const Partitioner p{centroids, mesh.indices, max_triangles};
+    Partitioner::Node root;
+    p.build(order, 0, root);
+    std::vector<TileNode> nodes;
+    Partitioner::number(root, "", 0, nodes);
+    return nodes;
 }
 
 }  // namespace tessera
@@ -350,12 +383,17 @@ void append_bucket_block(const std::filesystem::path& file, const Mesh& mesh, st
         std::iota(source.begin(), source.end(), 0u);
         local.assign(corners.begin(), corners.end());
     } else {
-        std::unordered_map<std::uint32_t, std::uint32_t> remap;
+        // The vertices the corners use, numbered in order of first use.
+        constexpr std::uint32_t unused = std::numeric_limits<std::uint32_t>::max();
+        std::vector<std::uint32_t> remap(mesh.vertex_count(), unused);
         local.reserve(corners.size());
         for (std::uint32_t v : corners) {
-            auto [it, inserted] = remap.try_emplace(v, std::uint32_t(source.size()));
-            if (inserted) source.push_back(v);
-            local.push_back(it->second);
+            std::uint32_t& id = remap[v];
+            if (id == unused) {
+                id = std::uint32_t(source.size());
+                source.push_back(v);
+            }
+            local.push_back(id);
         }
     }
     std::vector<float> p(3 * source.size()), uv(uvs ? 2 * source.size() : 0, 0.0f);

@@ -14,6 +14,7 @@
 #include <thread>
 #include <unistd.h>
 
+#include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_for_each.h>
@@ -389,6 +390,15 @@ void apply_signature(BuildOptions& options, const nlohmann::json& signature) {
     options.colour_balance = signature.at("colour_balance").get<bool>();
 }
 
+// The centroid of triangle `t` of `mesh`, as partition_kdtree computes it.
+void centroid(const Mesh& mesh, std::size_t t, float* c) {
+    for (int k = 0; k < 3; ++k) {
+        float s = 0;
+        for (int j = 0; j < 3; ++j) s += mesh.positions[3 * std::size_t(mesh.indices[3 * t + std::size_t(j)]) + std::size_t(k)];
+        c[k] = s / 3.0f;
+    }
+}
+
 // Parts of the input as read; kept in memory while they fit one bucket, else spilled to disk.
 struct Ingest {
     std::vector<Mesh> held;
@@ -584,20 +594,28 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
                 std::error_code ec;
                 const std::uint64_t bytes = fs::file_size(file, ec);
-                // An OBJ that may not fit (OBJ text takes ~60 bytes or more per triangle) is read in
-                // chunks straight into staging files: memory holds its vertex lists and one chunk.
-                if (ext == ".obj" && !ec && (options.out_of_core || !ingest.staged.empty() || ingest.triangles + bytes / 60 > capacity)) {
+                // An OBJ or PLY that may not fit (OBJ text takes ~60 bytes or more per triangle, a
+                // binary PLY ~24) is read in chunks straight into staging files: memory holds its
+                // vertex lists and one chunk.
+                const bool obj = ext == ".obj", ply = ext == ".ply";
+                if ((obj || ply) && !ec &&
+                    (options.out_of_core || !ingest.staged.empty() || ingest.triangles + bytes / (obj ? 60 : 24) > capacity)) {
                     fs::create_directories(work);
                     for (Mesh& held : ingest.held) ingest.stage(held, work);
                     ingest.held.clear();
                     const auto base = std::uint32_t(ingest.materials.size());
                     std::vector<Material> file_materials;
                     const std::uint64_t triangles_before = ingest.triangles, vertices_before = ingest.vertices;
-                    read_obj_chunks(file, std::size_t(std::min<std::uint64_t>(capacity, 4'000'000)), [&](Mesh& chunk) {
+                    const auto stage_chunk = [&](Mesh& chunk) {
                         account(chunk);
                         file_materials = chunk.materials;
                         ingest.stage(chunk, work, base);
-                    });
+                    };
+                    const auto chunk_triangles = std::size_t(std::min<std::uint64_t>(capacity, 4'000'000));
+                    if (obj)
+                        read_obj_chunks(file, chunk_triangles, stage_chunk);
+                    else
+                        read_ply_chunks(file, chunk_triangles, stage_chunk);
                     ingest.materials.insert(ingest.materials.end(), file_materials.begin(), file_materials.end());
                     report["inputs"].push_back({{"file", file.string()}, {"triangles", ingest.triangles - triangles_before},
                                                 {"vertices", ingest.vertices - vertices_before},
@@ -670,20 +688,24 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     placed = r;
                     origin = part.origin;
                 } else if (part.origin != origin) {
-                    for (std::size_t v = 0; v < part.vertex_count(); ++v)
-                        for (std::size_t k = 0; k < 3; ++k)
-                            part.positions[3 * v + k] = float((part.origin[k] - origin[k]) + double(part.positions[3 * v + k]));
+                    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, part.vertex_count(), 1 << 16), [&](const auto& r) {
+                        for (std::size_t v = r.begin(); v < r.end(); ++v)
+                            for (std::size_t k = 0; k < 3; ++k)
+                                part.positions[3 * v + k] = float((part.origin[k] - origin[k]) + double(part.positions[3 * v + k]));
+                    });
                     part.origin = origin;
                 }
                 welded += welder.weld(part, 0, part.triangle_count());
-                for (std::size_t t = 0; t < part.triangle_count(); ++t, ++triangle_counter) {
-                    if (triangle_counter % stride) continue;
-                    for (int k = 0; k < 3; ++k) {
-                        float s = 0;
-                        for (int c = 0; c < 3; ++c) s += part.positions[3 * std::size_t(part.indices[3 * t + std::size_t(c)]) + std::size_t(k)];
-                        sample.push_back(s / 3.0f);
-                    }
-                }
+                // Every stride-th triangle of the whole input (counted over all parts).
+                const std::uint64_t first = (stride - triangle_counter % stride) % stride;
+                const std::size_t taken = first < part.triangle_count() ? std::size_t((part.triangle_count() - first + stride - 1) / stride) : 0;
+                const std::size_t before = sample.size();
+                sample.resize(before + 3 * taken);
+                tbb::parallel_for(tbb::blocked_range<std::size_t>(0, taken, 1 << 14), [&](const auto& r) {
+                    for (std::size_t j = r.begin(); j < r.end(); ++j)
+                        centroid(part, std::size_t(first + j * stride), &sample[before + 3 * j]);
+                });
+                triangle_counter += part.triangle_count();
                 fs::remove(ingest.staged[i]);
                 append_bucket_block(ingest.staged[i], part, part.indices, part.triangle_material, part.has_uvs(), part.has_colors());
                 progress.advance();
@@ -698,24 +720,28 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             std::vector<std::uint64_t> bucket_triangles(tree.bucket_nodes.size(), 0);
             for (std::size_t i = 0; i < ingest.staged.size(); ++i) {
                 Mesh part = read_bucket(ingest.staged[i], ingest.materials, false);
+                // Each triangle's bucket (on TBB's threads), the triangles gathered per bucket in
+                // their order, and every bucket's block built and appended on a thread of its own.
+                std::vector<std::uint32_t> bucket_of(part.triangle_count());
+                tbb::parallel_for(tbb::blocked_range<std::size_t>(0, part.triangle_count(), 1 << 14), [&](const auto& r) {
+                    for (std::size_t t = r.begin(); t < r.end(); ++t) {
+                        float c[3];
+                        centroid(part, t, c);
+                        bucket_of[t] = std::uint32_t(tree.bucket_of(c));
+                    }
+                });
                 std::vector<std::vector<std::uint32_t>> corners(tree.bucket_nodes.size()), material(tree.bucket_nodes.size());
                 for (std::size_t t = 0; t < part.triangle_count(); ++t) {
-                    float c[3];
-                    for (int k = 0; k < 3; ++k) {
-                        float s = 0;
-                        for (int j = 0; j < 3; ++j) s += part.positions[3 * std::size_t(part.indices[3 * t + std::size_t(j)]) + std::size_t(k)];
-                        c[k] = s / 3.0f;
-                    }
-                    const auto b = std::size_t(tree.bucket_of(c));
+                    const std::size_t b = bucket_of[t];
                     corners[b].insert(corners[b].end(), &part.indices[3 * t], &part.indices[3 * t] + 3);
                     material[b].push_back(part.triangle_material[t]);
                 }
-                for (std::size_t b = 0; b < corners.size(); ++b)
-                    if (!material[b].empty()) {
-                        append_bucket_block(work / ("bucket-" + std::to_string(b) + ".bin"), part, corners[b], material[b],
-                                            ingest.uvs, ingest.colors);
-                        bucket_triangles[b] += material[b].size();
-                    }
+                tbb::parallel_for(std::size_t(0), corners.size(), [&](std::size_t b) {
+                    if (material[b].empty()) return;
+                    append_bucket_block(work / ("bucket-" + std::to_string(b) + ".bin"), part, corners[b], material[b], ingest.uvs,
+                                        ingest.colors);
+                    bucket_triangles[b] += material[b].size();
+                }, tbb::simple_partitioner());
                 note_temp();
                 fs::remove(ingest.staged[i]);
             }

@@ -15,6 +15,9 @@
 #include <unordered_map>
 #include <vector>
 
+#include <tbb/global_control.h>
+#include <tbb/parallel_pipeline.h>
+
 #include "tessera/readers.hpp"
 #include "reader_detail.hpp"
 
@@ -46,8 +49,9 @@ inline bool iequals(std::string_view a, std::string_view b) {
 }
 
 // Calls fn(begin, end, line_number) for each line, CR stripped; joins lines ending in '\'.
+// Returns the number of lines.
 template <class Fn>
-void for_each_line(std::string_view text, std::string& joined, Fn&& fn) {
+std::size_t for_each_line(std::string_view text, std::string& joined, Fn&& fn) {
     const char* p = text.data();
     const char* const end = p + text.size();
     std::size_t line = 0;
@@ -79,6 +83,7 @@ void for_each_line(std::string_view text, std::string& joined, Fn&& fn) {
         }
         p = next;
     }
+    return line;
 }
 
 // Options of map_Kd and how many arguments each takes (-o/-s/-t take up to three numbers).
@@ -114,54 +119,81 @@ std::filesystem::path resolve_texture(std::string_view written, const std::files
     return std::filesystem::absolute(dir / p).lexically_normal();
 }
 
-class ObjReader {
-public:
-    explicit ObjReader(std::filesystem::path file) : file_(std::move(file)) {}
+constexpr long long kNoIndex = std::numeric_limits<long long>::min();
+constexpr std::uint64_t kNoUv = std::numeric_limits<std::uint64_t>::max();
+constexpr std::size_t kPieceBytes = std::size_t(4) << 20;
 
-    Mesh read() {
-        const auto text = detail::map_file(file_);
-        for_each_line(*text, joined_, [this](const char* b, const char* e, std::size_t line) {
-            line_ = line;
-            parse_line(b, e);
-        });
-        return finish();
+// One byte range of the file, cut at a line end, parsed on its own (on any thread): its `v`, `vt`
+// and `f` lines with the indices as written, and its material lines with where they stand among
+// the faces. The reader stitches the pieces in file order: that resolves the indices (relative
+// ones count the vertices of every piece before) and numbers the lines.
+struct Piece {
+    const char* begin = nullptr;
+    const char* end = nullptr;
+    std::size_t lines = 0;
+    std::vector<double> positions;      // 3 per `v`
+    std::vector<std::uint8_t> colors;   // 4 per `v` (white when it has none)
+    std::vector<std::uint8_t> colored;  // 1 per `v`: whether it has a colour
+    std::vector<float> uvs;             // 2 per `vt`, v already flipped
+    struct Face {
+        std::size_t line, first_corner, corners;
+        std::size_t vertices, uvs;  // of this piece, before the face
+    };
+    std::vector<Face> faces;
+    std::vector<long long> corners;  // 2 per corner: vertex and uv index as written (kNoIndex: none)
+    struct MaterialLine {
+        std::size_t line, faces;  // the faces of this piece before it
+        bool library;             // mtllib, else usemtl
+        std::string text;
+    };
+    std::vector<MaterialLine> materials;
+    // The first malformed line (parsing stops there); if it is a face, faces.back() holds the
+    // corners read before the problem, which are resolved first, as a serial parse would.
+    std::string error;
+    std::size_t error_line = 0;
+    bool error_in_face = false;
+};
+
+// Where the piece starting at `from` ends: past the first line end after kPieceBytes that does
+// not continue the line ('\' before it).
+const char* piece_end(const char* from, const char* end) {
+    if (std::size_t(end - from) <= kPieceBytes) return end;
+    const char* p = from + kPieceBytes;
+    while (const char* nl = static_cast<const char*>(std::memchr(p, '\n', std::size_t(end - p)))) {
+        const char* t = nl;
+        if (t > from && t[-1] == '\r') --t;
+        if (!(t > from && t[-1] == '\\')) return nl + 1;
+        p = nl + 1;
     }
+    return end;
+}
 
-    // The faces in chunks of at most `max_triangles` (cut after a face line), each chunk with its
-    // own vertices; the pages of the file already parsed are given back as it goes, so memory holds
-    // the `v`/`vt` pools and one chunk.
-    void read_chunks(std::size_t max_triangles, const std::function<void(Mesh&)>& chunk) {
-        const auto text = detail::map_file(file_);
-        const char* released = text->data();
-        const std::size_t page = std::size_t(::sysconf(_SC_PAGESIZE));
-        for_each_line(*text, joined_, [&](const char* b, const char* e, std::size_t line) {
-            line_ = line;
-            parse_line(b, e);
-            if (mesh_.triangle_count() >= max_triangles) flush(chunk);
-            if (b >= text->data() && b < text->data() + text->size() && b - released > (std::ptrdiff_t(64) << 20)) {
-                const char* to = text->data() + (std::size_t(b - text->data()) / page) * page;
-                ::madvise(const_cast<char*>(released), std::size_t(to - released), MADV_DONTNEED);
-                released = to;
-            }
-        });
-        if (mesh_.triangle_count() > 0 || chunks_ == 0) {
-            Mesh last = finish();
-            chunk(last);
+class PieceParser {
+public:
+    explicit PieceParser(Piece& piece) : piece_(piece) {}
+
+    void run() {
+        std::string joined;
+        try {
+            piece_.lines = for_each_line(std::string_view(piece_.begin, std::size_t(piece_.end - piece_.begin)), joined,
+                                         [this](const char* b, const char* e, std::size_t line) {
+                                             line_ = line;
+                                             parse_line(b, e);
+                                         });
+        } catch (const Malformed& m) {
+            piece_.error = m.what;
+            piece_.error_line = line_;
         }
     }
 
 private:
-    struct Corner {
-        std::uint32_t position;
-        std::uint32_t uv;
+    struct Malformed {
+        std::string what;
     };
-
-    [[noreturn]] void fail(const std::string& what) const {
-        throw InputError(file_.string() + ":" + std::to_string(line_) + ": " + what);
-    }
+    [[noreturn]] static void fail(std::string what) { throw Malformed{std::move(what)}; }
 
     // Next number on the line, or false at the end of the line (or at a trailing comment).
-    bool next_number(const char*& p, const char* e, double& out) const {
+    static bool next_number(const char*& p, const char* e, double& out) {
         p = skip_blank(p, e);
         if (p == e || *p == '#') return false;
         const char* start = p;
@@ -182,8 +214,9 @@ private:
         if (key == "v") return parse_vertex(k, e);
         if (key == "vt") return parse_uv(k, e);
         if (key == "f") return parse_face(k, e);
-        if (key == "usemtl") return use_material(trim(std::string_view(k, std::size_t(e - k))));
-        if (key == "mtllib") return load_libraries(trim(std::string_view(k, std::size_t(e - k))));
+        if (key == "usemtl" || key == "mtllib")
+            piece_.materials.push_back({line_, piece_.faces.size(), key == "mtllib",
+                                        std::string(trim(std::string_view(k, std::size_t(e - k))))});
         // vn, o, g, s, l, p and free-form geometry carry nothing Tessera keeps.
     }
 
@@ -192,39 +225,27 @@ private:
         int n = 0;
         while (n < 7 && next_number(p, e, v[n])) ++n;
         if (n < 3) fail("vertex needs 3 coordinates, found " + std::to_string(n));
-        if (pool_positions_.empty()) origin_ = detail::choose_origin(v[0], v[1], v[2]);
-        for (int i = 0; i < 3; ++i) pool_positions_.push_back(static_cast<float>(v[i] - origin_[i]));
-        first_vertex_of_position_.push_back(kNone);
+        piece_.positions.insert(piece_.positions.end(), v, v + 3);
+        std::uint8_t c[4] = {255, 255, 255, 255};
         if (n >= 6) {
-            if (pool_colors_.empty()) pool_colors_.assign(4 * (first_vertex_of_position_.size() - 1), 255);
             const double scale = (v[3] > 1.0 || v[4] > 1.0 || v[5] > 1.0) ? 1.0 / 255.0 : 1.0;
             for (int i = 3; i < 6; ++i)
-                pool_colors_.push_back(static_cast<std::uint8_t>(
-                    std::lround(std::clamp(v[i] * scale, 0.0, 1.0) * 255.0)));
-            pool_colors_.push_back(255);
-        } else if (!pool_colors_.empty()) {
-            pool_colors_.insert(pool_colors_.end(), {255, 255, 255, 255});
+                c[i - 3] = static_cast<std::uint8_t>(std::lround(std::clamp(v[i] * scale, 0.0, 1.0) * 255.0));
         }
+        piece_.colors.insert(piece_.colors.end(), c, c + 4);
+        piece_.colored.push_back(n >= 6);
     }
 
     void parse_uv(const char* p, const char* e) {
         double u = 0.0, v = 0.0, w;
         if (!next_number(p, e, u)) fail("texture coordinate needs at least 1 value");
         if (next_number(p, e, v)) next_number(p, e, w);
-        pool_uvs_.push_back(static_cast<float>(u));
-        pool_uvs_.push_back(static_cast<float>(1.0 - v));  // OBJ v grows upwards, glTF downwards
-    }
-
-    std::uint32_t resolve(long long index, std::size_t count, const char* what) const {
-        if (index > 0 && std::size_t(index) <= count) return static_cast<std::uint32_t>(index - 1);
-        if (index < 0 && index >= -static_cast<long long>(count))
-            return static_cast<std::uint32_t>(static_cast<long long>(count) + index);
-        fail(std::string("face ") + what + " index " + std::to_string(index) + " out of range (" +
-             std::to_string(count) + (what[0] == 'v' ? " vertices)" : " texture coordinates)"));
+        piece_.uvs.push_back(static_cast<float>(u));
+        piece_.uvs.push_back(static_cast<float>(1.0 - v));  // OBJ v grows upwards, glTF downwards
     }
 
     // One integer of a corner token; false if the field is empty ("1//3").
-    bool corner_field(const char*& p, const char* e, long long& out, const char* token) const {
+    static bool corner_field(const char*& p, const char* e, long long& out, const char* token) {
         if (p == e || *p == '/') return false;
         auto [q, ec] = std::from_chars(p, e, out);
         if (ec != std::errc() || (q < e && *q != '/' && !is_blank(*q)))
@@ -234,32 +255,179 @@ private:
     }
 
     void parse_face(const char* p, const char* e) {
+        Piece::Face face{line_, piece_.corners.size() / 2, 0, piece_.colored.size(), piece_.uvs.size() / 2};
+        try {
+            for (p = skip_blank(p, e); p < e && *p != '#'; p = skip_blank(p, e)) {
+                const char* token = p;
+                long long vi = 0, ti = 0, ni = 0;
+                if (!corner_field(p, e, vi, token)) fail("malformed face corner '" + std::string(token, token_end(token, e)) + "'");
+                piece_.corners.insert(piece_.corners.end(), {vi, kNoIndex});
+                ++face.corners;
+                if (p < e && *p == '/') {
+                    ++p;
+                    if (corner_field(p, e, ti, token)) piece_.corners.back() = std::max(ti, kNoIndex + 1);
+                    if (p < e && *p == '/') {
+                        ++p;
+                        corner_field(p, e, ni, token);  // normals are not kept
+                    }
+                }
+                if (p < e && !is_blank(*p)) fail("malformed face corner '" + std::string(token, token_end(token, e)) + "'");
+            }
+        } catch (const Malformed&) {
+            piece_.faces.push_back(face);
+            piece_.error_in_face = true;
+            throw;
+        }
+        piece_.faces.push_back(face);
+    }
+
+    Piece& piece_;
+    std::size_t line_ = 0;
+};
+
+class ObjReader {
+public:
+    explicit ObjReader(std::filesystem::path file) : file_(std::move(file)) {}
+
+    Mesh read() {
+        parse(nullptr, 0);
+        return finish();
+    }
+
+    // The faces in chunks of at most `max_triangles` (cut after a face line), each chunk with its
+    // own vertices; the pages of the file already parsed are given back as it goes, so memory holds
+    // the `v`/`vt` pools, one chunk and the pieces in flight.
+    void read_chunks(std::size_t max_triangles, const std::function<void(Mesh&)>& chunk) {
+        parse(&chunk, max_triangles);
+        if (mesh_.triangle_count() > 0 || chunks_ == 0) {
+            Mesh last = finish();
+            chunk(last);
+        }
+    }
+
+private:
+    struct Corner {
+        std::uint64_t position;
+        std::uint64_t uv;
+    };
+
+    [[noreturn]] void fail(const std::string& what) const {
+        throw InputError(file_.string() + ":" + std::to_string(line_) + ": " + what);
+    }
+
+    // Pieces of the file are parsed on TBB's threads and stitched here in file order; with
+    // `chunk`, the faces are handed on in chunks and the pages of the file already stitched given
+    // back to the kernel.
+    void parse(const std::function<void(Mesh&)>* chunk, std::size_t max_triangles) {
+        const auto text = detail::map_file(file_);
+        const char* const end = text->data() + text->size();
+        const char* next = text->data();
+        const char* released = text->data();
+        const std::size_t page = std::size_t(::sysconf(_SC_PAGESIZE));
+        const std::size_t threads = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
+        using Ptr = std::shared_ptr<Piece>;
+        tbb::parallel_pipeline(
+            2 * threads + 2,
+            tbb::make_filter<void, Ptr>(tbb::filter_mode::serial_in_order,
+                                        [&](tbb::flow_control& control) {
+                                            if (next == end) {
+                                                control.stop();
+                                                return Ptr();
+                                            }
+                                            auto piece = std::make_shared<Piece>();
+                                            piece->begin = next;
+                                            piece->end = next = piece_end(next, end);
+                                            return piece;
+                                        }) &
+                tbb::make_filter<Ptr, Ptr>(tbb::filter_mode::parallel,
+                                           [](Ptr piece) {
+                                               PieceParser(*piece).run();
+                                               return piece;
+                                           }) &
+                tbb::make_filter<Ptr, void>(tbb::filter_mode::serial_in_order, [&](Ptr piece) {
+                    stitch(*piece, chunk, max_triangles);
+                    if (chunk && piece->end - released > (std::ptrdiff_t(64) << 20)) {
+                        const char* to = text->data() + (std::size_t(piece->end - text->data()) / page) * page;
+                        ::madvise(const_cast<char*>(released), std::size_t(to - released), MADV_DONTNEED);
+                        released = to;
+                    }
+                }));
+    }
+
+    // A parsed piece, in file order: its vertices join the pools, its faces are resolved and
+    // emitted, its material lines take effect where they stood.
+    void stitch(const Piece& piece, const std::function<void(Mesh&)>* chunk, std::size_t max_triangles) {
+        std::size_t v = 0, t = 0, m = 0;  // the piece's vertices, uvs and material lines taken
+        const auto take = [&](std::size_t vertices, std::size_t uvs) {
+            for (; v < vertices; ++v) add_vertex(&piece.positions[3 * v], &piece.colors[4 * v], piece.colored[v] != 0);
+            pool_uvs_.insert(pool_uvs_.end(), piece.uvs.begin() + std::ptrdiff_t(2 * t), piece.uvs.begin() + std::ptrdiff_t(2 * uvs));
+            t = uvs;
+        };
+        const auto material_lines = [&](std::size_t faces) {
+            for (; m < piece.materials.size() && piece.materials[m].faces <= faces; ++m) {
+                line_ = line_base_ + piece.materials[m].line;
+                if (piece.materials[m].library)
+                    load_libraries(piece.materials[m].text);
+                else
+                    use_material(piece.materials[m].text);
+            }
+        };
+        for (std::size_t f = 0; f < piece.faces.size(); ++f) {
+            material_lines(f);
+            const Piece::Face& face = piece.faces[f];
+            take(face.vertices, face.uvs);
+            line_ = line_base_ + face.line;
+            const bool broken = piece.error_in_face && f + 1 == piece.faces.size();
+            add_face(&piece.corners[2 * face.first_corner], face.corners, broken);
+            if (broken) break;
+            if (chunk && mesh_.triangle_count() >= max_triangles) flush(*chunk);
+        }
+        material_lines(piece.faces.size());
+        take(piece.colored.size(), piece.uvs.size() / 2);
+        if (!piece.error.empty()) {
+            line_ = line_base_ + piece.error_line;
+            fail(piece.error);
+        }
+        line_base_ += piece.lines;
+    }
+
+    void add_vertex(const double* v, const std::uint8_t* color, bool colored) {
+        if (pool_positions_.empty()) origin_ = detail::choose_origin(v[0], v[1], v[2]);
+        for (int i = 0; i < 3; ++i) pool_positions_.push_back(static_cast<float>(v[i] - origin_[std::size_t(i)]));
+        first_vertex_of_position_.push_back(kNone);
+        if (colored) {
+            if (pool_colors_.empty()) pool_colors_.assign(4 * (first_vertex_of_position_.size() - 1), 255);
+            pool_colors_.insert(pool_colors_.end(), color, color + 4);
+        } else if (!pool_colors_.empty()) {
+            pool_colors_.insert(pool_colors_.end(), {255, 255, 255, 255});
+        }
+    }
+
+    std::uint64_t resolve(long long index, std::size_t count, const char* what) const {
+        if (index > 0 && std::size_t(index) <= count) return std::uint64_t(index - 1);
+        if (index < 0 && index >= -static_cast<long long>(count)) return std::uint64_t(static_cast<long long>(count) + index);
+        fail(std::string("face ") + what + " index " + std::to_string(index) + " out of range (" + std::to_string(count) +
+             (what[0] == 'v' ? " vertices)" : " texture coordinates)"));
+    }
+
+    // A face's corners as written: resolved against the pools as they are at its line; a face
+    // whose line is malformed (`broken`) only has the corners before the problem resolved.
+    void add_face(const long long* corner, std::size_t count, bool broken) {
         corners_.clear();
         const std::size_t nv = first_vertex_of_position_.size();
         const std::size_t nt = pool_uvs_.size() / 2;
-        for (p = skip_blank(p, e); p < e && *p != '#'; p = skip_blank(p, e)) {
-            const char* token = p;
-            long long vi = 0, ti = 0, ni = 0;
-            if (!corner_field(p, e, vi, token)) fail("malformed face corner '" + std::string(token, token_end(token, e)) + "'");
-            Corner c{resolve(vi, nv, "vertex"), kNone};
-            if (p < e && *p == '/') {
-                ++p;
-                if (corner_field(p, e, ti, token)) c.uv = resolve(ti, nt, "texture coordinate");
-                if (p < e && *p == '/') {
-                    ++p;
-                    corner_field(p, e, ni, token);  // normals are not kept
-                }
-            }
-            if (p < e && !is_blank(*p)) fail("malformed face corner '" + std::string(token, token_end(token, e)) + "'");
+        for (std::size_t i = 0; i < count; ++i) {
+            Corner c{resolve(corner[2 * i], nv, "vertex"), kNoUv};
+            if (corner[2 * i + 1] != kNoIndex) c.uv = resolve(corner[2 * i + 1], nt, "texture coordinate");
             corners_.push_back(c);
         }
+        if (broken) return;
         if (corners_.size() < 3) fail("face needs at least 3 corners, found " + std::to_string(corners_.size()));
         if (material_ == kNone) material_ = default_material();
         if (corners_.size() == 3) return emit(0, 1, 2);
         if (corners_.size() == 4) return emit_quad();
         emit_polygon();
     }
-
     std::array<float, 3> corner_position(std::size_t i) const {
         const float* q = &pool_positions_[3 * std::size_t(corners_[i].position)];
         return {q[0], q[1], q[2]};
@@ -355,7 +523,7 @@ private:
         if (id >= kNone) fail("more than 4 billion vertices");
         const float* q = &pool_positions_[3 * std::size_t(c.position)];
         mesh_.positions.insert(mesh_.positions.end(), q, q + 3);
-        if (c.uv != kNone) {
+        if (c.uv != kNoUv) {
             mesh_.uvs.push_back(pool_uvs_[2 * std::size_t(c.uv)]);
             mesh_.uvs.push_back(pool_uvs_[2 * std::size_t(c.uv) + 1]);
             any_uv_ = true;
@@ -507,7 +675,7 @@ private:
                 std::memcpy(&part.colors[4 * v], &pool_colors_[4 * std::size_t(vertex_position_[v])], 4);
         }
         part.origin = origin_;
-        for (std::uint32_t position : vertex_position_) first_vertex_of_position_[position] = kNone;
+        for (std::uint64_t position : vertex_position_) first_vertex_of_position_[position] = kNone;
         vertex_position_.clear();
         vertex_uv_.clear();
         vertex_material_.clear();
@@ -529,8 +697,7 @@ private:
     }
 
     std::filesystem::path file_;
-    std::size_t line_ = 0;
-    std::string joined_;
+    std::size_t line_ = 0, line_base_ = 0;  // line_base_: the lines of the pieces stitched
     std::string name_;
 
     std::array<double, 3> origin_{0, 0, 0};
@@ -539,7 +706,8 @@ private:
     std::vector<float> pool_uvs_;         // every `vt`, v already flipped
     std::vector<std::uint32_t> first_vertex_of_position_;
 
-    std::vector<std::uint32_t> vertex_position_, vertex_uv_, vertex_material_, next_same_position_;
+    std::vector<std::uint64_t> vertex_position_, vertex_uv_;  // per vertex of the chunk: its `v` and `vt`
+    std::vector<std::uint32_t> vertex_material_, next_same_position_;
     std::vector<Corner> corners_;
     std::vector<std::uint32_t> ring_;
 

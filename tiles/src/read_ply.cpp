@@ -1,10 +1,14 @@
 // read_ply: Stanford PLY, ASCII and binary (both endians), as scanners and MeshLab write it.
+#include <sys/mman.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <array>
 #include <bit>
 #include <charconv>
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <string>
@@ -88,27 +92,19 @@ public:
     explicit PlyReader(std::filesystem::path file) : file_(std::move(file)) {}
 
     Mesh read() {
-        text_ = detail::map_file(file_);
-        p_ = text_->data();
-        end_ = p_ + text_->size();
-        parse_header();
-        for (const Element& e : elements_) {
-            element_ = &e;
-            if (e.name == "vertex") read_vertices(e);
-            else if (e.name == "face") read_faces(e);
-            else skip_element(e);
+        parse(nullptr, 0);
+        return finish();
+    }
+
+    // The faces in chunks of at most `max_triangles` (cut after a face record), each a mesh with
+    // its own vertices; the pages of the file already read are given back as it goes, so memory
+    // holds the vertex pools and one chunk.
+    void read_chunks(std::size_t max_triangles, const std::function<void(Mesh&)>& chunk) {
+        parse(&chunk, max_triangles);
+        if (mesh_.triangle_count() > 0 || chunks_ == 0) {
+            Mesh last = finish();
+            chunk(last);
         }
-        element_ = nullptr;
-        if (!have_faces_) throw InputError(file_.string() + ": no face element (a point cloud is not a mesh)");
-        if (mesh_.triangle_count() == 0) throw InputError(file_.string() + ": no faces");
-        if (!any_uv_) mesh_.uvs.clear();
-        if (!pool_colors_.empty()) {
-            mesh_.colors.resize(4 * vertex_source_.size());
-            for (std::size_t v = 0; v < vertex_source_.size(); ++v)
-                std::memcpy(&mesh_.colors[4 * v], &pool_colors_[4 * std::size_t(vertex_source_[v])], 4);
-        }
-        mesh_.origin = origin_;
-        return std::move(mesh_);
     }
 
 private:
@@ -298,6 +294,65 @@ private:
     }
 
     // ---- elements --------------------------------------------------------------------------
+    void parse(const std::function<void(Mesh&)>* chunk, std::size_t max_triangles) {
+        text_ = detail::map_file(file_);
+        p_ = text_->data();
+        end_ = p_ + text_->size();
+        released_ = p_;
+        chunk_ = chunk;
+        max_triangles_ = max_triangles;
+        parse_header();
+        for (const Element& e : elements_) {
+            element_ = &e;
+            if (e.name == "vertex") read_vertices(e);
+            else if (e.name == "face") read_faces(e);
+            else skip_element(e);
+        }
+        element_ = nullptr;
+        if (!have_faces_) throw InputError(file_.string() + ": no face element (a point cloud is not a mesh)");
+        if (mesh_.triangle_count() == 0 && chunks_ == 0) throw InputError(file_.string() + ": no faces");
+    }
+
+    // The vertices made so far and their colours, taken from the pools.
+    void settle(Mesh& part) {
+        if (!any_uv_) part.uvs.clear();
+        if (!pool_colors_.empty()) {
+            part.colors.resize(4 * vertex_source_.size());
+            for (std::size_t v = 0; v < vertex_source_.size(); ++v)
+                std::memcpy(&part.colors[4 * v], &pool_colors_[4 * std::size_t(vertex_source_[v])], 4);
+        }
+        part.origin = origin_;
+    }
+
+    Mesh finish() {
+        settle(mesh_);
+        return std::move(mesh_);
+    }
+
+    // Hands the faces so far on as a mesh of their own and starts the next chunk; gives the
+    // pages read back to the kernel.
+    void flush() {
+        Mesh part;
+        part.materials = mesh_.materials;
+        std::swap(part.positions, mesh_.positions);
+        std::swap(part.uvs, mesh_.uvs);
+        std::swap(part.indices, mesh_.indices);
+        std::swap(part.triangle_material, mesh_.triangle_material);
+        settle(part);
+        for (std::uint32_t source : vertex_source_) first_vertex_of_source_[source] = kNone;
+        vertex_source_.clear();
+        vertex_material_.clear();
+        next_same_source_.clear();
+        ++chunks_;
+        (*chunk_)(part);
+        const std::size_t page = std::size_t(::sysconf(_SC_PAGESIZE));
+        if (p_ - released_ > (std::ptrdiff_t(64) << 20)) {
+            const char* to = text_->data() + (std::size_t(p_ - text_->data()) / page) * page;
+            ::madvise(const_cast<char*>(released_), std::size_t(to - released_), MADV_DONTNEED);
+            released_ = to;
+        }
+    }
+
     std::size_t plausible(std::uint64_t count) const {  // never reserve more than the file can hold
         return static_cast<std::size_t>(std::min<std::uint64_t>(count, std::uint64_t(end_ - p_) / 3 + 1));
     }
@@ -400,6 +455,7 @@ private:
                     mesh_.indices.push_back(vertex_for(corners_[c], uv, has_uv, material));
                 }
             mesh_.triangle_material.insert(mesh_.triangle_material.end(), corners_.size() - 2, material);
+            if (chunk_ && mesh_.triangle_count() >= max_triangles_) flush();
         }
     }
 
@@ -432,6 +488,9 @@ private:
     std::shared_ptr<const std::string_view> text_;
     const char* p_ = nullptr;
     const char* end_ = nullptr;
+    const char* released_ = nullptr;  // the pages before it are given back (chunked reading)
+    const std::function<void(Mesh&)>* chunk_ = nullptr;
+    std::size_t max_triangles_ = 0, chunks_ = 0;
     bool binary_ = false, swap_ = false, in_header_ = true;
     std::size_t line_ = 0;
     const Element* element_ = nullptr;
@@ -453,5 +512,9 @@ private:
 }  // namespace
 
 Mesh read_ply(const std::filesystem::path& file) { return PlyReader(file).read(); }
+
+void read_ply_chunks(const std::filesystem::path& file, std::size_t max_triangles, const std::function<void(Mesh&)>& chunk) {
+    PlyReader(file).read_chunks(std::max<std::size_t>(1, max_triangles), chunk);
+}
 
 }  // namespace tessera

@@ -14,11 +14,19 @@ Mesh read_obj(const std::filesystem::path& file);
 Mesh read_ply(const std::filesystem::path& file);
 Mesh read_gltf(const std::filesystem::path& file);  // .gltf or .glb
 
+// read_obj parses the file in 4 MB pieces on TBB's threads and stitches them in file order, so
+// the mesh (vertex numbering included) is the one a serial parse gives.
 // Streaming OBJ: the faces in file order, in chunks of at most `max_triangles` triangles, each a
 // Mesh of its own (its vertices, origin and material ids of the whole file: every chunk lists the
-// materials known so far, the last one all of them). Memory holds the file's `v`/`vt` lists and one
-// chunk; the parsed part of the file is released as it goes. Same errors as read_obj.
+// materials known so far, the last one all of them). Memory holds the file's `v`/`vt` lists, one
+// chunk and a few pieces per thread; the parsed part of the file is released as it goes. Same
+// errors as read_obj.
 void read_obj_chunks(const std::filesystem::path& file, std::size_t max_triangles,
+                     const std::function<void(Mesh&)>& chunk);
+
+// Streaming PLY (ASCII, binary little and big endian), as read_obj_chunks: the faces in file
+// order in chunks of at most `max_triangles`; memory holds the vertex element and one chunk.
+void read_ply_chunks(const std::filesystem::path& file, std::size_t max_triangles,
                      const std::function<void(Mesh&)>& chunk);
 
 // Dispatch on the extension (case-insensitive); throws InputError for an unknown one.
