@@ -77,8 +77,7 @@ void expect_chunks_are_whole(const tessera::Mesh& whole, std::size_t max_triangl
 }
 
 TEST(ReadObjChunks, ChunksTogetherAreTheWholeFile) {
-    const fs::path dir = fs::path(TESSERA_BINARY_DIR) / ("readers-stream-" + std::to_string(::getpid()));
-    fs::remove_all(dir);
+    const fs::path dir = tessera::test::fresh_dir("readers-stream", "obj");
     tessera::CaveOptions o;
     o.triangles = 20000;
     o.atlases = 3;
