@@ -18,6 +18,7 @@
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_for_each.h>
+#include <tbb/parallel_invoke.h>
 
 #include "tessera/builder/colour_balance.hpp"
 #include "tessera/builder/partition.hpp"
@@ -806,8 +807,17 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             // Stage: lod.
             StageTimer lod_timer("lod");
             TextureCache texture_cache(mesh);
-            const std::vector<std::uint32_t> vertex_material = vertex_materials(mesh);
-            const std::vector<std::uint8_t> open_boundary = open_boundary_vertices(mesh);
+            std::vector<std::uint32_t> vertex_material;
+            std::vector<std::uint8_t> open_boundary;
+            // Side by side on TBB's threads: the open border, the vertex materials, and the source
+            // textures decoded (one task each; the full-resolution surface needs them all).
+            tbb::parallel_invoke([&] { open_boundary = open_boundary_vertices(mesh); },
+                                 [&] { vertex_material = vertex_materials(mesh); },
+                                 [&] {
+                                     tbb::parallel_for(std::size_t(0), mesh.materials.size(), [&](std::size_t m) {
+                                         if (mesh.has_uvs() && mesh.materials[m].has_texture()) texture_cache.get(std::uint32_t(m), 0);
+                                     });
+                                 });
             const TileSource source{mesh, vertex_material, texture_cache, open_boundary};
             nlohmann::json lod_timings = nlohmann::json::array();
             std::vector<NodeResult> results;

@@ -50,6 +50,16 @@ std::array<double, 3> choose_origin(double x, double y, double z) {
     return {std::round(x), std::round(y), std::round(z)};
 }
 
+Mesh take_chunk(Mesh& mesh) {
+    Mesh part;
+    part.materials = mesh.materials;
+    std::swap(part.positions, mesh.positions);
+    std::swap(part.uvs, mesh.uvs);
+    std::swap(part.indices, mesh.indices);
+    std::swap(part.triangle_material, mesh.triangle_material);
+    return part;
+}
+
 }  // namespace tessera::detail
 
 namespace tessera {

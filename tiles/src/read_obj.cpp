@@ -662,19 +662,8 @@ private:
 
     // Hands the faces so far to `chunk` as a mesh of their own and starts the next chunk.
     void flush(const std::function<void(Mesh&)>& chunk) {
-        Mesh part;
-        part.materials = mesh_.materials;
-        std::swap(part.positions, mesh_.positions);
-        std::swap(part.uvs, mesh_.uvs);
-        std::swap(part.indices, mesh_.indices);
-        std::swap(part.triangle_material, mesh_.triangle_material);
-        if (!any_uv_) part.uvs.clear();
-        if (!pool_colors_.empty()) {
-            part.colors.resize(4 * vertex_position_.size());
-            for (std::size_t v = 0; v < vertex_position_.size(); ++v)
-                std::memcpy(&part.colors[4 * v], &pool_colors_[4 * std::size_t(vertex_position_[v])], 4);
-        }
-        part.origin = origin_;
+        Mesh part = detail::take_chunk(mesh_);
+        detail::finish_vertices(part, std::span<const std::uint64_t>(vertex_position_), pool_colors_, any_uv_, origin_);
         for (std::uint64_t position : vertex_position_) first_vertex_of_position_[position] = kNone;
         vertex_position_.clear();
         vertex_uv_.clear();
@@ -686,13 +675,7 @@ private:
 
     Mesh finish() {
         if (mesh_.triangle_count() == 0 && chunks_ == 0) throw InputError(file_.string() + ": no faces");
-        if (!any_uv_) mesh_.uvs.clear();
-        if (!pool_colors_.empty()) {
-            mesh_.colors.resize(4 * vertex_position_.size());
-            for (std::size_t v = 0; v < vertex_position_.size(); ++v)
-                std::memcpy(&mesh_.colors[4 * v], &pool_colors_[4 * std::size_t(vertex_position_[v])], 4);
-        }
-        mesh_.origin = origin_;
+        detail::finish_vertices(mesh_, std::span<const std::uint64_t>(vertex_position_), pool_colors_, any_uv_, origin_);
         return std::move(mesh_);
     }
 

@@ -313,32 +313,16 @@ private:
         if (mesh_.triangle_count() == 0 && chunks_ == 0) throw InputError(file_.string() + ": no faces");
     }
 
-    // The vertices made so far and their colours, taken from the pools.
-    void settle(Mesh& part) {
-        if (!any_uv_) part.uvs.clear();
-        if (!pool_colors_.empty()) {
-            part.colors.resize(4 * vertex_source_.size());
-            for (std::size_t v = 0; v < vertex_source_.size(); ++v)
-                std::memcpy(&part.colors[4 * v], &pool_colors_[4 * std::size_t(vertex_source_[v])], 4);
-        }
-        part.origin = origin_;
-    }
-
     Mesh finish() {
-        settle(mesh_);
+        detail::finish_vertices(mesh_, std::span<const std::uint32_t>(vertex_source_), pool_colors_, any_uv_, origin_);
         return std::move(mesh_);
     }
 
     // Hands the faces so far on as a mesh of their own and starts the next chunk; gives the
     // pages read back to the kernel.
     void flush() {
-        Mesh part;
-        part.materials = mesh_.materials;
-        std::swap(part.positions, mesh_.positions);
-        std::swap(part.uvs, mesh_.uvs);
-        std::swap(part.indices, mesh_.indices);
-        std::swap(part.triangle_material, mesh_.triangle_material);
-        settle(part);
+        Mesh part = detail::take_chunk(mesh_);
+        detail::finish_vertices(part, std::span<const std::uint32_t>(vertex_source_), pool_colors_, any_uv_, origin_);
         for (std::uint32_t source : vertex_source_) first_vertex_of_source_[source] = kNone;
         vertex_source_.clear();
         vertex_material_.clear();

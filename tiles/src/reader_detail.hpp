@@ -3,8 +3,14 @@
 
 #include <array>
 #include <filesystem>
+#include <cstdint>
+#include <cstring>
 #include <memory>
+#include <span>
 #include <string_view>
+#include <vector>
+
+#include "tessera/mesh.hpp"
 
 namespace tessera::detail {
 
@@ -13,5 +19,22 @@ std::shared_ptr<const std::string_view> map_file(const std::filesystem::path& fi
 
 // The double origin that float positions are made relative to, from a first vertex.
 std::array<double, 3> choose_origin(double x, double y, double z);
+
+// Moves the faces and vertices a streaming reader made so far out of `mesh` into a chunk of their
+// own, with a copy of the materials.
+Mesh take_chunk(Mesh& mesh);
+
+// Completes the vertices a reader made from its pools (`source`: each vertex's pool entry): their
+// colours, when any pool entry has one; no uvs when none had any; the origin.
+template <class Index>
+void finish_vertices(Mesh& part, std::span<const Index> source, const std::vector<std::uint8_t>& pool_colors, bool any_uv,
+                     const std::array<double, 3>& origin) {
+    if (!any_uv) part.uvs.clear();
+    if (!pool_colors.empty()) {
+        part.colors.resize(4 * source.size());
+        for (std::size_t v = 0; v < source.size(); ++v) std::memcpy(&part.colors[4 * v], &pool_colors[4 * std::size_t(source[v])], 4);
+    }
+    part.origin = origin;
+}
 
 }  // namespace tessera::detail
