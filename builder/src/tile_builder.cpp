@@ -101,7 +101,7 @@ OrientedBox fit_box(const TileContent& content, std::vector<double> box_points) 
 
 ReferenceSurface::ReferenceSurface(const TileSource& source, std::vector<std::uint32_t> triangles)
     : indices(std::move(triangles)), distance(source.mesh.positions, indices), rays(source.mesh.positions, indices),
-      mesh_(source.mesh) {
+      mesh_(source.mesh), cache_(source.textures) {
     const Mesh& mesh = source.mesh;
     triangle_texture_.resize(indices.size() / 3);
     textures_.assign(mesh.materials.size(), nullptr);
@@ -123,6 +123,7 @@ SourceSurface ReferenceSurface::bake_source(TriangleRange range) const {
     s.triangle_texture = triangle_texture_;
     s.textures = textures_;
     s.solid = solid_;
+    s.texture_level = [&cache = cache_](std::uint32_t texture, int shift) -> const RgbImage& { return cache.get(texture, shift); };
     s.rays = &rays;
     s.nearest = &distance;
     s.range = range;
@@ -216,6 +217,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
                                                                  3.5 * measured));
         bake.max_distance = 2 * measured + 2 * source_texel + 1e-3;
         bake.max_size = options.max_texture_size;
+        bake.source_texel = source_texel;
         BakeStats stats;
         BakedTile baked = bake_tile(local.positions, local.indices, reference.bake_source(input.range), bake, &stats);
         content = std::move(baked.content);

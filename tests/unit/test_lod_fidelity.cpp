@@ -19,13 +19,13 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Generates a cave of `triangles` (textures of 256²) in dir/cave; the options build it into dir/tiles.
+// Generates a cave of `triangles` (textures of texture_size²) in dir/cave; the options build it into dir/tiles.
 tessera::BuildOptions generated_cave(const fs::path& dir, std::size_t triangles, int atlases, std::size_t tile_triangles,
-                                     std::size_t error_samples) {
+                                     std::size_t error_samples, int texture_size = 256) {
     tessera::CaveOptions o;
     o.triangles = triangles;
     o.atlases = atlases;
-    o.texture_size = 256;
+    o.texture_size = texture_size;
     tessera::generate_cave(o, dir / "cave");
     tessera::BuildOptions b;
     b.inputs = {dir / "cave" / "cave.obj"};
@@ -130,6 +130,30 @@ TEST_F(LodFidelity, BakedTexturesMatchTheSource) {
     const auto& finest_inner = levels[levels.size() - 2];
     ASSERT_FALSE(finest_inner["delta_e_mean"].is_null());
     EXPECT_LE(finest_inner["delta_e_mean"].get<double>(), 7.0);
+}
+
+// Every inner level's atlases against the source, on a cave whose levels are millimetres to
+// centimetres off the surface (100,000 triangles in 8,000-triangle tiles, 2048² textures: texels of
+// 19–36 mm over source texels of 8–14 mm, as on the 1 M demo cave): mean CIE76 ΔE ≤ 3 per level
+// (2.74 · 2.71). A coarse texel is the source averaged over its footprint (bake.cpp); point-sampled,
+// the root was at 3.87 (level 1 2.84).
+TEST(BakedColour, MeanDeltaEAtMostThreeOnEveryLevel) {
+    const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("baked-colour-" + std::to_string(::getpid()));
+    fs::remove_all(d);
+    tessera::build_tileset(generated_cave(d, 100000, 2, 8000, 50000, 2048));
+    tessera::VerifyOptions options;
+    options.cuts = 0;
+    options.hausdorff_samples = 20000;
+    const tessera::VerifyResult r = tessera::verify_tileset(d / "tiles" / "tileset.json", {d / "cave" / "cave.obj"}, options);
+    std::printf("%s", tessera::verify_table(r).c_str());
+    std::size_t levels = 0;
+    for (const auto& l : r.report["levels"]) {
+        if (l["delta_e_mean"].is_null()) continue;
+        ++levels;
+        EXPECT_LE(l["delta_e_mean"].get<double>(), 3.0) << "depth " << l["depth"];
+    }
+    EXPECT_GE(levels, 2u);
+    fs::remove_all(d);
 }
 
 // A tileset georeferenced through PROJ (UTM zone 50N, 1.2° east of its central meridian: the ENU

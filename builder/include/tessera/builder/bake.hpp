@@ -4,6 +4,7 @@
 
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <vector>
 
@@ -22,6 +23,9 @@ struct SourceSurface {
     std::span<const std::uint32_t> triangle_texture; // 1 per triangle: index into `textures`
     std::vector<const RgbImage*> textures;           // nullptr: untextured, drawn in `solid`
     std::vector<std::array<std::uint8_t, 3>> solid;  // sRGB colour per texture index
+    // The texture downsampled by 2^shift (a box-filtered mip level, e.g. TextureCache::get); when
+    // empty, only `textures` (level 0) is sampled.
+    std::function<const RgbImage&(std::uint32_t texture, int shift)> texture_level;
     // Structures over all of `indices` built once and shared by many bakes, each within its
     // `range` of triangles; when null, bake_tile builds its own over the whole source.
     const RayCaster* rays = nullptr;
@@ -31,6 +35,8 @@ struct SourceSurface {
 
 struct BakeOptions {
     double texel_size = 0.01;   // metres per atlas texel on the tile's surface
+    double source_texel = 0;    // metres per source texel (0: unknown); a coarser atlas texel is
+                                // baked as the source averaged over its footprint
     double max_distance = 0.1;  // farthest source hit along the normal; beyond it, the nearest point
     int max_size = 4096;        // largest atlas side; texels grow until the charts fit
     int gutter = 2;             // baked texels around every chart (no bleeding under bilinear filtering)
@@ -43,14 +49,16 @@ struct BakeStats {
     double used_fraction = 0;   // chart rectangles / atlas
     double texel_size = 0;      // the texel size finally used
     std::size_t texels = 0;     // texels baked (charts and gutters)
-    std::size_t misses = 0;     // of those, texels whose normal rays found nothing near: nearest point used
+    std::size_t misses = 0;     // of those, texels none of whose normal rays found anything near: nearest point used
 };
 
 // Bakes a texture for the tile (positions + indices, e.g. a LocalMesh): segments it into charts
 // by region growing under a normal cone, projects each chart onto its plane, packs the charts
 // (stb_rect_pack), and gives every texel the source colour found from its surface point along
 // ± the interpolated normal (the nearer hit within max_distance; the first hit is never occluded),
-// else at the nearest source point, so that no texel is left unfilled. Texels outside the charts
+// else at the nearest source point, so that no texel is left unfilled. A texel 1.5 × the source's
+// (options.source_texel) or coarser averages 2 × 2 such rays over its footprint, each sampling the
+// source's mip level (source.texture_level) of half the texel. Texels outside the charts
 // and gutters are filled from coarser averages (push-pull), so no mip level shows a background.
 // Returns the content with its own vertices (split where charts meet), uvs and the atlas image
 // (not yet encoded); `source_vertex` of the returned mesh maps each vertex to its tile vertex.

@@ -73,6 +73,7 @@ public:
 
 private:
     const Mesh& mesh_;
+    TextureCache& cache_;
     std::vector<std::uint32_t> triangle_texture_;
     std::vector<const RgbImage*> textures_;
     std::vector<std::array<std::uint8_t, 3>> solid_;
