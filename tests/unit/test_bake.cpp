@@ -36,8 +36,10 @@ struct Bake : ::testing::Test {
 };
 
 // Mean ΔE between the baked atlas and the source texture at random points of the coarse surface
-// (the source colour taken at the nearest full-resolution point).
-double mean_delta_e(const tessera::BakedTile& baked, const tessera::SourceSurface& source, std::size_t samples) {
+// (the source colour taken at the nearest full-resolution point, from `reference` when given: the
+// source's textures filtered to the atlas's texel size).
+double mean_delta_e(const tessera::BakedTile& baked, const tessera::SourceSurface& source, std::size_t samples,
+                    const std::vector<const tessera::RgbImage*>& reference = {}) {
     const tessera::SurfaceDistance nearest(source.positions, source.indices);
     const auto& c = baked.content;
     std::mt19937 rng(3);
@@ -61,7 +63,8 @@ double mean_delta_e(const tessera::BakedTile& baked, const tessera::SourceSurfac
         const double sw[3] = {1 - hit.u - hit.v, hit.u, hit.v};
         double su = 0, sv = 0;
         for (int k = 0; k < 3; ++k) su += sw[k] * source.uvs[2 * st[k]], sv += sw[k] * source.uvs[2 * st[k] + 1];
-        const auto& image = *source.textures[source.triangle_texture[hit.triangle]];
+        const std::uint32_t texture = source.triangle_texture[hit.triangle];
+        const auto& image = reference.empty() ? *source.textures[texture] : *reference[texture];
         sum += tessera::delta_e76(tessera::sample_bilinear(baked.atlas, tu, tv), tessera::sample_bilinear(image, su, sv));
     }
     return sum / double(samples);
@@ -101,6 +104,42 @@ TEST_F(Bake, CoarseSurfaceGetsItsOwnAtlasMatchingTheSourceColours) {
     for (std::size_t i = 0; i < baked.atlas.pixels.size(); i += 3)
         black += baked.atlas.pixels[i] == 0 && baked.atlas.pixels[i + 1] == 0 && baked.atlas.pixels[i + 2] == 0;
     EXPECT_EQ(black, 0u);
+}
+
+// Texels four times the source's: each is the source averaged over its footprint (2 × 2 rays on the
+// source's mip level of half the texel), compared with the source filtered to the texel size (its
+// mip level 2); point-sampled (no mip levels given) the same atlas aliases and is twice as far off
+// (8.8 against 4.3). This cave's 512² textures are coarse for it (38.6 mm texels, 15 cm once four
+// times coarser, about the width of the texture's features, so no texel grid of that size holds
+// them): the ΔE ≤ 3 of every level is asserted on a cave with the demo's texel sizes
+// (BakedColour.MeanDeltaEAtMostThreeOnEveryLevel in test_lod_fidelity.cpp).
+TEST_F(Bake, CoarseTexelsAverageTheSourceOverTheirFootprint) {
+    tessera::TextureCache cache(mesh);
+    tessera::SourceSurface source{mesh.positions, mesh.uvs, mesh.indices, mesh.triangle_material, {}, {}};
+    std::vector<const tessera::RgbImage*> level2;
+    for (std::uint32_t m = 0; m < mesh.materials.size(); ++m) source.textures.push_back(&cache.get(m, 0));
+    for (std::uint32_t m = 0; m < mesh.materials.size(); ++m) level2.push_back(&cache.get(m, 2));
+
+    const std::vector<std::uint32_t> coarse = tessera::simplify_tile(mesh, mesh.indices, mesh.triangle_count() / 8);
+    const tessera::LocalMesh local = tessera::make_local(mesh, coarse);
+    const double error = tessera::hausdorff_distance(mesh.positions, mesh.indices, local.positions, local.indices);
+    const double source_texel = tessera::source_texel_size(mesh, tessera::vertex_materials(mesh), tessera::make_local(mesh, mesh.indices), cache);
+    tessera::BakeOptions options;
+    options.texel_size = 4 * source_texel;
+    options.max_distance = 2 * error + 2 * source_texel;
+
+    tessera::BakeStats point_stats, footprint_stats;
+    const tessera::BakedTile point = tessera::bake_tile(local.positions, local.indices, source, options, &point_stats);
+    options.source_texel = source_texel;
+    source.texture_level = [&](std::uint32_t texture, int shift) -> const tessera::RgbImage& { return cache.get(texture, shift); };
+    const tessera::BakedTile footprint = tessera::bake_tile(local.positions, local.indices, source, options, &footprint_stats);
+    ASSERT_EQ(point_stats.texel_size, footprint_stats.texel_size);
+    const double de_point = mean_delta_e(point, source, 20000, level2), de_footprint = mean_delta_e(footprint, source, 20000, level2);
+    std::printf("[ bake     ] texel %.1f mm (source %.1f mm): mean ΔE against the source's mip level 2: point-sampled %.2f, "
+                "footprint %.2f; fallbacks %zu of %zu texels\n",
+                footprint_stats.texel_size * 1e3, source_texel * 1e3, de_point, de_footprint, footprint_stats.misses, footprint_stats.texels);
+    EXPECT_LT(de_footprint, 0.6 * de_point);
+    EXPECT_LE(double(footprint_stats.misses), 0.01 * double(footprint_stats.texels));
 }
 
 TEST_F(Bake, DeltaEOfKnownColours) {
