@@ -10,6 +10,7 @@
 #include <cstring>
 #include <limits>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <string_view>
 #include <unordered_map>
@@ -152,6 +153,20 @@ struct Piece {
     std::string error;
     std::size_t error_line = 0;
     bool error_in_face = false;
+
+    void clear() {
+        lines = 0;
+        positions.clear();
+        colors.clear();
+        colored.clear();
+        uvs.clear();
+        faces.clear();
+        corners.clear();
+        materials.clear();
+        error.clear();
+        error_line = 0;
+        error_in_face = false;
+    }
 };
 
 // Where the piece starting at `from` ends: past the first line end after kPieceBytes that does
@@ -326,6 +341,10 @@ private:
         const std::size_t page = std::size_t(::sysconf(_SC_PAGESIZE));
         const std::size_t threads = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
         using Ptr = std::shared_ptr<Piece>;
+        // Pieces stitched are parsed into again: their buffers keep their capacity, so that
+        // parsing allocates (and faults in) no fresh memory piece after piece.
+        std::vector<Ptr> spare;
+        std::mutex spare_mutex;
         tbb::parallel_pipeline(
             2 * threads + 2,
             tbb::make_filter<void, Ptr>(tbb::filter_mode::serial_in_order,
@@ -334,7 +353,18 @@ private:
                                                 control.stop();
                                                 return Ptr();
                                             }
-                                            auto piece = std::make_shared<Piece>();
+                                            Ptr piece;
+                                            {
+                                                std::lock_guard lock(spare_mutex);
+                                                if (!spare.empty()) {
+                                                    piece = std::move(spare.back());
+                                                    spare.pop_back();
+                                                }
+                                            }
+                                            if (piece)
+                                                piece->clear();
+                                            else
+                                                piece = std::make_shared<Piece>();
                                             piece->begin = next;
                                             piece->end = next = piece_end(next, end);
                                             return piece;
@@ -351,6 +381,8 @@ private:
                         ::madvise(const_cast<char*>(released), std::size_t(to - released), MADV_DONTNEED);
                         released = to;
                     }
+                    std::lock_guard lock(spare_mutex);
+                    spare.push_back(std::move(piece));
                 }));
     }
 
