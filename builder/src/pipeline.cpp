@@ -680,8 +680,18 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             std::uint64_t triangle_counter = 0;
             double vertex_seconds = 0;
             Progress progress("georeference", ingest.staged.size(), options.quiet);
-            for (std::size_t i = 0; i < ingest.staged.size(); ++i) {
-                Mesh part = read_bucket(ingest.staged[i], ingest.materials, false);
+            // The staged parts in order, each read while the one before it is handled.
+            const auto for_each_staged = [&](const std::function<void(std::size_t, Mesh&)>& handle) {
+                Mesh next = read_bucket(ingest.staged[0], ingest.materials, false);
+                for (std::size_t i = 0; i < ingest.staged.size(); ++i) {
+                    Mesh part = std::move(next);
+                    tbb::parallel_invoke([&] { handle(i, part); },
+                                         [&] {
+                                             if (i + 1 < ingest.staged.size()) next = read_bucket(ingest.staged[i + 1], ingest.materials, false);
+                                         });
+                }
+            };
+            for_each_staged([&](std::size_t i, Mesh& part) {
                 part.origin = ingest.staged_origin[i];
                 GeoreferenceResult r = georeference_mesh(part, georeference);
                 if (r.vertices_per_second > 0) vertex_seconds += double(part.vertex_count()) / r.vertices_per_second;
@@ -710,7 +720,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 fs::remove(ingest.staged[i]);
                 append_bucket_block(ingest.staged[i], part, part.indices, part.triangle_material, part.has_uvs(), part.has_colors());
                 progress.advance();
-            }
+            });
             placed.vertices_per_second = vertex_seconds > 0 ? double(ingest.vertices) / vertex_seconds : 0;
             mesh.origin = origin;
             // Buckets: cells of the sample's k-d tree holding at most half of `capacity` triangles,
@@ -719,8 +729,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             const BucketTree tree = make_bucket_tree(std::move(sample),
                                                      std::size_t(0.5 * double(capacity) * double(samples) / double(ingest.triangles)));
             std::vector<std::uint64_t> bucket_triangles(tree.bucket_nodes.size(), 0);
-            for (std::size_t i = 0; i < ingest.staged.size(); ++i) {
-                Mesh part = read_bucket(ingest.staged[i], ingest.materials, false);
+            for_each_staged([&](std::size_t i, Mesh& part) {
                 // Each triangle's bucket (on TBB's threads), the triangles gathered per bucket in
                 // their order, and every bucket's block built and appended on a thread of its own.
                 std::vector<std::uint32_t> bucket_of(part.triangle_count());
@@ -745,7 +754,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 }, tbb::simple_partitioner());
                 note_temp();
                 fs::remove(ingest.staged[i]);
-            }
+            });
             describe_placement(geo, georeference, placed);
             geo["welded_border_vertices"] = welded;
             report["georeference"] = geo;
