@@ -38,7 +38,7 @@ std::vector<std::uint32_t> weld_by_position(std::span<const float> positions) {
 }
 
 std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                         std::size_t target_triangles, Seams seams, Borders borders) {
+                                         std::size_t target_triangles, Seams seams, Borders borders, double max_error) {
     // meshopt_simplify asserts target ≤ input: a tile already within its target stays as it is.
     if (target_triangles * 3 >= indices.size()) return {indices.begin(), indices.end()};
     LocalMesh local = make_local(mesh, indices);
@@ -58,23 +58,37 @@ std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::
         local = std::move(welded);
     }
     std::vector<std::uint32_t> out(local.indices.size());
-    // The triangle count drives the simplification; the measured error is what gets declared.
-    const float no_error_limit = 1.0f;
+    // The triangle count drives the simplification, unless an error limit stops it first (meshopt
+    // takes it relative to the mesh's extent); the measured error is what gets declared.
+    float error_limit = 1.0f;
+    if (max_error > 0) {
+        const float scale = meshopt_simplifyScale(local.positions.data(), local.source_vertex.size(), sizeof(float) * 3);
+        if (scale > 0) error_limit = float(std::min(1.0, max_error / scale));
+    }
     std::size_t count = meshopt_simplify(out.data(), local.indices.data(), local.indices.size(), local.positions.data(),
                                          local.source_vertex.size(), sizeof(float) * 3, target_triangles * 3,
-                                         no_error_limit, borders == Borders::lock ? meshopt_SimplifyLockBorder : 0, nullptr);
+                                         error_limit, borders == Borders::lock ? meshopt_SimplifyLockBorder : 0, nullptr);
     out.resize(count);
     for (auto& v : out) v = local.source_vertex[v];
     return out;
 }
 
 std::vector<std::uint32_t> simplify_within_budget(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                                  std::size_t target_triangles, std::size_t budget, Seams seams) {
+                                                  std::size_t target_triangles, std::size_t budget, Seams seams,
+                                                  CoarserUntil coarser) {
     std::size_t target = std::max<std::size_t>(1, std::min(target_triangles, budget));
     std::vector<std::uint32_t> out;
     // The skirt grows with the border, which shrinks as the surface does: two rounds settle it.
     for (int round = 0; round < 4; ++round) {
-        out = simplify_tile(mesh, indices, target, seams);
+        if (round == 0 && coarser.error > 0) {
+            // Down to the floor unless the error limit stops it first, so never above the target.
+            out = simplify_tile(mesh, indices, std::min(target, std::max<std::size_t>(1, coarser.floor_triangles)), seams,
+                                Borders::simplify, coarser.error);
+            if (out.size() / 3 > target) out = simplify_tile(mesh, indices, target, seams);
+            target = std::max<std::size_t>(1, out.size() / 3);
+        } else {
+            out = simplify_tile(mesh, indices, target, seams);
+        }
         const LocalMesh local = make_local(mesh, out);
         const std::size_t skirt = 2 * border_edges(local.positions, local.indices).size();
         if (out.size() / 3 + skirt <= budget || target == 1) break;

@@ -16,6 +16,7 @@
 #include "tessera/builder/colour_balance.hpp"
 #include "tessera/builder/pipeline.hpp"
 #include "tessera/georeference.hpp"
+#include "tessera/glb_writer.hpp"
 #include "tessera/readers.hpp"
 #include "tessera/surface_distance.hpp"
 
@@ -329,11 +330,14 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
         concatenate(tiles, leaves, replaced_positions, replaced);
         const SurfaceDistance replaced_surface(replaced_positions, replaced);
         std::vector<std::uint32_t> surface;
+        // A surface vertex is a source vertex moved by the tile's own Draco step (recorded in the
+        // glb; inner tiles are quantised after their error), a skirt's lies off the surface.
+        const double step = std::max(position_step, glb_position_step(folder / t.uri));
         for (std::size_t k = 0; k + 2 < t.indices.size(); k += 3) {
             bool on = true;
             for (int c = 0; c < 3 && on; ++c) {
                 const std::uint32_t v = t.indices[k + std::size_t(c)];
-                on = replaced_surface.distance({t.positions[3 * v], t.positions[3 * v + 1], t.positions[3 * v + 2]}) <= 1.5 * position_step;
+                on = replaced_surface.distance({t.positions[3 * v], t.positions[3 * v + 1], t.positions[3 * v + 2]}) <= 1.5 * step;
             }
             if (on) surface.insert(surface.end(), t.indices.begin() + std::ptrdiff_t(k), t.indices.begin() + std::ptrdiff_t(k + 3));
         }

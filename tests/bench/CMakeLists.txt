@@ -9,3 +9,7 @@ target_include_directories(tessera_annotation_bench PRIVATE ${PROJECT_SOURCE_DIR
 target_link_libraries(tessera_annotation_bench PRIVATE tessera_server tessera_warnings Boost::boost Threads::Threads)
 target_compile_definitions(tessera_annotation_bench PRIVATE TESSERA_SERVE_EXE="$<TARGET_FILE:tessera-serve>")
 add_dependencies(tessera_annotation_bench tessera-serve)
+
+# Where a tileset's bytes go per depth (JPEG, Draco geometry, its uvs and skirts): tests/bench/lod_bytes.cpp.
+add_executable(tessera_lod_bytes lod_bytes.cpp)
+target_link_libraries(tessera_lod_bytes PRIVATE tessera_tiles tessera_warnings nlohmann_json::nlohmann_json)

@@ -285,6 +285,27 @@ TEST(GlbWriter, DracoFinePositionStepOnLargeExtent) {
     EXPECT_LE(worst, 0.5e-4 + 3e-5);
 }
 
+TEST(GlbWriter, RecordsItsDracoPositionStep) {
+    // The grid Draco used (range / (2^bits - 1), at most the option's step) is written in
+    // asset.extras, and glb_position_step reads it back from the file; plain buffers record none.
+    TileContent c = make_patch(30, 20, 12.0, 9.0);
+    for (double step : {1e-4, 2.5e-3}) {
+        GlbOptions o;
+        o.position_step = step;
+        const auto bytes = write_glb(c, o);
+        const double recorded = parse_glb(bytes).gltf["asset"]["extras"]["tessera"]["positionStep"].get<double>();
+        EXPECT_LE(recorded, step);
+        EXPECT_GT(recorded, step / 2) << "one bit fewer would have done";
+        save_sample("draco_step.glb", bytes);
+        EXPECT_DOUBLE_EQ(tessera::glb_position_step(samples_dir() / "draco_step.glb"), recorded);
+    }
+    GlbOptions plain;
+    plain.draco = false;
+    save_sample("plain_step.glb", write_glb(c, plain));
+    EXPECT_EQ(tessera::glb_position_step(samples_dir() / "plain_step.glb"), 0);
+    EXPECT_EQ(tessera::glb_position_step(samples_dir() / "no-such.glb"), 0);
+}
+
 TEST(GlbWriter, VertexColoursWithoutImage) {
     for (bool draco : {false, true}) {
         TileContent c = make_patch(5, 5, 1.0, 1.0);

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <fstream>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -205,6 +206,12 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
 
     if (o.draco) {
         const int bits = position_bits(mn, mx, o.position_step);
+        // The grid Draco puts the positions on (its step: the largest axis range over 2^bits - 1
+        // intervals), so that readers of the tile know how far a vertex moved: up to half a step
+        // per axis. `tessera-build verify` tells a tile's surface from its skirt by it.
+        double range = 0.0;
+        for (int a = 0; a < 3; ++a) range = std::max(range, double(mx[a]) - double(mn[a]));
+        gltf["asset"]["extras"] = {{"tessera", {{"positionStep", range / (std::ldexp(1.0, bits) - 1.0)}}}};
         DracoResult d = encode_draco(pos, c, with_uvs, with_colors, bits, o);
         const int view = bin.add_view(d.buffer.data(), d.buffer.size(), 0, views);
         json draco_attrs = {{"POSITION", d.position_id}};
@@ -308,6 +315,23 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
     append_u32(out, 0x004E4942);  // "BIN\0"
     out.insert(out.end(), body.begin(), body.end());
     return out;
+}
+
+double glb_position_step(const std::filesystem::path& file) {
+    std::ifstream in(file, std::ios::binary);
+    std::uint8_t header[20];
+    if (!in.read(reinterpret_cast<char*>(header), sizeof header)) return 0;
+    const auto u32 = [&](int at) {
+        return std::uint32_t(header[at]) | std::uint32_t(header[at + 1]) << 8 | std::uint32_t(header[at + 2]) << 16 |
+               std::uint32_t(header[at + 3]) << 24;
+    };
+    if (u32(0) != 0x46546C67 || u32(16) != 0x4E4F534A || u32(12) > u32(8)) return 0;
+    std::string text(u32(12), '\0');
+    if (!in.read(text.data(), std::streamsize(text.size()))) return 0;
+    const json gltf = json::parse(text, nullptr, false);
+    if (gltf.is_discarded()) return 0;
+    const json step = gltf.value("asset", json::object()).value("extras", json::object()).value("tessera", json::object()).value("positionStep", json());
+    return step.is_number() ? step.get<double>() : 0;
 }
 
 }  // namespace tessera

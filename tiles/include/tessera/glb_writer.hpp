@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -28,5 +29,10 @@ struct GlbOptions {
 
 // Throws std::invalid_argument when the content is inconsistent (index out of range, sizes).
 std::vector<std::uint8_t> write_glb(const TileContent& content, const GlbOptions& options = {});
+
+// The Draco position step a glb written by write_glb records (asset.extras.tessera.positionStep:
+// its positions moved by at most half of it per axis), or 0 if it records none (no Draco, another
+// writer, not a glb).
+double glb_position_step(const std::filesystem::path& file);
 
 }  // namespace tessera
