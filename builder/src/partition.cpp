@@ -90,17 +90,20 @@ struct Partitioner {
 
 }  // namespace
 
+void triangle_centroid(const Mesh& mesh, std::size_t t, float c[3]) {
+    for (int k = 0; k < 3; ++k) {
+        float s = 0;
+        for (int j = 0; j < 3; ++j) s += mesh.positions[3 * std::size_t(mesh.indices[3 * t + std::size_t(j)]) + std::size_t(k)];
+        c[k] = s / 3.0f;
+    }
+}
+
 std::vector<TileNode> partition_kdtree(const Mesh& mesh, std::size_t max_triangles) {
     assert(max_triangles > 0);
     const std::size_t n = mesh.triangle_count();
     std::vector<float> centroids(3 * n);
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t t = r.begin(); t < r.end(); ++t)
-            for (int k = 0; k < 3; ++k) {
-                float s = 0;
-                for (int c = 0; c < 3; ++c) s += mesh.positions[3 * std::size_t(mesh.indices[3 * t + c]) + k];
-                centroids[3 * t + k] = s / 3.0f;
-            }
+        for (std::size_t t = r.begin(); t < r.end(); ++t) triangle_centroid(mesh, t, &centroids[3 * t]);
     });
     std::vector<std::uint32_t> order(n);
     std::iota(order.begin(), order.end(), 0u);

@@ -391,15 +391,6 @@ void apply_signature(BuildOptions& options, const nlohmann::json& signature) {
     options.colour_balance = signature.at("colour_balance").get<bool>();
 }
 
-// The centroid of triangle `t` of `mesh`, as partition_kdtree computes it.
-void centroid(const Mesh& mesh, std::size_t t, float* c) {
-    for (int k = 0; k < 3; ++k) {
-        float s = 0;
-        for (int j = 0; j < 3; ++j) s += mesh.positions[3 * std::size_t(mesh.indices[3 * t + std::size_t(j)]) + std::size_t(k)];
-        c[k] = s / 3.0f;
-    }
-}
-
 // Parts of the input as read; kept in memory while they fit one bucket, else spilled to disk.
 struct Ingest {
     std::vector<Mesh> held;
@@ -714,7 +705,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 sample.resize(before + 3 * taken);
                 tbb::parallel_for(tbb::blocked_range<std::size_t>(0, taken, 1 << 14), [&](const auto& r) {
                     for (std::size_t j = r.begin(); j < r.end(); ++j)
-                        centroid(part, std::size_t(first + j * stride), &sample[before + 3 * j]);
+                        triangle_centroid(part, std::size_t(first + j * stride), &sample[before + 3 * j]);
                 });
                 triangle_counter += part.triangle_count();
                 fs::remove(ingest.staged[i]);
@@ -736,7 +727,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 tbb::parallel_for(tbb::blocked_range<std::size_t>(0, part.triangle_count(), 1 << 14), [&](const auto& r) {
                     for (std::size_t t = r.begin(); t < r.end(); ++t) {
                         float c[3];
-                        centroid(part, t, c);
+                        triangle_centroid(part, t, c);
                         bucket_of[t] = std::uint32_t(tree.bucket_of(c));
                     }
                 });

@@ -22,6 +22,9 @@ struct TileNode {
     std::vector<std::uint32_t> indices;  // the tile's triangles, as indices into the source mesh's vertices
 };
 
+// The centroid of triangle `t` of `mesh` (float sums, as the partition and the buckets use it).
+void triangle_centroid(const Mesh& mesh, std::size_t t, float c[3]);
+
 // Adaptive k-d partition by triangle centroid. A node with more than `max_triangles` triangles is
 // cut at the median of its longest axis, and each half again, giving up to four children with
 // equal triangle counts, so the tree is balanced whatever the density. Leaves keep their
