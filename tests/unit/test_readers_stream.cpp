@@ -39,6 +39,17 @@ void expect_same_mesh(const tessera::Mesh& a, const tessera::Mesh& b) {
     }
 }
 
+// A generated cave in a fresh folder of its own (cave.obj, its .mtl and atlases).
+fs::path generated_cave(const std::string& name, std::uint64_t triangles, int atlases, int texture_size) {
+    const fs::path dir = tessera::test::fresh_dir("readers-stream", name);
+    tessera::CaveOptions o;
+    o.triangles = triangles;
+    o.atlases = atlases;
+    o.texture_size = texture_size;
+    tessera::generate_cave(o, dir);
+    return dir;
+}
+
 // The chunks of a streaming reader, put back together: equals the whole-file read triangle by
 // triangle (positions, uvs, colours and material of every corner).
 void expect_chunks_are_whole(const tessera::Mesh& whole, std::size_t max_triangles,
@@ -77,12 +88,7 @@ void expect_chunks_are_whole(const tessera::Mesh& whole, std::size_t max_triangl
 }
 
 TEST(ReadObjChunks, ChunksTogetherAreTheWholeFile) {
-    const fs::path dir = tessera::test::fresh_dir("readers-stream", "obj");
-    tessera::CaveOptions o;
-    o.triangles = 20000;
-    o.atlases = 3;
-    o.texture_size = 64;
-    tessera::generate_cave(o, dir);
+    const fs::path dir = generated_cave("obj", 20000, 3, 64);
     const tessera::Mesh whole = tessera::read_obj(dir / "cave.obj");
 
     expect_chunks_are_whole(whole, 3000, [&](const auto& chunk) { tessera::read_obj_chunks(dir / "cave.obj", 3000, chunk); }, 6);
@@ -288,12 +294,7 @@ void obj_to_ply(const fs::path& obj, const fs::path& ply, PlyFormat format) {
 }
 
 TEST(ReadPlyChunks, ChunksTogetherAreTheWholeFileInEveryFormat) {
-    const fs::path dir = tessera::test::fresh_dir("readers-stream", "ply");
-    tessera::CaveOptions o;
-    o.triangles = 20000;
-    o.atlases = 3;
-    o.texture_size = 64;
-    tessera::generate_cave(o, dir);
+    const fs::path dir = generated_cave("ply", 20000, 3, 64);
     const tessera::Mesh obj = tessera::read_obj(dir / "cave.obj");
     for (const PlyFormat format : {PlyFormat::ascii, PlyFormat::little, PlyFormat::big}) {
         SCOPED_TRACE(int(format));
@@ -345,12 +346,7 @@ TEST(ReadPlyChunks, ChunksTogetherAreTheWholeFileInEveryFormat) {
 // The same mesh as OBJ and as binary PLY, built out of core (both streamed in chunks): the same
 // tileset, byte for byte.
 TEST(ReadPlyChunks, OutOfCorePlyBuildEqualsTheObjBuild) {
-    const fs::path dir = tessera::test::fresh_dir("readers-stream", "ply-build");
-    tessera::CaveOptions o;
-    o.triangles = 30000;
-    o.atlases = 2;
-    o.texture_size = 128;
-    tessera::generate_cave(o, dir);
+    const fs::path dir = generated_cave("ply-build", 30000, 2, 128);
     obj_to_ply(dir / "cave.obj", dir / "cave.ply", PlyFormat::little);
     std::map<std::string, std::string> files[2];
     for (int k = 0; k < 2; ++k) {
