@@ -586,12 +586,14 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
                 std::error_code ec;
                 const std::uint64_t bytes = fs::file_size(file, ec);
-                // An OBJ or PLY that may not fit (OBJ text takes ~60 bytes or more per triangle, a
-                // binary PLY ~24) is read in chunks straight into staging files: memory holds its
-                // vertex lists and one chunk.
-                const bool obj = ext == ".obj", ply = ext == ".ply";
-                if ((obj || ply) && !ec &&
-                    (options.out_of_core || !ingest.staged.empty() || ingest.triangles + bytes / (obj ? 60 : 24) > capacity)) {
+                // An OBJ, PLY or glTF that may not fit (OBJ text takes ~60 bytes or more per
+                // triangle, a binary PLY ~24; a glTF declares its count) is read in chunks straight
+                // into staging files: memory holds its vertex lists (glTF: one primitive's remap)
+                // and one chunk.
+                const bool obj = ext == ".obj", ply = ext == ".ply", gltf = ext == ".glb" || ext == ".gltf";
+                if ((obj || ply || gltf) && !ec &&
+                    (options.out_of_core || !ingest.staged.empty() ||
+                     ingest.triangles + (gltf ? gltf_triangle_count(file) : bytes / (obj ? 60 : 24)) > capacity)) {
                     fs::create_directories(work);
                     for (Mesh& held : ingest.held) ingest.stage(held, work);
                     ingest.held.clear();
@@ -606,8 +608,10 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     const auto chunk_triangles = std::size_t(std::min<std::uint64_t>(capacity, 4'000'000));
                     if (obj)
                         read_obj_chunks(file, chunk_triangles, stage_chunk);
-                    else
+                    else if (ply)
                         read_ply_chunks(file, chunk_triangles, stage_chunk);
+                    else
+                        read_gltf_chunks(file, chunk_triangles, stage_chunk);
                     ingest.materials.insert(ingest.materials.end(), file_materials.begin(), file_materials.end());
                     report["inputs"].push_back({{"file", file.string()}, {"triangles", ingest.triangles - triangles_before},
                                                 {"vertices", ingest.vertices - vertices_before},

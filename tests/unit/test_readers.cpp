@@ -708,7 +708,7 @@ TEST_F(ReadTest, ReadGltfBadInput) {
     expect_input_error([&] { read_gltf(write("junk.gltf", "{ not json")); }, {"junk.gltf", "cannot parse"});
     GltfQuad q;
     q.j["buffers"][0]["uri"] = "missing.bin";
-    expect_input_error([&] { read_gltf(write("nobin.gltf", q.j.dump())); }, {"nobin.gltf", "cannot parse"});
+    expect_input_error([&] { read_gltf(write("nobin.gltf", q.j.dump())); }, {"nobin.gltf", "buffer 0: 'missing.bin' not found"});
     q.j["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64(q.bin);
     GltfQuad bad = q;
     bad.j["accessors"][3]["count"] = 600;
