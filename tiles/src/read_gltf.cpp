@@ -123,18 +123,21 @@ struct Primitive {
     int mode = kTriangles;
     AccessorView position, uv, color, indices;
     bool indexed = false, has_uv = false, has_color = false;
-    bool draco = false;
-    std::vector<double> draco_position;
-    std::vector<float> draco_uv, draco_color;
-    std::vector<std::uint32_t> draco_triangles;
+    bool draco = false;  // read from the decoded Draco mesh in place
+    std::unique_ptr<draco::Mesh> draco_mesh;
+    const draco::PointAttribute *draco_position = nullptr, *draco_uv = nullptr, *draco_color = nullptr;
+    int draco_color_components = 0;
 
-    std::uint64_t corner_count() const { return draco ? draco_triangles.size() : indexed ? indices.count : vertex_count; }
+    std::uint64_t corner_count() const {
+        return draco ? 3 * std::uint64_t(draco_mesh->num_faces()) : indexed ? indices.count : vertex_count;
+    }
     std::uint64_t triangle_count() const {
         const std::uint64_t n = corner_count();
         return mode == kTriangles ? n / 3 : n >= 3 ? n - 2 : 0;
     }
     std::uint32_t corner(std::uint64_t i) const {
-        return draco ? draco_triangles[i] : indexed ? indices.index(i) : static_cast<std::uint32_t>(i);
+        if (draco) return draco_mesh->face(draco::FaceIndex(static_cast<std::uint32_t>(i / 3)))[i % 3].value();
+        return indexed ? indices.index(i) : static_cast<std::uint32_t>(i);
     }
     // The corners of triangle t, in the primitive's vertex numbering.
     std::array<std::uint64_t, 3> triangle(std::uint64_t t) const {
@@ -157,7 +160,7 @@ public:
 
     // The faces in scene order, in chunks of at most `max_triangles`, each a mesh with its own
     // vertices. Memory holds one chunk and the current primitive's vertex remap (4 bytes per
-    // vertex of the primitive; a Draco primitive also its decoded arrays); the pages of the
+    // vertex of the primitive; a Draco primitive also its decoded Draco mesh); the pages of the
     // mapped buffers are given back at every chunk.
     void read_chunks(std::size_t max_triangles, const std::function<void(Mesh&)>& chunk) {
         parse(&chunk, max_triangles);
@@ -480,7 +483,7 @@ private:
         draco::Decoder decoder;
         auto decoded = decoder.DecodeMeshFromBuffer(&in);
         if (!decoded.ok()) fail(where + ": Draco decoding failed: " + decoded.status().error_msg_string());
-        const std::unique_ptr<draco::Mesh> dm = std::move(decoded).value();
+        std::unique_ptr<draco::Mesh> dm = std::move(decoded).value();
         auto attribute = [&](const char* name) -> const draco::PointAttribute* {
             const int id = ref_of(*attrs, name, where + ": Draco attributes");
             if (id < 0) return nullptr;
@@ -492,22 +495,12 @@ private:
         if (!pos) fail(where + ": Draco primitive without POSITION");
         const draco::PointAttribute* uv = attribute("TEXCOORD_0");
         const draco::PointAttribute* col = attribute("COLOR_0");
-        const int color_components = col ? std::clamp<int>(col->num_components(), 3, 4) : 0;
         d.draco = true;
         d.vertex_count = dm->num_points();
-        d.draco_position.resize(3 * d.vertex_count);
-        if (uv) d.draco_uv.resize(2 * d.vertex_count), d.has_uv = true;
-        if (col) d.draco_color.assign(4 * d.vertex_count, 1.0f), d.has_color = true;
-        for (draco::PointIndex p(0); p < dm->num_points(); ++p) {
-            const std::size_t i = p.value();
-            if (!pos->ConvertValue<double>(pos->mapped_index(p), 3, &d.draco_position[3 * i])) fail(where + ": Draco POSITION cannot be read");
-            if (uv && !uv->ConvertValue<float>(uv->mapped_index(p), 2, &d.draco_uv[2 * i])) fail(where + ": Draco TEXCOORD_0 cannot be read");
-            if (col && !col->ConvertValue<float>(col->mapped_index(p), static_cast<std::int8_t>(color_components), &d.draco_color[4 * i]))
-                fail(where + ": Draco COLOR_0 cannot be read");
-        }
-        d.draco_triangles.reserve(3 * dm->num_faces());
-        for (draco::FaceIndex f(0); f < dm->num_faces(); ++f)
-            for (int c = 0; c < 3; ++c) d.draco_triangles.push_back(dm->face(f)[c].value());
+        d.draco_position = pos, d.draco_uv = uv, d.draco_color = col;
+        d.has_uv = uv, d.has_color = col;
+        d.draco_color_components = col ? std::clamp<int>(col->num_components(), 3, 4) : 0;
+        d.draco_mesh = std::move(dm);
         if (d.mode == kStrip) d.mode = kTriangles;  // Draco decodes a strip as triangles
     }
 
@@ -618,8 +611,14 @@ private:
 
     std::uint32_t new_vertex(const Primitive& d, std::uint64_t i, const Eigen::Matrix4d& world) {
         Eigen::Vector4d p;
-        if (d.draco) p << d.draco_position[3 * i], d.draco_position[3 * i + 1], d.draco_position[3 * i + 2], 1.0;
-        else p << d.position.get(i, 0), d.position.get(i, 1), d.position.get(i, 2), 1.0;
+        const draco::PointIndex point(static_cast<std::uint32_t>(i));
+        if (d.draco) {
+            double xyz[3];
+            if (!d.draco_position->ConvertValue<double>(d.draco_position->mapped_index(point), 3, xyz)) fail(d.where + ": Draco POSITION cannot be read");
+            p << xyz[0], xyz[1], xyz[2], 1.0;
+        } else {
+            p << d.position.get(i, 0), d.position.get(i, 1), d.position.get(i, 2), 1.0;
+        }
         if (!p.allFinite()) fail(d.where + ": vertex " + std::to_string(i) + " has a non-finite coordinate");
         const Eigen::Vector4d w = world * p;
         const double z_up[3] = {w.x(), -w.z(), w.y()};  // glTF is y-up, Tessera z-up
@@ -628,8 +627,8 @@ private:
 
         float uv[2] = {0.0f, 0.0f};
         if (d.has_uv) {
-            if (d.draco) uv[0] = d.draco_uv[2 * i], uv[1] = d.draco_uv[2 * i + 1];
-            else uv[0] = static_cast<float>(d.uv.get(i, 0)), uv[1] = static_cast<float>(d.uv.get(i, 1));
+            if (d.draco && !d.draco_uv->ConvertValue<float>(d.draco_uv->mapped_index(point), 2, uv)) fail(d.where + ": Draco TEXCOORD_0 cannot be read");
+            if (!d.draco) uv[0] = static_cast<float>(d.uv.get(i, 0)), uv[1] = static_cast<float>(d.uv.get(i, 1));
             if (!std::isfinite(uv[0]) || !std::isfinite(uv[1])) fail(d.where + ": vertex " + std::to_string(i) + " has a non-finite texture coordinate");
         }
         if (any_uv_) mesh_.uvs.insert(mesh_.uvs.end(), uv, uv + 2);
@@ -637,8 +636,11 @@ private:
         std::uint8_t rgba[4] = {255, 255, 255, 255};
         if (d.has_color) {
             double c[4] = {1, 1, 1, 1};
+            float decoded[4] = {1, 1, 1, 1};
+            if (d.draco && !d.draco_color->ConvertValue<float>(d.draco_color->mapped_index(point), static_cast<std::int8_t>(d.draco_color_components), decoded))
+                fail(d.where + ": Draco COLOR_0 cannot be read");
             const int n = d.draco ? 4 : std::min(d.color.components, 4);
-            for (int k = 0; k < n; ++k) c[k] = d.draco ? d.draco_color[4 * i + std::size_t(k)] : d.color.get(i, k);
+            for (int k = 0; k < n; ++k) c[k] = d.draco ? decoded[k] : d.color.get(i, k);
             for (int k = 0; k < 3; ++k) rgba[k] = linear_to_srgb8(c[k]);  // glTF colours are linear
             rgba[3] = static_cast<std::uint8_t>(std::lround(std::clamp(c[3], 0.0, 1.0) * 255.0));
         }

@@ -33,8 +33,8 @@ void read_ply_chunks(const std::filesystem::path& file, std::size_t max_triangle
 // order, in chunks of at most `max_triangles`. The JSON is parsed whole (it is small); the glb's
 // BIN chunk and external .bin buffers are memory-mapped and read in place (data: URIs are decoded
 // whole), so memory holds one chunk and the current primitive's vertex remap: 4 bytes per vertex
-// of the primitive (a Draco primitive also its decoded arrays, about 40 bytes per vertex and 12
-// per triangle). read_gltf is the same pass without the cuts.
+// of the primitive (a Draco primitive also its decoded Draco mesh, read in place). read_gltf is
+// the same pass without the cuts.
 void read_gltf_chunks(const std::filesystem::path& file, std::size_t max_triangles,
                       const std::function<void(Mesh&)>& chunk);
 
