@@ -1,6 +1,7 @@
 #include "tessera/builder/tile_builder.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
 #include <cmath>
 
@@ -174,17 +175,31 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     // query (max_distance).
     const SurfaceDistance tile_surface(local.positions, local.indices);
     const std::size_t first = input.range.first, count = std::min<std::size_t>(input.range.last, reference.indices.size() / 3) - first;
-    std::vector<std::uint32_t> replaced(reference.indices.begin() + std::ptrdiff_t(3 * first),
-                                        reference.indices.begin() + std::ptrdiff_t(3 * (first + count)));
-    std::sort(replaced.begin(), replaced.end());
-    replaced.erase(std::unique(replaced.begin(), replaced.end()), replaced.end());
+    // Each reference vertex once, in index order, through a bitmap over the mesh's vertices
+    // (cleared again as it is read): linear in the run, where sorting its corners cost k log k.
+    // Thread-local is safe here: nothing between setting and clearing it lets TBB run another task.
+    thread_local std::vector<std::uint64_t> seen;
+    seen.resize(std::max(seen.size(), (mesh.positions.size() / 3 + 63) / 64));
+    std::size_t low = seen.size(), high = 0, unique = 0;
+    for (std::size_t i = 3 * first; i < 3 * (first + count); ++i) {
+        const std::uint32_t v = reference.indices[i];
+        std::uint64_t& word = seen[v >> 6];
+        const std::uint64_t bit = std::uint64_t(1) << (v & 63);
+        unique += (word & bit) == 0;
+        word |= bit;
+        low = std::min<std::size_t>(low, v >> 6), high = std::max<std::size_t>(high, v >> 6);
+    }
     const std::size_t samples = std::max<std::size_t>(1, options.error_samples);
-    const std::size_t stride = std::max<std::size_t>(1, (replaced.size() + samples - 1) / samples);
+    const std::size_t stride = std::max<std::size_t>(1, (unique + samples - 1) / samples);
     std::vector<Eigen::Vector3d> reference_vertices;
-    reference_vertices.reserve(replaced.size() / stride + 1);
-    for (std::size_t i = 0; i < replaced.size(); i += stride) {
-        const float* p = &mesh.positions[3 * std::size_t(replaced[i])];
-        reference_vertices.emplace_back(p[0], p[1], p[2]);
+    reference_vertices.reserve(unique / stride + 1);
+    for (std::size_t w = low, k = 0; w <= high && w < seen.size(); ++w) {
+        for (std::uint64_t bits = seen[w]; bits; bits &= bits - 1, ++k)
+            if (k % stride == 0) {
+                const float* p = &mesh.positions[3 * (64 * w + std::size_t(std::countr_zero(bits)))];
+                reference_vertices.emplace_back(p[0], p[1], p[2]);
+            }
+        seen[w] = 0;
     }
     // The distance to the reference is 1-Lipschitz: a lattice point is no farther from it than from
     // a corner of its triangle plus the farthest corner's distance, so points near a corner need no

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <random>
 #include <set>
 #include <stdexcept>
 
@@ -82,6 +83,40 @@ TEST(SurfaceDistance, QueriesWithinATriangleRangeSeeOnlyThoseTriangles) {
     EXPECT_TRUE(d.within({5.0, 1.0, 0.0}, 3.0 + 1e-9));  // beyond the edge x = 2
     EXPECT_FALSE(d.within({5.0, 1.0, 0.0}, 3.0 - 1e-9));
     EXPECT_FALSE(d.within(p, -1.0));
+    // near_bound(): the distance to a triangle of the range within the radius, else infinity.
+    EXPECT_NEAR(d.near_bound(p, 0.126), 0.125, 1e-9);
+    EXPECT_EQ(d.near_bound(p, 0.124), INFINITY);
+    EXPECT_EQ(d.near_bound(p, 0.37, {near_triangles, all}), INFINITY) << "the near plane is outside the range";
+    EXPECT_NEAR(d.near_bound(p, 0.38, {near_triangles, all}), 0.375, 1e-9);
+    EXPECT_EQ(d.near_bound(p, -1.0), INFINITY);
+}
+
+// near_bound agrees with distance, whatever triangle the thread's last query left to be tried
+// first (points near and far, within the radius and beyond it, inside a range): within the radius
+// it is a triangle's distance, so at least the distance and at most the radius; beyond, infinity.
+TEST(SurfaceDistance, NearBoundBoundsTheDistance) {
+    const Soup wavy = grid(30, [](double u, double v) { return std::array<double, 3>{u, v, 0.05 * std::sin(9 * u) * std::cos(7 * v)}; });
+    const tessera::SurfaceDistance d(wavy.positions, wavy.indices);
+    const auto triangles = std::uint32_t(wavy.indices.size() / 3);
+    std::mt19937 random(5);
+    std::uniform_real_distribution<double> coordinate(-0.2, 1.2), radius(0.0, 0.3);
+    int within = 0, beyond = 0;
+    for (int i = 0; i < 3000; ++i) {
+        const Eigen::Vector3d p(coordinate(random), coordinate(random), 0.5 * coordinate(random) - 0.25);
+        const double r = radius(random);
+        const tessera::TriangleRange range = i % 3 == 0 ? tessera::TriangleRange{triangles / 4, triangles / 2} : tessera::TriangleRange{};
+        const double exact = d.distance(p, range), bound = d.near_bound(p, r, range);
+        if (exact <= r - 1e-12) {
+            EXPECT_GE(bound, exact - 1e-12) << "point " << i;
+            EXPECT_LE(bound, r) << "point " << i;
+            ++within;
+        } else if (exact > r + 1e-12) {
+            EXPECT_EQ(bound, INFINITY) << "point " << i;
+            ++beyond;
+        }
+    }
+    EXPECT_GT(within, 300);
+    EXPECT_GT(beyond, 300);
 }
 
 // max_distance skips samples by early-out queries and by their bounds, and still returns the

@@ -143,26 +143,32 @@ double SurfaceDistance::distance(const Eigen::Vector3d& point, TriangleRange ran
 }
 
 bool SurfaceDistance::within(const Eigen::Vector3d& point, double radius, TriangleRange range) const {
-    if (empty() || !(radius >= 0)) return false;
+    return near_bound(point, radius, range) <= radius;
+}
+
+double SurfaceDistance::near_bound(const Eigen::Vector3d& point, double radius, TriangleRange range) const {
+    if (empty() || !(radius >= 0)) return INFINITY;
     // Queries come in runs of nearby points: the triangle that answered this thread's last query
     // on this surface is tried first (the answer is the same; only the search is saved).
     thread_local std::pair<const Impl*, std::uint32_t> last{nullptr, 0};
-    if (last.first == impl_.get() && last.second < impl_->count && range.contains(impl_->input_triangle[last.second]) &&
-        squared_distance(impl_->vertices, impl_->triangles, last.second, point) <= radius * radius)
-        return true;
+    if (last.first == impl_.get() && last.second < impl_->count && range.contains(impl_->input_triangle[last.second])) {
+        const double d2 = squared_distance(impl_->vertices, impl_->triangles, last.second, point);
+        if (d2 <= radius * radius) return std::sqrt(d2);
+    }
     struct Within {
         const Impl* impl;
         const Eigen::Vector3d* point;
         TriangleRange range;
         double radius_squared;
-        bool found = false;
+        double found_squared = INFINITY;
         std::uint32_t primitive = 0;
     } state{impl_.get(), &point, range, radius * radius};
     auto callback = [](RTCPointQueryFunctionArguments* args) -> bool {
         auto& s = *static_cast<Within*>(args->userPtr);
-        if (s.found || !s.range.contains(s.impl->input_triangle[args->primID])) return false;
-        if (squared_distance(s.impl->vertices, s.impl->triangles, args->primID, *s.point) > s.radius_squared) return false;
-        s.found = true;
+        if (s.found_squared < INFINITY || !s.range.contains(s.impl->input_triangle[args->primID])) return false;
+        const double d2 = squared_distance(s.impl->vertices, s.impl->triangles, args->primID, *s.point);
+        if (d2 > s.radius_squared) return false;
+        s.found_squared = d2;
         s.primitive = args->primID;
         args->query->radius = 0.0f;  // nothing more to visit
         return true;
@@ -175,8 +181,9 @@ bool SurfaceDistance::within(const Eigen::Vector3d& point, double radius, Triang
     RTCPointQueryContext context;
     rtcInitPointQueryContext(&context);
     rtcPointQuery(impl_->scene, &query, &context, callback, &state);
-    if (state.found) last = {impl_.get(), state.primitive};
-    return state.found;
+    if (state.found_squared == INFINITY) return INFINITY;
+    last = {impl_.get(), state.primitive};
+    return std::sqrt(state.found_squared);
 }
 
 SurfaceDistance::Closest SurfaceDistance::closest(const Eigen::Vector3d& point, TriangleRange range) const {
@@ -364,11 +371,25 @@ double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDista
             if (!bounded(i * stride, worst.load(std::memory_order_relaxed))) raise(to.distance(samples[i * stride], range));
     });
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, samples.size(), 1024), [&](const tbb::blocked_range<std::size_t>& r) {
+        // The distance is 1-Lipschitz: a sample is no farther than the last queried sample's bound
+        // (the distance to the triangle its query found) plus the way to it, so a sample close to
+        // it needs no query (on the 1 M cave 1.7 % of the samples, since the bound is loose).
+        Eigen::Vector3d anchor = Eigen::Vector3d::Zero();
+        double anchor_bound = INFINITY;
         for (std::size_t i = r.begin(); i != r.end(); ++i) {
             if (i % stride == 0) continue;
             const double known = worst.load(std::memory_order_relaxed);
-            if (bounded(i, known) || to.within(samples[i], known, range)) continue;
-            raise(to.distance(samples[i], range));
+            if (bounded(i, known)) continue;
+            const double slack = known - anchor_bound;
+            const double way = (samples[i] - anchor).squaredNorm();
+            if (slack >= 0 && way <= slack * slack) continue;
+            double bound = to.near_bound(samples[i], known, range);
+            if (bound > known) {
+                bound = to.distance(samples[i], range);
+                raise(bound);
+            }
+            anchor = samples[i];  // the tighter here: the last one's bound was above `known`
+            anchor_bound = bound;
         }
     });
     return worst.load();

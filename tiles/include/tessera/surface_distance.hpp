@@ -33,6 +33,9 @@ public:
     // Whether some triangle (of `range`) lies within `radius` of the point: the search stops at the
     // first one found, so it costs far less than the distance when the answer is yes.
     bool within(const Eigen::Vector3d& point, double radius, TriangleRange range = {}) const;
+    // The same search, handing back the distance to the triangle it found (an upper bound of the
+    // point's distance, at most `radius`), or INFINITY when none lies within `radius`.
+    double near_bound(const Eigen::Vector3d& point, double radius, TriangleRange range = {}) const;
 
     // The closest point itself: its triangle (index into the constructor's triangles) and the
     // barycentrics of corners 1 and 2; distance INFINITY when the surface is empty.
