@@ -213,14 +213,17 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         max_distance(lattice.points, reference.distance, input.range, max_distance(reference_vertices, tile_surface, {}, corners_off),
                      lattice.corner_distance);
     r.measured_error = measured;
-    r.geometric_error = std::max(measured + input.reference_error, input.child_error);
     r.times.measure_s = seconds_since(clock);
 
     // Positions on a grid of an eighth of the tile's measured error (no finer than the option's):
-    // a vertex moves up to half a step per axis, which the declared error takes in.
+    // a vertex moves up to half a step per axis. The declared error takes that in, and the same
+    // for the leaves the tile stands for (on the option's grid): a viewer compares what it draws,
+    // the tile's decoded surface against the leaves' (up to 0.087 mm each for the 0.1 mm default).
     GlbOptions glb = options.glb;
     glb.position_step = std::max(glb.position_step, measured / 8);
-    const double quantisation = glb.draco ? 0.5 * std::sqrt(3.0) * glb.position_step : 0.0;
+    const auto half_diagonal = [&](double step) { return glb.draco ? 0.5 * std::sqrt(3.0) * step : 0.0; };
+    const double quantisation = half_diagonal(glb.position_step) + half_diagonal(options.glb.position_step);
+    r.geometric_error = std::max(measured + input.reference_error + quantisation, input.child_error);
 
     TileContent content;
     std::vector<std::uint32_t> content_source;  // content vertex → source mesh vertex
@@ -231,11 +234,11 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         bake.texel_size = std::max({r.geometric_error, source_texel, 1e-4});
         // Charts use about three quarters of an atlas. Within the budget (e.g. a quarter of the
         // children's texels) textures stay a bounded share of the tileset and of a viewer's GPU
-        // memory; but half a texel is declared as error, and it (with the position quantisation
-        // added to it below) may not outgrow the geometry's error by more than 1.75×.
+        // memory; but half a texel is declared as error, and it may not outgrow the geometry's
+        // error by more than 1.75×.
         if (input.texel_budget > 0)
             bake.texel_size = std::max(bake.texel_size, std::min(std::sqrt(surface_area(local.positions, local.indices) / (0.75 * input.texel_budget)),
-                                                                 3.5 * measured - 2 * quantisation));
+                                                                 3.5 * measured));
         bake.max_distance = 2 * measured + 2 * source_texel + 1e-3;
         bake.max_size = options.max_texture_size;
         bake.source_texel = source_texel;
@@ -264,7 +267,6 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     r.skirt_triangles = add_skirts(content, content_source, source.open_boundary, measured);
     r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()});
     r.triangles = content.indices.size() / 3;
-    r.geometric_error += quantisation;
     glb.uv_bits = glb_options(options, r.atlas).uv_bits;
     r.glb = write_glb(content, glb);
     r.times.glb_s = seconds_since(clock);

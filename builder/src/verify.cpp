@@ -289,7 +289,7 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
 
     // Inner tiles: two-sided distance between the tile's surface (its skirt hangs behind the
     // surface by design and is left out) and the leaves it replaces; baked colour vs the source
-    // texture at the tile's texel size (its mip level nearest to that), so that the figure is the
+    // texture at the tile's texel size (between the two mip levels around it), so that the figure is the
     // bake's mismatch, not the detail a coarser texel cannot hold.
     TextureCache source_textures(source);
     const auto texel_size = [](std::span<const float> positions, std::span<const float> uvs, std::span<const std::uint32_t> indices,
@@ -371,10 +371,18 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
             const double sw[3] = {1 - hit.u - hit.v, hit.u, hit.v};
             double su = 0, sv = 0;
             for (int k = 0; k < 3; ++k) su += sw[k] * source.uvs[2 * sf[k]], sv += sw[k] * source.uvs[2 * sf[k] + 1];
-            const int shift = source_texel[material] > 0 && tile_texel > source_texel[material]
-                                  ? std::clamp(int(std::lround(std::log2(tile_texel / source_texel[material]))), 0, 16)
-                                  : 0;
-            sum += delta_e76(sample_bilinear(t.atlas, tu, tv), sample_bilinear(source_textures.get(material, shift), su, sv));
+            // Filtered to the tile's texel size: between the two mip levels around it (in log2), as
+            // a GPU's trilinear filter does; the nearer level alone is up to √2 finer or coarser.
+            const double level = source_texel[material] > 0 && tile_texel > source_texel[material]
+                                     ? std::clamp(std::log2(tile_texel / source_texel[material]), 0.0, 16.0)
+                                     : 0.0;
+            const int shift = int(level);
+            std::array<double, 3> reference = sample_bilinear(source_textures.get(material, shift), su, sv);
+            if (const double blend = level - shift; blend > 0) {
+                const auto coarser = sample_bilinear(source_textures.get(material, shift + 1), su, sv);
+                for (std::size_t k = 0; k < 3; ++k) reference[k] += blend * (coarser[k] - reference[k]);
+            }
+            sum += delta_e76(sample_bilinear(t.atlas, tu, tv), reference);
             ++count;
         }
         if (count) t.delta_e = sum / double(count);
@@ -417,6 +425,12 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
                                 {"mixed_cuts", result.mixed_cuts}, {"viewpoints", result.viewpoints},
                                 {"tiles_shown_per_depth", result.shown_per_depth}}},
                      {"levels", levels}};
+    json per_tile = json::array();
+    for (const auto& t : tiles)
+        if (!t.children.empty())
+            per_tile.push_back({{"uri", t.uri}, {"depth", t.depth}, {"geometric_error", t.geometric_error},
+                                {"measured_error", t.measured_error}, {"delta_e", t.delta_e >= 0 ? json(t.delta_e) : json()}});
+    result.report["tiles"] = per_tile;
     return result;
 }
 

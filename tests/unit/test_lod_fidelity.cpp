@@ -84,17 +84,16 @@ TEST_F(LodFidelity, LeavesReproduceTheInputWithinTheQuantisationStep) {
 }
 
 // geometricError ≥ the two-sided Hausdorff distance between a tile's surface (its skirt left out:
-// it hangs behind the surface by design) and the full resolution it replaces, and ≤ 2× it.
+// it hangs behind the surface by design) and the full resolution it replaces, and ≤ 2× it: every
+// inner tile's declared ÷ measured within [1, 2].
 TEST_F(LodFidelity, DeclaredErrorBoundsTheMeasuredDistanceTightly) {
     std::size_t measured = 0;
     for (const auto& t : verified.tiles) {
         if (t.children.empty()) continue;
         ASSERT_GT(t.measured_error, 0) << t.uri;
         ++measured;
-        // Known gap: on a few tiles the builder's own sampling stays below this denser measure
-        // (down to 0.87 of it on this cave); the bound checked here is 0.85 until that is closed.
-        EXPECT_GE(t.geometric_error, 0.85 * t.measured_error - 2e-4) << t.uri;
-        EXPECT_LE(t.geometric_error, 2 * t.measured_error) << t.uri;
+        EXPECT_GE(t.geometric_error, t.measured_error) << t.uri << " (depth " << t.depth << ")";
+        EXPECT_LE(t.geometric_error, 2 * t.measured_error) << t.uri << " (depth " << t.depth << ")";
     }
     EXPECT_GT(measured, 10u);
 }
@@ -183,7 +182,7 @@ TEST(Verify, MeasuresAGeoreferencedTilesetInTheBuildsFrame) {
     for (const auto& t : r.tiles) {
         if (t.children.empty()) continue;
         ++inner;
-        EXPECT_GE(t.geometric_error, 0.85 * t.measured_error - 2e-4) << t.uri;
+        EXPECT_GE(t.geometric_error, t.measured_error) << t.uri;
         EXPECT_LE(t.geometric_error, 2 * t.measured_error) << t.uri;
         EXPECT_GE(t.delta_e, 0) << t.uri;
     }
