@@ -61,13 +61,18 @@ struct Partitioner {
                 for (int c = 0; c < 3; ++c) leaf.push_back(indices[3 * std::size_t(t) + c]);
             return;
         }
-        std::vector<std::span<std::uint32_t>> parts;
-        const auto halves = split(tris);
-        std::array<std::span<std::uint32_t>, 2> quarters[2];
-        tbb::parallel_invoke([&] { quarters[0] = split(halves[0]); }, [&] { quarters[1] = split(halves[1]); });
-        for (const auto& half : quarters)
-            for (auto quarter : half)
-                if (!quarter.empty()) parts.push_back(quarter);
+        // kSplitsPerLevel median cuts in turn, each part cut along its own longest axis.
+        std::vector<std::span<std::uint32_t>> parts{tris};
+        for (int s = 0; s < kSplitsPerLevel; ++s) {
+            std::vector<std::span<std::uint32_t>> next(2 * parts.size());
+            tbb::parallel_for(std::size_t(0), parts.size(), [&](std::size_t i) {
+                const auto halves = split(parts[i]);
+                next[2 * i] = halves[0];
+                next[2 * i + 1] = halves[1];
+            });
+            parts = std::move(next);
+        }
+        std::erase_if(parts, [](std::span<std::uint32_t> part) { return part.empty(); });
         node.children.resize(parts.size());
         if (tris.size() < kParallelTriangles) {
             for (std::size_t i = 0; i < parts.size(); ++i) build(parts[i], depth + 1, node.children[i]);
@@ -161,25 +166,25 @@ struct BucketBuilder {
             tree.bucket_nodes.push_back(id);
             return id;
         }
-        BucketTree::Node split;
-        auto [a0, v0] = median_plane(points, ids);
-        const std::size_t m0 = split_at(points, ids, a0, v0);
-        std::span<std::uint32_t> halves[2] = {ids.subspan(0, m0), ids.subspan(m0)};
-        split.axis[0] = a0;
-        split.value[0] = v0;
-        std::vector<std::span<std::uint32_t>> quarters;
-        for (int h = 0; h < 2; ++h) {
-            auto [a, v] = median_plane(points, halves[h]);
-            const std::size_t m = split_at(points, halves[h], a, v);
-            split.axis[std::size_t(h) + 1] = a;
-            split.value[std::size_t(h) + 1] = v;
-            quarters.push_back(halves[h].subspan(0, m));
-            quarters.push_back(halves[h].subspan(m));
+        // The same cuts as Partitioner::build, each recorded as a plane, in heap order.
+        BucketTree::Node& node = tree.nodes[std::size_t(id)];
+        std::vector<std::span<std::uint32_t>> parts{ids};
+        std::size_t plane = 0;
+        for (int s = 0; s < kSplitsPerLevel; ++s) {
+            std::vector<std::span<std::uint32_t>> next;
+            for (auto part : parts) {
+                const auto [a, v] = median_plane(points, part);
+                const std::size_t m = split_at(points, part, a, v);
+                node.axis[plane] = a;
+                node.value[plane] = v;
+                ++plane;
+                next.push_back(part.subspan(0, m));
+                next.push_back(part.subspan(m));
+            }
+            parts = std::move(next);
         }
-        tree.nodes[std::size_t(id)].axis = split.axis;
-        tree.nodes[std::size_t(id)].value = split.value;
-        for (std::size_t q = 0; q < 4; ++q) {
-            const int child = build(quarters[q], path + char('0' + q), depth + 1);
+        for (std::size_t q = 0; q < parts.size(); ++q) {
+            const int child = build(parts[q], path + char('0' + q), depth + 1);
             tree.nodes[std::size_t(id)].children.push_back(child);
         }
         return id;
@@ -203,9 +208,9 @@ int BucketTree::bucket_of(const float c[3]) const {
     int id = 0;
     while (!nodes[std::size_t(id)].children.empty()) {
         const Node& n = nodes[std::size_t(id)];
-        const int half = c[n.axis[0]] < n.value[0] ? 0 : 1;
-        const int quarter = c[n.axis[std::size_t(half) + 1]] < n.value[std::size_t(half) + 1] ? 0 : 1;
-        id = n.children[std::size_t(2 * half + quarter)];
+        std::size_t plane = 0;  // the two cuts after plane p are planes 2p + 1 and 2p + 2
+        for (int s = 0; s < kSplitsPerLevel; ++s) plane = 2 * plane + (c[n.axis[plane]] < n.value[plane] ? 1 : 2);
+        id = n.children[plane - n.axis.size()];
     }
     return nodes[std::size_t(id)].bucket;
 }
@@ -224,8 +229,8 @@ BucketTree BucketTree::from_json(const nlohmann::json& j) {
         Node n;
         n.path = e.at("path").get<std::string>();
         n.depth = e.at("depth").get<int>();
-        n.axis = e.at("axis").get<std::array<int, 3>>();
-        n.value = e.at("value").get<std::array<float, 3>>();
+        n.axis = e.at("axis").get<decltype(n.axis)>();
+        n.value = e.at("value").get<decltype(n.value)>();
         n.children = e.at("children").get<std::vector<int>>();
         n.bucket = e.at("bucket").get<int>();
         if (n.bucket >= 0) t.bucket_nodes.push_back(int(t.nodes.size()));

@@ -210,7 +210,7 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
                         box_points.insert(box_points.end(), {corner.x(), corner.y(), corner.z()});
                 }
                 input.merged = merged;
-                input.target_triangles = std::max<std::size_t>(1, children_triangles / 4);
+                input.target_triangles = std::max<std::size_t>(1, children_triangles / kFanOut);
                 input.reference = reference.get();
                 input.range = range[std::size_t(id)];
                 input.reference_triangle_area = r.surface_area / double(std::max<std::size_t>(1, r.full_triangles));
@@ -261,10 +261,10 @@ std::uint64_t tree_work(const std::vector<TileNode>& nodes, const TileOptions& t
 }
 
 // The same, estimated from a triangle count alone (a bucket not yet partitioned): leaves are
-// filled to about three quarters of the budget, and there is one inner tile per three leaves.
+// filled to about three quarters of the budget, and there is one inner tile per kFanOut − 1 leaves.
 std::uint64_t estimated_tree_work(std::uint64_t triangles, const TileOptions& tile_options, bool textured) {
     const std::uint64_t leaves = std::max<std::uint64_t>(1, triangles * 4 / (3 * tile_options.tile_triangles));
-    return leaf_tile_work(triangles) + (leaves > 1 ? (leaves - 1) / 3 + 1 : 0) * inner_tile_work(tile_options, textured);
+    return leaf_tile_work(triangles) + (leaves > 1 ? (leaves - 1) / (kFanOut - 1) + 1 : 0) * inner_tile_work(tile_options, textured);
 }
 
 Tile make_tile(const std::vector<TileNode>& nodes, const std::vector<NodeResult>& results, int id) {
@@ -1075,7 +1075,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     const ReferenceSurface reference(source, merged);
                     const LocalMesh local = make_local(top, merged);
                     input.merged = merged;
-                    input.target_triangles = std::max<std::size_t>(1, children_triangles / 4);
+                    input.target_triangles = std::max<std::size_t>(1, children_triangles / kFanOut);
                     input.reference = &reference;
                     input.range = {0, std::uint32_t(merged.size() / 3)};
                     input.reference_triangle_area = surface_area(local.positions, local.indices) / double(std::max<std::size_t>(1, merged.size() / 3));

@@ -163,7 +163,7 @@ TEST(BakedColour, MeanDeltaEAtMostThreeOnEveryLevel) {
 TEST(Verify, MeasuresAGeoreferencedTilesetInTheBuildsFrame) {
     const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("verify-utm-" + std::to_string(::getpid()));
     fs::remove_all(d);
-    tessera::BuildOptions b = generated_cave(d, 12000, 1, 1500, 20000);
+    tessera::BuildOptions b = generated_cave(d, 12000, 1, 400, 20000);  // three levels: mixed cuts
     b.srs = "EPSG:32650";
     b.origin = std::array<double, 3>{600000, 4400000, 50};
     tessera::build_tileset(b);

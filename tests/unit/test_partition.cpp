@@ -59,7 +59,7 @@ std::vector<std::size_t> check_tree(const Mesh& mesh, const std::vector<TileNode
             auto s = triangles_of(n.indices);
             in_leaves.insert(s.begin(), s.end());
         } else {
-            EXPECT_LE(n.children.size(), 4u) << n.path;
+            EXPECT_LE(n.children.size(), std::size_t(tessera::kFanOut)) << n.path;
             EXPECT_TRUE(n.indices.empty()) << "inner node " << n.path << " holds triangles";
         }
         for (std::size_t k = 0; k < n.children.size(); ++k) {
@@ -97,11 +97,11 @@ TEST(Partition, LeavesAreBalancedOnUniformGrid) {
     ASSERT_FALSE(sizes.empty());
     const auto [lo, hi] = std::minmax_element(sizes.begin(), sizes.end());
     EXPECT_LE(double(*hi), 2.0 * double(*lo)) << "leaf sizes " << *lo << ".." << *hi;
-    // Median splits: every inner node has four children here, all leaves at the same depth.
+    // Median splits: every inner node has kFanOut children here, all leaves at the same depth.
     std::set<int> leaf_depths;
     for (const auto& n : nodes) {
         if (n.children.empty()) leaf_depths.insert(n.depth);
-        else EXPECT_EQ(n.children.size(), 4u);
+        else EXPECT_EQ(n.children.size(), std::size_t(tessera::kFanOut));
     }
     EXPECT_EQ(leaf_depths.size(), 1u);
 }

@@ -25,28 +25,35 @@ struct TileNode {
 // The centroid of triangle `t` of `mesh` (float sums, as the partition and the buckets use it).
 void triangle_centroid(const Mesh& mesh, std::size_t t, float c[3]);
 
+// Median cuts per tree level: 3 gives up to 8 children (an adaptive octree). Each level of the LOD
+// tree keeps about an eighth of the triangles of the one below (pipeline.cpp), so the inner levels
+// add about 1/7 to the leaves' triangles, against 1/3 with four children.
+constexpr int kSplitsPerLevel = 3;
+constexpr int kFanOut = 1 << kSplitsPerLevel;
+
 // Adaptive k-d partition by triangle centroid. A node with more than `max_triangles` triangles is
-// cut at the median of its longest axis, and each half again, giving up to four children with
-// equal triangle counts, so the tree is balanced whatever the density. Leaves keep their
-// triangles at full resolution; inner nodes are left empty for the LOD stage. Root first.
+// cut at the median of its longest axis, each part again along its own, kSplitsPerLevel times,
+// giving up to kFanOut children with equal triangle counts, so the tree is balanced whatever the
+// density. Leaves keep their triangles at full resolution; inner nodes are left empty for the LOD
+// stage. Root first.
 std::vector<TileNode> partition_kdtree(const Mesh& mesh, std::size_t max_triangles);
 
 }  // namespace tessera
 
 namespace tessera {
 
-// The top of the tile tree of an input too large to build in memory: the same 4-way k-d split,
+// The top of the tile tree of an input too large to build in memory: the same k-d split,
 // computed from a sample of triangle centroids, down to cells (buckets) whose estimated triangle
 // count fits the memory budget. Each bucket becomes an independent subtree of the tileset.
 struct BucketTree {
     struct Node {
         std::string path;            // as TileNode::path
         int depth = 0;
-        // A 4-way node cuts along axis[0] at value[0], then the lower half along axis[1] at
-        // value[1] and the upper half along axis[2] at value[2]; children in that order.
-        std::array<int, 3> axis{0, 0, 0};
-        std::array<float, 3> value{0, 0, 0};
-        std::vector<int> children;   // 4 node indices, or none for a bucket
+        // A node cuts along axis[0] at value[0]; the part below plane p is cut by plane 2p + 1 and
+        // the part above it by plane 2p + 2, kSplitsPerLevel cuts deep; children in that order.
+        std::array<int, kFanOut - 1> axis{};
+        std::array<float, kFanOut - 1> value{};
+        std::vector<int> children;   // kFanOut node indices, or none for a bucket
         int bucket = -1;             // bucket index for a leaf
     };
     std::vector<Node> nodes;         // root first
