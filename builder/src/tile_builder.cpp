@@ -83,12 +83,12 @@ double surface_area(std::span<const float> positions, std::span<const std::uint3
 
 namespace {
 
-// Texture coordinates on a step of an eighth of a texel of the tile's atlas (no finer than the
+// Texture coordinates on a step of 1/`steps` of a texel of the tile's atlas (no finer than the
 // option's): a small atlas needs fewer bits than a 4096² one.
-GlbOptions glb_options(const TileOptions& options, const AtlasStats& atlas) {
+GlbOptions glb_options(const TileOptions& options, const AtlasStats& atlas, double steps) {
     GlbOptions glb = options.glb;
     const int side = std::max(atlas.width, atlas.height);
-    if (side > 0) glb.uv_bits = std::min(glb.uv_bits, int(std::ceil(std::log2(8.0 * side + 1))));
+    if (side > 0) glb.uv_bits = std::min(glb.uv_bits, int(std::ceil(std::log2(steps * side + 1))));
     return glb;
 }
 
@@ -145,7 +145,7 @@ TileResult build_leaf_tile(const TileSource& source, std::vector<std::uint32_t> 
     r.box = fit_box(content, {});
     r.triangles = content.indices.size() / 3;
     r.times.texture_s = seconds_since(clock);
-    r.glb = write_glb(content, glb_options(options, r.atlas));
+    r.glb = write_glb(content, glb_options(options, r.atlas, 8));  // the source's texels, as they were
     r.times.glb_s = seconds_since(clock);
     return r;
 }
@@ -220,6 +220,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     // for the leaves the tile stands for (on the option's grid): a viewer compares what it draws,
     // the tile's decoded surface against the leaves' (up to 0.087 mm each for the 0.1 mm default).
     GlbOptions glb = options.glb;
+    glb.draco_speed = 0;
     glb.position_step = std::max(glb.position_step, measured / 8);
     const auto half_diagonal = [&](double step) { return glb.draco ? 0.5 * std::sqrt(3.0) * step : 0.0; };
     const double quantisation = half_diagonal(glb.position_step) + half_diagonal(options.glb.position_step);
@@ -267,7 +268,10 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     r.skirt_triangles = add_skirts(content, content_source, source.open_boundary, measured);
     r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()});
     r.triangles = content.indices.size() / 3;
-    glb.uv_bits = glb_options(options, r.atlas).uv_bits;
+    // A baked atlas is the tile's own: a quarter texel (an eighth at most off) is below what its
+    // texels resolve. Draco's slowest setting (valence-coded connectivity) takes 12 % off the
+    // inner tiles' geometry on the demo cave; inner tiles are an eighth of the triangles.
+    glb.uv_bits = glb_options(options, r.atlas, 4).uv_bits;
     r.glb = write_glb(content, glb);
     r.times.glb_s = seconds_since(clock);
     return r;
