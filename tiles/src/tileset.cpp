@@ -25,19 +25,26 @@ OrientedBox OrientedBox::fit(std::span<const double> xyz, double min_half_extent
         cov += d * d.transpose();
     }
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(cov);
-    Eigen::Matrix3d axes = solver.eigenvectors();
-    if (!axes.allFinite()) axes = Eigen::Matrix3d::Identity();
+    Eigen::Matrix3d pca = solver.eigenvectors();
+    if (!pca.allFinite()) pca = Eigen::Matrix3d::Identity();
     // Right-handed, so the box maps to a proper rotation.
-    if (axes.determinant() < 0) axes.col(2) = -axes.col(2);
-    Eigen::Vector3d lo = Eigen::Vector3d::Constant(INFINITY), hi = Eigen::Vector3d::Constant(-INFINITY);
-    for (std::size_t i = 0; i < n; ++i) {
-        Eigen::Vector3d local = axes.transpose() * Eigen::Vector3d(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2]);
-        lo = lo.cwiseMin(local);
-        hi = hi.cwiseMax(local);
+    if (pca.determinant() < 0) pca.col(2) = -pca.col(2);
+    // The principal axes, or the frame's where they give the smaller box (a corner piece of a
+    // box-shaped cave: its principal axes run diagonally and leave the box's corners far out).
+    double best_volume = INFINITY;
+    for (const Eigen::Matrix3d& axes : {pca, Eigen::Matrix3d(Eigen::Matrix3d::Identity())}) {
+        Eigen::Vector3d lo = Eigen::Vector3d::Constant(INFINITY), hi = Eigen::Vector3d::Constant(-INFINITY);
+        for (std::size_t i = 0; i < n; ++i) {
+            Eigen::Vector3d local = axes.transpose() * Eigen::Vector3d(xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2]);
+            lo = lo.cwiseMin(local);
+            hi = hi.cwiseMax(local);
+        }
+        const Eigen::Vector3d half = ((hi - lo) * 0.5).cwiseMax(min_half_extent);
+        if (half.prod() >= best_volume) continue;
+        best_volume = half.prod();
+        box.center = axes * ((hi + lo) * 0.5);
+        box.half_axes = axes * half.asDiagonal();
     }
-    Eigen::Vector3d half = ((hi - lo) * 0.5).cwiseMax(min_half_extent);
-    box.center = axes * ((hi + lo) * 0.5);
-    box.half_axes = axes * half.asDiagonal();
     return box;
 }
 
