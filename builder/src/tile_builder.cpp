@@ -232,7 +232,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         // Texel size follows the declared error: half a texel stays within it, and no finer than the source.
         const double source_texel = input.texels.texel_size();
         BakeOptions bake;
-        bake.texel_size = std::max({r.geometric_error + quantisation, source_texel, 1e-4});
+        bake.texel_size = std::max({r.geometric_error, source_texel, 1e-4});
         // Charts use about three quarters of an atlas. Within the budget (e.g. a quarter of the
         // children's texels) textures stay a bounded share of the tileset and of a viewer's GPU
         // memory; but half a texel is declared as error, and it may not outgrow the geometry's
