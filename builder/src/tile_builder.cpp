@@ -220,7 +220,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     // for the leaves the tile stands for (on the option's grid): a viewer compares what it draws,
     // the tile's decoded surface against the leaves' (up to 0.087 mm each for the 0.1 mm default).
     GlbOptions glb = options.glb;
-    glb.draco_speed = 0;
+    glb.draco_speed = 0;  // the slowest, valence-coded connectivity: −12 % of inner geometry on the demo cave
     glb.position_step = std::max(glb.position_step, measured / 8);
     const auto half_diagonal = [&](double step) { return glb.draco ? 0.5 * std::sqrt(3.0) * step : 0.0; };
     const double quantisation = half_diagonal(glb.position_step) + half_diagonal(options.glb.position_step);
@@ -269,8 +269,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()});
     r.triangles = content.indices.size() / 3;
     // A baked atlas is the tile's own: a quarter texel (an eighth at most off) is below what its
-    // texels resolve. Draco's slowest setting (valence-coded connectivity) takes 12 % off the
-    // inner tiles' geometry on the demo cave; inner tiles are an eighth of the triangles.
+    // texels resolve.
     glb.uv_bits = glb_options(options, r.atlas, 4).uv_bits;
     r.glb = write_glb(content, glb);
     r.times.glb_s = seconds_since(clock);
