@@ -151,7 +151,7 @@ int run_verify(int argc, char** argv) {
         ("cuts", po::value<int>(&options.cuts)->default_value(options.cuts), "random REPLACE cuts (those mixing levels are ray cast)")
         ("rays", po::value<int>(&options.rays_per_viewpoint)->default_value(options.rays_per_viewpoint), "rays per viewpoint and cut")
         ("viewpoints", po::value<int>(&options.viewpoints)->default_value(options.viewpoints), "eye points inside the model")
-        ("samples", po::value<std::size_t>(&options.hausdorff_samples)->default_value(options.hausdorff_samples), "most surface samples per tile and direction for the Hausdorff distance")
+        ("samples", po::value<std::size_t>(&options.hausdorff_samples)->default_value(options.hausdorff_samples), "surface samples per tile for the Hausdorff distance (the tile on a lattice of up to 2 × this; every vertex of its leaves, and random points between them up to this)")
         ("quiet,q", "no progress on stderr")
         ("tileset", po::value<std::vector<std::string>>(&tileset), "TILESET.json");
     po::positional_options_description positional;
@@ -237,7 +237,7 @@ int run_build(int argc, char** argv, const std::string& command) {
         ("position-step", po::value<double>(&options.glb.position_step)->default_value(options.glb.position_step), "Draco position quantisation step, metres")
         ("jpeg-quality", po::value<int>(&options.jpeg_quality)->default_value(options.jpeg_quality), "JPEG quality of tile textures (1-100)")
         ("max-texture-size", po::value<int>(&options.max_texture_size)->default_value(options.max_texture_size), "largest tile atlas side, pixels")
-        ("error-samples", po::value<std::size_t>(&options.error_samples)->default_value(options.error_samples), "surface samples per tile and direction for the measured geometric error")
+        ("error-samples", po::value<std::size_t>(&options.error_samples)->default_value(options.error_samples), "surface samples per tile for the measured geometric error (its surface takes up to 4 × this; every vertex of the full resolution it replaces is measured)")
         ("jobs,j", po::value<int>(&options.jobs)->default_value(0), "worker threads (0 = all cores)")
         ("memory-limit", po::value<std::string>(&memory_limit)->default_value("4G"), "memory budget: an input whose build would need more is split into buckets on disk, each built on its own (bytes, or with K/M/G)")
         ("temp-dir", po::value<std::string>(&temp_dir), "folder for the on-disk buckets (default: the system's temporary folder)")

@@ -27,46 +27,6 @@ double seconds_since(std::chrono::steady_clock::time_point& start) {
     return s;
 }
 
-// Points inside the tile's triangles, on a barycentric lattice as fine as the reference's
-// triangles (its detail can peak anywhere under a large coarse triangle), at most `limit` in all;
-// each with its distance to the nearest corner of its triangle.
-struct Lattice {
-    std::vector<Eigen::Vector3d> points;
-    std::vector<double> corner_distance;
-};
-
-Lattice lattice_samples(std::span<const float> positions, std::span<const std::uint32_t> indices, double reference_triangle_area,
-                        std::size_t limit) {
-    auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
-    std::vector<int> order(indices.size() / 3);
-    std::size_t total = 0;
-    for (double scale = 2.0;; scale *= 0.7) {
-        total = 0;
-        for (std::size_t t = 0; t < order.size(); ++t) {
-            // By the longest edge, so that slivers are sampled along their length too.
-            const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
-            const double longest = std::max({(b - a).norm(), (c - b).norm(), (a - c).norm()});
-            order[t] = std::clamp(int(std::ceil(scale * longest / std::sqrt(2 * std::max(reference_triangle_area, 1e-30)))), 2, 64);
-            total += std::size_t(order[t] + 1) * (order[t] + 2) / 2;
-        }
-        if (total <= limit || scale < 0.1) break;
-    }
-    Lattice lattice;
-    lattice.points.reserve(total);
-    lattice.corner_distance.reserve(total);
-    for (std::size_t t = 0; t < order.size(); ++t) {
-        const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
-        const int n = order[t];
-        for (int i = 0; i <= n; ++i)
-            for (int j = 0; i + j <= n; ++j) {
-                const Eigen::Vector3d p = a + (b - a) * (double(i) / n) + (c - a) * (double(j) / n);
-                lattice.points.push_back(p);
-                lattice.corner_distance.push_back(std::min({(p - a).norm(), (p - b).norm(), (p - c).norm()}));
-            }
-    }
-    return lattice;
-}
-
 }  // namespace
 
 double surface_area(std::span<const float> positions, std::span<const std::uint32_t> indices) {
@@ -168,11 +128,12 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     r.times.simplify_s = seconds_since(clock);
 
     // Two-sided, against the full resolution it replaces only (its run of the reference): the
-    // tile's surface sampled between its vertices (they lie on the reference), and the
+    // tile's surface sampled between its vertices (they lie on the reference), and every one of the
     // reference's vertices (its deviation from the tile peaks there; each once, though about six
-    // triangles share one) against the tile. Both sample counts follow what the tile replaces,
-    // up to a bound, and a sample that lies within the largest distance so far costs one early-out
-    // query (max_distance).
+    // triangles share one) against the tile: a strided subset missed the peak of large tiles (the
+    // 10 M cave's root declared 15.7 mm where verify found 17.3). The lattice follows what the tile
+    // replaces, up to a bound, and a sample that lies within the largest distance so far costs one
+    // early-out query (max_distance).
     const SurfaceDistance tile_surface(local.positions, local.indices);
     const std::size_t first = input.range.first, count = std::min<std::size_t>(input.range.last, reference.indices.size() / 3) - first;
     // Each reference vertex once, in index order, through a bitmap over the mesh's vertices
@@ -189,16 +150,13 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         word |= bit;
         low = std::min<std::size_t>(low, v >> 6), high = std::max<std::size_t>(high, v >> 6);
     }
-    const std::size_t samples = std::max<std::size_t>(1, options.error_samples);
-    const std::size_t stride = std::max<std::size_t>(1, (unique + samples - 1) / samples);
     std::vector<Eigen::Vector3d> reference_vertices;
-    reference_vertices.reserve(unique / stride + 1);
-    for (std::size_t w = low, k = 0; w <= high && w < seen.size(); ++w) {
-        for (std::uint64_t bits = seen[w]; bits; bits &= bits - 1, ++k)
-            if (k % stride == 0) {
-                const float* p = &mesh.positions[3 * (64 * w + std::size_t(std::countr_zero(bits)))];
-                reference_vertices.emplace_back(p[0], p[1], p[2]);
-            }
+    reference_vertices.reserve(unique);
+    for (std::size_t w = low; w <= high && w < seen.size(); ++w) {
+        for (std::uint64_t bits = seen[w]; bits; bits &= bits - 1) {
+            const float* p = &mesh.positions[3 * (64 * w + std::size_t(std::countr_zero(bits)))];
+            reference_vertices.emplace_back(p[0], p[1], p[2]);
+        }
         seen[w] = 0;
     }
     // The distance to the reference is 1-Lipschitz: a lattice point is no farther from it than from

@@ -15,6 +15,7 @@
 #include "tessera/builder/bake.hpp"
 #include "tessera/builder/colour_balance.hpp"
 #include "tessera/builder/pipeline.hpp"
+#include "tessera/builder/tile_builder.hpp"
 #include "tessera/georeference.hpp"
 #include "tessera/glb_writer.hpp"
 #include "tessera/readers.hpp"
@@ -27,21 +28,23 @@ using nlohmann::json;
 
 namespace {
 
-// Random points on triangles (deterministic): every corner and `per_triangle` points inside each
-// triangle, thinned to every k-th triangle when that would exceed `max_samples`.
-std::vector<Eigen::Vector3d> random_samples(std::span<const float> positions, std::span<const std::uint32_t> indices,
+// Every vertex, and `per_triangle` random points inside each triangle (deterministic), thinned to
+// every k-th triangle when the total would exceed `max_samples`: a finer surface's deviation from
+// a coarser one peaks at its vertices, which are therefore all taken.
+std::vector<Eigen::Vector3d> vertex_samples(std::span<const float> positions, std::span<const std::uint32_t> indices,
                                             int per_triangle, std::size_t max_samples, std::uint32_t seed) {
     std::mt19937 rng(seed);
     std::uniform_real_distribution<double> unit(0, 1);
-    const std::size_t triangles = indices.size() / 3;
-    const std::size_t stride = std::max<std::size_t>(1, (3 * triangles + max_samples - 1) / std::max<std::size_t>(max_samples, 1));
-    const int per = stride > 1 ? 0 : std::clamp(int(max_samples / std::max<std::size_t>(triangles, 1)) - 3, 0, per_triangle);
-    std::vector<Eigen::Vector3d> out;
     auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
+    std::vector<Eigen::Vector3d> out;
+    const std::size_t vertices = positions.size() / 3, triangles = indices.size() / 3;
+    for (std::uint32_t v = 0; v < vertices; ++v) out.push_back(at(v));
+    const std::size_t room = max_samples > vertices ? max_samples - vertices : 0;
+    const std::size_t wanted = triangles * std::size_t(per_triangle);
+    const std::size_t stride = wanted <= room ? 1 : (room == 0 ? triangles + 1 : (wanted + room - 1) / room);
     for (std::size_t t = 0; t < triangles; t += stride) {
         const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
-        out.insert(out.end(), {a, b, c});
-        for (int k = 0; k < per; ++k) {
+        for (int k = 0; k < per_triangle; ++k) {
             double u = unit(rng), v = unit(rng);
             if (u + v > 1) u = 1 - u, v = 1 - v;
             out.push_back(a + u * (b - a) + v * (c - a));
@@ -344,8 +347,19 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
         if (surface.empty()) return;
         const SurfaceDistance tile_surface(t.positions, surface);
         const std::uint32_t seed = options.seed + std::uint32_t(inner[n]);
-        t.measured_error = std::max(max_distance(random_samples(t.positions, surface, 24, options.hausdorff_samples, seed), replaced_surface),
-                                    max_distance(random_samples(replaced_positions, replaced, 2, options.hausdorff_samples, seed + 1), tile_surface));
+        // The tile's surface on a lattice as fine as the leaves' triangles (a coarse triangle's
+        // deviation can peak anywhere inside it; a few random points per triangle found half of
+        // it on the 10 M cave's level-2 tiles), with the bound the Lipschitz distance allows
+        // near its corners; and every vertex of the leaves against the tile.
+        std::vector<Eigen::Vector3d> corners;
+        for (std::uint32_t v : surface) corners.emplace_back(t.positions[3 * v], t.positions[3 * v + 1], t.positions[3 * v + 2]);
+        const double corners_off = max_distance(corners, replaced_surface);
+        Lattice lattice = lattice_samples(t.positions, surface, surface_area(replaced_positions, replaced) / double(replaced.size() / 3),
+                                          2 * options.hausdorff_samples);
+        for (double& b : lattice.corner_distance) b += corners_off;
+        const double tile_off = max_distance(lattice.points, replaced_surface, {}, corners_off, lattice.corner_distance);
+        t.measured_error =
+            max_distance(vertex_samples(replaced_positions, replaced, 2, options.hausdorff_samples, seed + 1), tile_surface, {}, tile_off);
         if (t.atlas.pixels.empty() || !source.has_uvs()) return;
         const double tile_texel = texel_size(t.positions, t.uvs, surface, [](std::size_t) { return true; }, t.atlas.width, t.atlas.height);
         std::mt19937 local(seed);

@@ -351,6 +351,38 @@ std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, st
     return samples;
 }
 
+Lattice lattice_samples(std::span<const float> positions, std::span<const std::uint32_t> indices, double reference_triangle_area,
+                        std::size_t limit) {
+    auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
+    std::vector<int> order(indices.size() / 3);
+    std::size_t total = 0;
+    for (double scale = 2.0;; scale *= 0.7) {
+        total = 0;
+        for (std::size_t t = 0; t < order.size(); ++t) {
+            // By the longest edge, so that slivers are sampled along their length too.
+            const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
+            const double longest = std::max({(b - a).norm(), (c - b).norm(), (a - c).norm()});
+            order[t] = std::clamp(int(std::ceil(scale * longest / std::sqrt(2 * std::max(reference_triangle_area, 1e-30)))), 2, 64);
+            total += std::size_t(order[t] + 1) * (order[t] + 2) / 2;
+        }
+        if (total <= limit || scale < 0.1) break;
+    }
+    Lattice lattice;
+    lattice.points.reserve(total);
+    lattice.corner_distance.reserve(total);
+    for (std::size_t t = 0; t < order.size(); ++t) {
+        const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
+        const int n = order[t];
+        for (int i = 0; i <= n; ++i)
+            for (int j = 0; i + j <= n; ++j) {
+                const Eigen::Vector3d p = a + (b - a) * (double(i) / n) + (c - a) * (double(j) / n);
+                lattice.points.push_back(p);
+                lattice.corner_distance.push_back(std::min({(p - a).norm(), (p - b).norm(), (p - c).norm()}));
+            }
+    }
+    return lattice;
+}
+
 double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range,
                     double at_least, std::span<const double> bounds) {
     if (samples.empty()) return at_least;

@@ -85,6 +85,18 @@ enum class Sampling { all, vertices, interior, dense };
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,
                                             std::size_t max_samples, Sampling sampling = Sampling::all);
 
+// Points inside triangles on a barycentric lattice as fine as a finer surface's triangles of mean
+// area `reference_triangle_area` (the finer surface's detail can peak anywhere under a large
+// triangle), 2–64 steps per triangle along its longest edge (so slivers are sampled along their
+// length too), coarsened until at most `limit` points in all; each point with its distance to the
+// nearest corner of its triangle (plus the corners' largest distance: a bound for max_distance).
+struct Lattice {
+    std::vector<Eigen::Vector3d> points;
+    std::vector<double> corner_distance;
+};
+Lattice lattice_samples(std::span<const float> positions, std::span<const std::uint32_t> indices, double reference_triangle_area,
+                        std::size_t limit);
+
 // Largest distance from the samples to the surface (or its triangles in `range`; parallel), and at
 // least `at_least`. Exact (the same as the largest of every sample's distance): a strided subset is
 // measured first, and any other sample only has its distance computed if no triangle lies within

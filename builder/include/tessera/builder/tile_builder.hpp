@@ -28,7 +28,7 @@ struct TileOptions {
     GlbOptions glb;
     int jpeg_quality = 90;
     int max_texture_size = 4096;
-    std::size_t error_samples = 200000;  // per tile and direction
+    std::size_t error_samples = 200000;  // per tile (its surface lattice up to 4 ×; the reference vertices all)
     std::size_t tile_triangles = 32768;  // budget of every tile, skirts included
 };
 

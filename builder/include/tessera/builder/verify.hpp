@@ -20,7 +20,7 @@ struct VerifyOptions {
     int cuts = 24;                      // random REPLACE cuts; only those mixing levels are cast
     int viewpoints = 12;                // eye points inside the model (or in front of its surface)
     int rays_per_viewpoint = 4000;      // per cut and viewpoint
-    std::size_t hausdorff_samples = 400000;  // most surface samples per tile and direction
+    std::size_t hausdorff_samples = 400000;  // per tile: its lattice up to 2 ×; every leaf vertex plus random points up to this
     std::size_t colour_samples = 4000;  // surface points per baked tile for the ΔE
     std::uint32_t seed = 7;
     bool colour_balanced_source = true;  // give the source the build's colour balance before the ΔE
