@@ -296,21 +296,37 @@ BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint3
     const RayCaster& rays = source.rays ? *source.rays : *own_rays;
     const SurfaceDistance& nearest = source.nearest ? *source.nearest : *own_nearest;
     const TriangleRange range = source.range;
-    // A texel coarser than the source's is the source averaged over its footprint, not a point
+    // A texel coarser than the source's is the source filtered to the texel's size, not a point
     // sample of it (which aliases: a thin dark line of the source comes out dashed, an edge
-    // stepped): K × K rays spread over the texel's square on the tile's surface, each sampling the
-    // source's mip level (box-filtered, as TextureCache::get) of a K-th of the texel.
-    const double ratio = options.source_texel > 0 ? texel / options.source_texel : 1;
-    const int footprint = ratio >= 1.5 ? 2 : 1;
-    const int shift = source.texture_level ? std::max(0, int(std::lround(std::log2(ratio / footprint)))) : 0;
-    std::vector<const RgbImage*> level_image(source.textures.size(), nullptr);
-    if (shift > 0) {
+    // stepped): the source's mip levels (box-filtered, as TextureCache::get) around log2(texel ÷
+    // source texel), blended as a GPU's trilinear filter blends them. The texel's size is the one
+    // it has on the surface: faces tilted against their chart's plane hold fewer texels per metre².
+    double surface = 0, texel_area = 0;
+    for (std::size_t f = 0; f < nf; ++f) {
+        const auto& a = texel_xy[content.indices[3 * f]];
+        const auto& b = texel_xy[content.indices[3 * f + 1]];
+        const auto& c = texel_xy[content.indices[3 * f + 2]];
+        surface += 0.5 * (at(indices[3 * f + 1]) - at(indices[3 * f])).cross(at(indices[3 * f + 2]) - at(indices[3 * f])).norm();
+        texel_area += 0.5 * std::abs((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]));
+    }
+    const double texel_on_surface = texel_area > 0 ? std::sqrt(surface / texel_area) : texel;
+    const double level = source.texture_level && options.source_texel > 0
+                             ? std::clamp(std::log2(texel_on_surface / options.source_texel), 0.0, 16.0)
+                             : 0.0;
+    const int shift = int(level);
+    const double blend = level - shift;
+    // The two levels of every texture the tile's run uses, fetched once (others on demand).
+    std::vector<std::array<const RgbImage*, 2>> level_image(source.textures.size(), {nullptr, nullptr});
+    auto levels_of = [&](std::uint32_t t) -> std::array<const RgbImage*, 2> {
+        return {shift > 0 ? &source.texture_level(t, shift) : source.textures[t], blend > 0 ? &source.texture_level(t, shift + 1) : nullptr};
+    };
+    if (level > 0) {
         std::vector<std::uint8_t> used(source.textures.size(), 0);
         const std::size_t last = std::min<std::size_t>(range.last, source.triangle_texture.size());
         for (std::size_t f = range.first; f < last; ++f)
             if (source.triangle_texture[f] < used.size()) used[source.triangle_texture[f]] = 1;
         for (std::size_t t = 0; t < used.size(); ++t)
-            if (used[t] && source.textures[t]) level_image[t] = &source.texture_level(std::uint32_t(t), shift);
+            if (used[t] && source.textures[t]) level_image[t] = levels_of(std::uint32_t(t));
     }
     auto source_colour = [&](std::uint32_t triangle, double u, double v) -> std::array<double, 3> {
         const std::uint32_t t = source.triangle_texture[triangle];
@@ -319,12 +335,18 @@ BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint3
             const auto s = t < source.solid.size() ? source.solid[t] : std::array<std::uint8_t, 3>{128, 128, 128};
             return {double(s[0]), double(s[1]), double(s[2])};
         }
-        if (shift > 0) image = level_image[t] ? level_image[t] : &source.texture_level(t, shift);
         const std::uint32_t* tri = &source.indices[3 * std::size_t(triangle)];
         const double w0 = 1 - u - v;
         const double su = w0 * source.uvs[2 * tri[0]] + u * source.uvs[2 * tri[1]] + v * source.uvs[2 * tri[2]];
         const double sv = w0 * source.uvs[2 * tri[0] + 1] + u * source.uvs[2 * tri[1] + 1] + v * source.uvs[2 * tri[2] + 1];
-        return sample_bilinear(*image, su, sv);
+        if (level == 0) return sample_bilinear(*image, su, sv);
+        const auto images = level_image[t][0] ? level_image[t] : levels_of(t);
+        std::array<double, 3> colour = sample_bilinear(*images[0], su, sv);
+        if (images[1]) {
+            const auto coarser = sample_bilinear(*images[1], su, sv);
+            for (std::size_t k = 0; k < 3; ++k) colour[k] += blend * (coarser[k] - colour[k]);
+        }
+        return colour;
     };
     out.atlas = RgbImage{width, height, std::vector<std::uint8_t>(std::size_t(width) * height * 3, 0)};
     std::vector<std::uint8_t> filled(std::size_t(width) * height, 0);
@@ -338,61 +360,30 @@ BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint3
             const Target& t = target[i];
             if (!std::isfinite(t.distance)) continue;
             const std::uint32_t* tri = &indices[3 * std::size_t(t.face)];
-            const std::uint32_t* uv = &content.indices[3 * std::size_t(t.face)];
-            // Texel offsets → barycentric offsets on the face (its plane beyond its edges).
-            const double e1x = texel_xy[uv[1]][0] - texel_xy[uv[0]][0], e1y = texel_xy[uv[1]][1] - texel_xy[uv[0]][1];
-            const double e2x = texel_xy[uv[2]][0] - texel_xy[uv[0]][0], e2y = texel_xy[uv[2]][1] - texel_xy[uv[0]][1];
-            const double det = e1x * e2y - e1y * e2x;
-            auto point = [&](double b1, double b2, Vec3& n) {
-                const double c1 = std::clamp(b1, 0.0, 1.0), c2 = std::clamp(b2, 0.0, 1.0 - c1);
-                n = (1 - c1 - c2) * vertex_normal[weld[tri[0]]] + c1 * vertex_normal[weld[tri[1]]] + c2 * vertex_normal[weld[tri[2]]];
-                n = n.squaredNorm() > 0 ? Vec3(n.normalized()) : Vec3::UnitZ();
-                return Vec3((1 - b1 - b2) * at(tri[0]) + b1 * at(tri[1]) + b2 * at(tri[2]));
+            // The texel's point on the face (a gutter texel's: the nearest point of the face's edge).
+            const double b1 = t.b1, b2 = t.b2, c1 = std::clamp(b1, 0.0, 1.0), c2 = std::clamp(b2, 0.0, 1.0 - c1);
+            Vec3 n = (1 - c1 - c2) * vertex_normal[weld[tri[0]]] + c1 * vertex_normal[weld[tri[1]]] + c2 * vertex_normal[weld[tri[2]]];
+            n = n.squaredNorm() > 0 ? Vec3(n.normalized()) : Vec3::UnitZ();
+            const Vec3 p = (1 - b1 - b2) * at(tri[0]) + b1 * at(tri[1]) + b2 * at(tri[2]);
+            auto nearer = [&](TriangleRange within) {
+                RayCaster::Hit front = rays.cast(p - lead * n, n, 0, options.max_distance + lead, within);
+                RayCaster::Hit back = rays.cast(p + lead * n, -n, 0, options.max_distance + lead, within);
+                return front.distance <= back.distance ? front : back;
             };
-            auto cast = [&](const Vec3& p, const Vec3& n) {
-                auto nearer = [&](TriangleRange within) {
-                    RayCaster::Hit front = rays.cast(p - lead * n, n, 0, options.max_distance + lead, within);
-                    RayCaster::Hit back = rays.cast(p + lead * n, -n, 0, options.max_distance + lead, within);
-                    return front.distance <= back.distance ? front : back;
-                };
-                RayCaster::Hit hit = nearer(range);
-                // Along the tile's border its simplified edge leaves the run of triangles it replaces
-                // (a chord across their jagged full-resolution border): there the neighbours' full
-                // resolution is the surface under the texel.
-                if (!hit.found() && (range.first > 0 || range.last < UINT32_MAX)) hit = nearer(TriangleRange{});
-                return hit;
-            };
-            // The footprint's samples whose rays find the source are averaged (one beyond the
-            // face's edge may leave the surface); when none does, the texel centre's nearest point.
-            double sum[3] = {0, 0, 0};
-            int hits = 0;
-            for (int sy = 0; sy < footprint; ++sy)
-                for (int sx = 0; sx < footprint; ++sx) {
-                    const double dx = (sx + 0.5) / footprint - 0.5, dy = (sy + 0.5) / footprint - 0.5;
-                    Vec3 n;
-                    const Vec3 p = point(t.b1 + (dx * e2y - dy * e2x) / det, t.b2 + (e1x * dy - e1y * dx) / det, n);
-                    const RayCaster::Hit hit = cast(p, n);
-                    if (!hit.found()) continue;
-                    const auto colour = source_colour(hit.triangle, hit.u, hit.v);
-                    for (int k = 0; k < 3; ++k) sum[k] += colour[std::size_t(k)];
-                    ++hits;
-                }
-            if (hits == 0) {
-                Vec3 n;
-                const Vec3 p = point(t.b1, t.b2, n);
-                RayCaster::Hit hit = footprint > 1 ? cast(p, n) : RayCaster::Hit{};
-                std::array<double, 3> colour;
-                if (hit.found()) {
-                    colour = source_colour(hit.triangle, hit.u, hit.v);
-                } else {
-                    const SurfaceDistance::Closest c = nearest.closest(p, range);
-                    colour = source_colour(c.triangle, c.u, c.v);
-                    missed[i] = 1;
-                }
-                for (int k = 0; k < 3; ++k) sum[k] = colour[std::size_t(k)];
-                hits = 1;
+            RayCaster::Hit hit = nearer(range);
+            // Along the tile's border its simplified edge leaves the run of triangles it replaces
+            // (a chord across their jagged full-resolution border): there the neighbours' full
+            // resolution is the surface under the texel.
+            if (!hit.found() && (range.first > 0 || range.last < UINT32_MAX)) hit = nearer(TriangleRange{});
+            std::array<double, 3> colour;
+            if (hit.found()) {
+                colour = source_colour(hit.triangle, hit.u, hit.v);
+            } else {
+                const SurfaceDistance::Closest c = nearest.closest(p, range);
+                colour = source_colour(c.triangle, c.u, c.v);
+                missed[i] = 1;
             }
-            for (int k = 0; k < 3; ++k) out.atlas.pixels[3 * i + k] = std::uint8_t(std::clamp(sum[k] / hits + 0.5, 0.0, 255.0));
+            for (int k = 0; k < 3; ++k) out.atlas.pixels[3 * i + k] = std::uint8_t(std::clamp(colour[std::size_t(k)] + 0.5, 0.0, 255.0));
             filled[i] = 1;
         }
     });

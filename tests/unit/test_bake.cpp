@@ -2,8 +2,10 @@
 // colours that match the full-resolution texture at the same surface points (CIE76 ΔE).
 #include "tessera/builder/bake.hpp"
 #include "tessera/builder/cave_generator.hpp"
+#include "tessera/builder/pipeline.hpp"
 #include "tessera/builder/simplify.hpp"
 #include "tessera/builder/texture_atlas.hpp"
+#include "tessera/builder/verify.hpp"
 #include "tessera/readers.hpp"
 #include "tessera/surface_distance.hpp"
 
@@ -106,14 +108,15 @@ TEST_F(Bake, CoarseSurfaceGetsItsOwnAtlasMatchingTheSourceColours) {
     EXPECT_EQ(black, 0u);
 }
 
-// Texels four times the source's: each is the source averaged over its footprint (2 × 2 rays on the
-// source's mip level of half the texel), compared with the source filtered to the texel size (its
-// mip level 2); point-sampled (no mip levels given) the same atlas aliases and is twice as far off
-// (8.8 against 4.3). This cave's 512² textures are coarse for it (38.6 mm texels, 15 cm once four
-// times coarser, about the width of the texture's features, so no texel grid of that size holds
-// them): the ΔE ≤ 3 of every level is asserted on a cave with the demo's texel sizes
-// (BakedColour.MeanDeltaEAtMostThreeOnEveryLevel in test_lod_fidelity.cpp).
-TEST_F(Bake, CoarseTexelsAverageTheSourceOverTheirFootprint) {
+// Texels four times the source's: each is the source filtered to its size (the two mip levels
+// around it, blended), compared with the source filtered to the texel size (its mip level 2);
+// point-sampled (no mip levels given) the same atlas aliases and is far off: 8.8 against 2.6 (2 × 2
+// rays on the mip level of half the texel, the bake before: 4.3).
+// This cave's 512² textures are coarse for it (38.6 mm texels, 15 cm once four times coarser,
+// about the width of the texture's features, so no texel grid of that size holds them): the
+// ΔE of every level is asserted on caves with the demo's texel sizes (below, and
+// BakedColour.MeanDeltaEAtMostThreeOnEveryLevel in test_lod_fidelity.cpp).
+TEST_F(Bake, CoarseTexelsAreTheSourceFilteredToTheirSize) {
     tessera::TextureCache cache(mesh);
     tessera::SourceSurface source{mesh.positions, mesh.uvs, mesh.indices, mesh.triangle_material, {}, {}};
     std::vector<const tessera::RgbImage*> level2;
@@ -128,18 +131,54 @@ TEST_F(Bake, CoarseTexelsAverageTheSourceOverTheirFootprint) {
     options.texel_size = 4 * source_texel;
     options.max_distance = 2 * error + 2 * source_texel;
 
-    tessera::BakeStats point_stats, footprint_stats;
+    tessera::BakeStats point_stats, filtered_stats;
     const tessera::BakedTile point = tessera::bake_tile(local.positions, local.indices, source, options, &point_stats);
     options.source_texel = source_texel;
     source.texture_level = [&](std::uint32_t texture, int shift) -> const tessera::RgbImage& { return cache.get(texture, shift); };
-    const tessera::BakedTile footprint = tessera::bake_tile(local.positions, local.indices, source, options, &footprint_stats);
-    ASSERT_EQ(point_stats.texel_size, footprint_stats.texel_size);
-    const double de_point = mean_delta_e(point, source, 20000, level2), de_footprint = mean_delta_e(footprint, source, 20000, level2);
+    const tessera::BakedTile filtered = tessera::bake_tile(local.positions, local.indices, source, options, &filtered_stats);
+    ASSERT_EQ(point_stats.texel_size, filtered_stats.texel_size);
+    const double de_point = mean_delta_e(point, source, 20000, level2), de_filtered = mean_delta_e(filtered, source, 20000, level2);
     std::printf("[ bake     ] texel %.1f mm (source %.1f mm): mean ΔE against the source's mip level 2: point-sampled %.2f, "
-                "footprint %.2f; fallbacks %zu of %zu texels\n",
-                footprint_stats.texel_size * 1e3, source_texel * 1e3, de_point, de_footprint, footprint_stats.misses, footprint_stats.texels);
-    EXPECT_LT(de_footprint, 0.6 * de_point);
-    EXPECT_LE(double(footprint_stats.misses), 0.01 * double(footprint_stats.texels));
+                "filtered %.2f; fallbacks %zu of %zu texels\n",
+                filtered_stats.texel_size * 1e3, source_texel * 1e3, de_point, de_filtered, filtered_stats.misses, filtered_stats.texels);
+    EXPECT_LT(de_filtered, 0.4 * de_point);
+    EXPECT_LE(double(filtered_stats.misses), 0.01 * double(filtered_stats.texels));
+}
+
+// A 400 k cave in 8,000-triangle tiles (64 leaves, 8 level-1 tiles, the root), measured by verify
+// from the written files. Its coarse tiles' borders fall on whole metres, along the texture's dark
+// mortar lines, and verify draws as many samples from every tile triangle whatever its size, so
+// the small triangles along the borders weigh in: 11 % of the level-1 samples lie within a texel of
+// a border (1.4 % of the area). Averaging 2 × 2 rays on the mip level of half the texel kept a line
+// through the texel centres of a border's first row at 1.4 × the contrast of the source filtered to
+// the texel, and the mean ΔE was 2.63 · 3.11; the source filtered to the texel's size is 2.31 · 2.47.
+TEST(BakedColour, CoarseLevelsOfA400kCaveInSmallTiles) {
+    const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("baked-colour-400k-" + std::to_string(::getpid()));
+    fs::remove_all(d);
+    tessera::CaveOptions cave;
+    cave.triangles = 400000;
+    tessera::generate_cave(cave, d / "cave");
+    tessera::BuildOptions b;
+    b.inputs = {d / "cave" / "cave.obj"};
+    b.output = d / "tiles";
+    b.tile_triangles = 8000;
+    b.quiet = true;
+    b.jobs = 2;
+    tessera::build_tileset(b);
+    tessera::VerifyOptions options;
+    options.cuts = 0;
+    options.hausdorff_samples = 2000;
+    const tessera::VerifyResult r = tessera::verify_tileset(d / "tiles" / "tileset.json", {d / "cave" / "cave.obj"}, options);
+    std::printf("%s", tessera::verify_table(r).c_str());
+    std::size_t levels = 0;
+    for (const auto& l : r.report["levels"]) {
+        if (l["delta_e_mean"].is_null()) continue;
+        ++levels;
+        EXPECT_LE(l["delta_e_mean"].get<double>(), 2.7) << "depth " << l["depth"];
+        EXPECT_LE(l["delta_e_max"].get<double>(), 3.0) << "worst tile of depth " << l["depth"];
+    }
+    EXPECT_EQ(levels, 2u);
+    fs::remove_all(d);
 }
 
 TEST_F(Bake, DeltaEOfKnownColours) {

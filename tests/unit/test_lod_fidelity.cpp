@@ -139,10 +139,10 @@ TEST_F(LodFidelity, BakedTexturesMatchTheSource) {
 TEST(BakedColour, MeanDeltaEAtMostThreeOnEveryLevel) {
     const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("baked-colour-" + std::to_string(::getpid()));
     fs::remove_all(d);
-    // Eight children per tile: 64 leaves of 3,100 triangles, 8 level-1 tiles, the root. The coarse
-    // levels' mean ΔE sits near 3 on caves this small, where tile borders are a large share of the
-    // surface (the mortar lines along them, see README): 100 k triangles in 1,550-triangle leaves
-    // give 2.99 · 3.05, 400 k in 6,250-triangle leaves 2.73 · 3.19 (four children: 3.27 · 3.49 · 2.37).
+    // Eight children per tile: 64 leaves of 3,100 triangles, 8 level-1 tiles, the root. On caves
+    // this small tile borders are a large share of the samples (the mortar lines along them, see
+    // README): 2.61 · 2.21 here (2.91 · 2.75 when the bake averaged 2 × 2 rays on the mip level of
+    // half the texel); 400 k in 8,000-triangle tiles in test_bake.cpp.
     tessera::build_tileset(generated_cave(d, 200000, 2, 4000, 50000, 2048));
     tessera::VerifyOptions options;
     options.cuts = 0;
@@ -153,7 +153,7 @@ TEST(BakedColour, MeanDeltaEAtMostThreeOnEveryLevel) {
     for (const auto& l : r.report["levels"]) {
         if (l["delta_e_mean"].is_null()) continue;
         ++levels;
-        EXPECT_LE(l["delta_e_mean"].get<double>(), 3.0) << "depth " << l["depth"];
+        EXPECT_LE(l["delta_e_mean"].get<double>(), 2.7) << "depth " << l["depth"];
     }
     EXPECT_GE(levels, 2u);
     fs::remove_all(d);

@@ -36,7 +36,7 @@ struct SourceSurface {
 struct BakeOptions {
     double texel_size = 0.01;   // metres per atlas texel on the tile's surface
     double source_texel = 0;    // metres per source texel (0: unknown); a coarser atlas texel is
-                                // baked as the source averaged over its footprint
+                                // baked from the source filtered to its size (mip levels)
     double max_distance = 0.1;  // farthest source hit along the normal; beyond it, the nearest point
     int max_size = 4096;        // largest atlas side; texels grow until the charts fit
     int gutter = 2;             // baked texels around every chart (no bleeding under bilinear filtering)
@@ -56,9 +56,9 @@ struct BakeStats {
 // by region growing under a normal cone, projects each chart onto its plane, packs the charts
 // (stb_rect_pack), and gives every texel the source colour found from its surface point along
 // ± the interpolated normal (the nearer hit within max_distance; the first hit is never occluded),
-// else at the nearest source point, so that no texel is left unfilled. A texel 1.5 × the source's
-// (options.source_texel) or coarser averages 2 × 2 such rays over its footprint, each sampling the
-// source's mip level (source.texture_level) of half the texel. Texels outside the charts
+// else at the nearest source point, so that no texel is left unfilled. A texel coarser than the
+// source's (options.source_texel) takes the source filtered to its size on the surface: the two
+// mip levels (source.texture_level) around it, blended as a trilinear filter. Texels outside the charts
 // and gutters are filled from coarser averages (push-pull), so no mip level shows a background.
 // Returns the content with its own vertices (split where charts meet), uvs and the atlas image
 // (not yet encoded); `source_vertex` of the returned mesh maps each vertex to its tile vertex.
