@@ -8,6 +8,7 @@
 #include "tessera/builder/verify.hpp"
 #include "tessera/readers.hpp"
 #include "tessera/surface_distance.hpp"
+#include "test_files.hpp"
 
 #include <gtest/gtest.h>
 
@@ -114,8 +115,7 @@ TEST_F(Bake, CoarseSurfaceGetsItsOwnAtlasMatchingTheSourceColours) {
 // rays on the mip level of half the texel, the bake before: 4.3).
 // This cave's 512² textures are coarse for it (38.6 mm texels, 15 cm once four times coarser,
 // about the width of the texture's features, so no texel grid of that size holds them): the
-// ΔE of every level is asserted on caves with the demo's texel sizes (below, and
-// BakedColour.MeanDeltaEAtMostThreeOnEveryLevel in test_lod_fidelity.cpp).
+// ΔE of every level is asserted on caves with the demo's texel sizes (BakedColour, below).
 TEST_F(Bake, CoarseTexelsAreTheSourceFilteredToTheirSize) {
     tessera::TextureCache cache(mesh);
     tessera::SourceSurface source{mesh.positions, mesh.uvs, mesh.indices, mesh.triangle_material, {}, {}};
@@ -145,40 +145,49 @@ TEST_F(Bake, CoarseTexelsAreTheSourceFilteredToTheirSize) {
     EXPECT_LE(double(filtered_stats.misses), 0.01 * double(filtered_stats.texels));
 }
 
-// A 400 k cave in 8,000-triangle tiles (64 leaves, 8 level-1 tiles, the root), measured by verify
-// from the written files. Its coarse tiles' borders fall on whole metres, along the texture's dark
-// mortar lines, and verify draws as many samples from every tile triangle whatever its size, so
-// the small triangles along the borders weigh in: 11 % of the level-1 samples lie within a texel of
-// a border (1.4 % of the area). Averaging 2 × 2 rays on the mip level of half the texel kept a line
-// through the texel centres of a border's first row at 1.4 × the contrast of the source filtered to
-// the texel, and the mean ΔE was 2.63 · 3.11; the source filtered to the texel's size is 2.31 · 2.47.
-TEST(BakedColour, CoarseLevelsOfA400kCaveInSmallTiles) {
-    const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("baked-colour-400k-" + std::to_string(::getpid()));
+// A generated cave (2048² textures) built into tiles and measured by verify from the written
+// files: its levels' figures, with the table printed.
+nlohmann::json baked_levels(const std::string& name, std::size_t triangles, int atlases, std::size_t tile_triangles,
+                            std::size_t error_samples) {
+    const fs::path d = fs::path(TESSERA_BINARY_DIR) / (name + "-" + std::to_string(::getpid()));
     fs::remove_all(d);
-    tessera::CaveOptions cave;
-    cave.triangles = 400000;
-    tessera::generate_cave(cave, d / "cave");
-    tessera::BuildOptions b;
-    b.inputs = {d / "cave" / "cave.obj"};
-    b.output = d / "tiles";
-    b.tile_triangles = 8000;
-    b.quiet = true;
-    b.jobs = 2;
-    tessera::build_tileset(b);
+    tessera::build_tileset(tessera::test::generated_cave(d, triangles, atlases, tile_triangles, error_samples, 2048));
     tessera::VerifyOptions options;
     options.cuts = 0;
-    options.hausdorff_samples = 2000;
+    options.hausdorff_samples = 20000;
     const tessera::VerifyResult r = tessera::verify_tileset(d / "tiles" / "tileset.json", {d / "cave" / "cave.obj"}, options);
     std::printf("%s", tessera::verify_table(r).c_str());
-    std::size_t levels = 0;
-    for (const auto& l : r.report["levels"]) {
-        if (l["delta_e_mean"].is_null()) continue;
-        ++levels;
+    fs::remove_all(d);
+    nlohmann::json levels = nlohmann::json::array();
+    for (const auto& l : r.report["levels"])
+        if (!l["delta_e_mean"].is_null()) levels.push_back(l);
+    return levels;
+}
+
+// Every inner level's atlases against the source, on a cave with the demo's texel sizes (200,000
+// triangles in 4,000-triangle tiles: 64 leaves, 8 level-1 tiles, the root; texels of 19–43 mm):
+// 2.61 · 2.21. When a coarse texel averaged 2 × 2 rays on the mip level
+// of half the texel it was 2.91 · 2.75; point-sampled, the root was at 3.87.
+TEST(BakedColour, MeanDeltaEAtMostThreeOnEveryLevel) {
+    const nlohmann::json levels = baked_levels("baked-colour", 200000, 2, 4000, 50000);
+    for (const auto& l : levels) EXPECT_LE(l["delta_e_mean"].get<double>(), 2.7) << "depth " << l["depth"];
+    EXPECT_EQ(levels.size(), 2u);
+}
+
+// A 400 k cave in 8,000-triangle tiles (64 leaves, 8 level-1 tiles, the root). Its coarse tiles'
+// borders fall on whole metres, along the texture's dark mortar lines, and verify draws as many
+// samples from every tile triangle whatever its size, so the small triangles along the borders
+// weigh in: 11 % of the level-1 samples lie within a texel of a border (1.4 % of the area). The
+// 2 × 2 rays on the mip level of half the texel kept a line through the texel centres of a border's
+// first row at about 1.4 × the contrast of the source filtered to the texel: 2.63 · 3.11 (worst
+// tile 3.33); the texel filtered to its size: 2.31 · 2.47 (2.61).
+TEST(BakedColour, CoarseLevelsOfA400kCaveInSmallTiles) {
+    const nlohmann::json levels = baked_levels("baked-colour-400k", 400000, 4, 8000, 200000);
+    for (const auto& l : levels) {
         EXPECT_LE(l["delta_e_mean"].get<double>(), 2.7) << "depth " << l["depth"];
         EXPECT_LE(l["delta_e_max"].get<double>(), 3.0) << "worst tile of depth " << l["depth"];
     }
-    EXPECT_EQ(levels, 2u);
-    fs::remove_all(d);
+    EXPECT_EQ(levels.size(), 2u);
 }
 
 TEST_F(Bake, DeltaEOfKnownColours) {

@@ -1,5 +1,5 @@
 // Helpers of the builder tests that work with files: a fresh folder per test process, a JSON file,
-// a file's bytes.
+// a file's bytes, a generated cave to build.
 #pragma once
 
 #include <filesystem>
@@ -10,6 +10,9 @@
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
+
+#include "tessera/builder/cave_generator.hpp"
+#include "tessera/builder/pipeline.hpp"
 
 namespace tessera::test {
 
@@ -32,6 +35,24 @@ inline std::string bytes_of(const std::filesystem::path& file) {
     std::ostringstream s;
     s << in.rdbuf();
     return s.str();
+}
+
+// Generates a cave of `triangles` (textures of texture_size²) in dir/cave; the options build it into dir/tiles.
+inline BuildOptions generated_cave(const std::filesystem::path& dir, std::size_t triangles, int atlases, std::size_t tile_triangles,
+                                   std::size_t error_samples, int texture_size = 256) {
+    CaveOptions o;
+    o.triangles = triangles;
+    o.atlases = atlases;
+    o.texture_size = texture_size;
+    generate_cave(o, dir / "cave");
+    BuildOptions b;
+    b.inputs = {dir / "cave" / "cave.obj"};
+    b.output = dir / "tiles";
+    b.tile_triangles = tile_triangles;
+    b.quiet = true;
+    b.jobs = 2;
+    b.error_samples = error_samples;
+    return b;
 }
 
 }  // namespace tessera::test

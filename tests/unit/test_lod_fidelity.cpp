@@ -6,6 +6,7 @@
 #include "tessera/builder/pipeline.hpp"
 #include "tessera/builder/verify.hpp"
 #include "tessera/tileset.hpp"
+#include "test_files.hpp"
 
 #include <gtest/gtest.h>
 
@@ -19,23 +20,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Generates a cave of `triangles` (textures of texture_size²) in dir/cave; the options build it into dir/tiles.
-tessera::BuildOptions generated_cave(const fs::path& dir, std::size_t triangles, int atlases, std::size_t tile_triangles,
-                                     std::size_t error_samples, int texture_size = 256) {
-    tessera::CaveOptions o;
-    o.triangles = triangles;
-    o.atlases = atlases;
-    o.texture_size = texture_size;
-    tessera::generate_cave(o, dir / "cave");
-    tessera::BuildOptions b;
-    b.inputs = {dir / "cave" / "cave.obj"};
-    b.output = dir / "tiles";
-    b.tile_triangles = tile_triangles;
-    b.quiet = true;
-    b.jobs = 2;
-    b.error_samples = error_samples;
-    return b;
-}
+using tessera::test::generated_cave;
 
 struct LodFidelity : ::testing::Test {
     static inline fs::path dir;
@@ -129,34 +114,6 @@ TEST_F(LodFidelity, BakedTexturesMatchTheSource) {
     const auto& finest_inner = levels[levels.size() - 2];
     ASSERT_FALSE(finest_inner["delta_e_mean"].is_null());
     EXPECT_LE(finest_inner["delta_e_mean"].get<double>(), 7.0);
-}
-
-// Every inner level's atlases against the source, on a cave whose levels are millimetres to
-// centimetres off the surface (100,000 triangles in 8,000-triangle tiles, 2048² textures: texels of
-// 19–36 mm over source texels of 8–14 mm, as on the 1 M demo cave): mean CIE76 ΔE ≤ 3 per level
-// (2.74 · 2.71). A coarse texel is the source averaged over its footprint (bake.cpp); point-sampled,
-// the root was at 3.87 (level 1 2.84).
-TEST(BakedColour, MeanDeltaEAtMostThreeOnEveryLevel) {
-    const fs::path d = fs::path(TESSERA_BINARY_DIR) / ("baked-colour-" + std::to_string(::getpid()));
-    fs::remove_all(d);
-    // Eight children per tile: 64 leaves of 3,100 triangles, 8 level-1 tiles, the root. On caves
-    // this small tile borders are a large share of the samples (the mortar lines along them, see
-    // README): 2.61 · 2.21 here (2.91 · 2.75 when the bake averaged 2 × 2 rays on the mip level of
-    // half the texel); 400 k in 8,000-triangle tiles in test_bake.cpp.
-    tessera::build_tileset(generated_cave(d, 200000, 2, 4000, 50000, 2048));
-    tessera::VerifyOptions options;
-    options.cuts = 0;
-    options.hausdorff_samples = 20000;
-    const tessera::VerifyResult r = tessera::verify_tileset(d / "tiles" / "tileset.json", {d / "cave" / "cave.obj"}, options);
-    std::printf("%s", tessera::verify_table(r).c_str());
-    std::size_t levels = 0;
-    for (const auto& l : r.report["levels"]) {
-        if (l["delta_e_mean"].is_null()) continue;
-        ++levels;
-        EXPECT_LE(l["delta_e_mean"].get<double>(), 2.7) << "depth " << l["depth"];
-    }
-    EXPECT_GE(levels, 2u);
-    fs::remove_all(d);
 }
 
 // A tileset georeferenced through PROJ (UTM zone 50N, 1.2° east of its central meridian: the ENU
