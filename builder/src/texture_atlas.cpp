@@ -143,13 +143,14 @@ std::size_t TextureCache::bytes_decoded() const {
 
 namespace {
 
-std::vector<std::uint8_t> encode_image(const RgbImage& image, const char* name, const std::string& compression) {
+std::vector<std::uint8_t> encode_image(const RgbImage& image, const char* name, const std::string& compression, bool progressive = false) {
     std::vector<unsigned char> bytes;
     OIIO::Filesystem::IOVecOutput out_proxy(bytes);
     auto out = OIIO::ImageOutput::create(name);
     if (!out) throw std::runtime_error(std::string("OpenImageIO has no writer for ") + name + ": " + OIIO::geterror());
     OIIO::ImageSpec spec(image.width, image.height, 3, OIIO::TypeDesc::UINT8);
     spec.attribute("Compression", compression);
+    if (progressive) spec.attribute("jpeg:progressive", 1);
     out->set_ioproxy(&out_proxy);
     if (!out->open(name, spec) || !out->write_image(OIIO::TypeDesc::UINT8, image.pixels.data()) || !out->close())
         throw std::runtime_error(std::string("encoding ") + name + " failed: " + out->geterror());
@@ -158,8 +159,10 @@ std::vector<std::uint8_t> encode_image(const RgbImage& image, const char* name, 
 
 }  // namespace
 
-std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality) {
-    return encode_image(image, "tile.jpg", "jpeg:" + std::to_string(quality));
+// Progressive: libjpeg then codes the same quantised coefficients with Huffman tables made for
+// the image (optimised coding is implied), a few per cent fewer bytes for the same pixels.
+std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality, bool progressive) {
+    return encode_image(image, "tile.jpg", "jpeg:" + std::to_string(quality), progressive);
 }
 
 std::vector<std::uint8_t> encode_png(const RgbImage& image) { return encode_image(image, "texture.png", "zip:3"); }

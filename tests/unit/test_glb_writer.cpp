@@ -14,6 +14,7 @@
 #include <fstream>
 #include <iostream>
 #include <limits>
+#include <map>
 
 namespace {
 
@@ -283,6 +284,93 @@ TEST(GlbWriter, DracoFinePositionStepOnLargeExtent) {
     }
     // Float32 positions near 200 m carry ~15 µm of rounding on top of the quantisation.
     EXPECT_LE(worst, 0.5e-4 + 3e-5);
+}
+
+// The patch cut into charts of k × k quads, as a baked atlas cuts a tile: every chart has its own
+// copies of its corner vertices (same position, the chart's own uv), so a vertex on a chart
+// border is two to four vertices.
+TileContent cut_into_charts(const TileContent& patch, int nx, int k) {
+    TileContent c;
+    std::map<std::pair<std::uint32_t, int>, std::uint32_t> copy;  // (vertex, chart) → new vertex
+    for (std::size_t t = 0; t < patch.indices.size(); t += 3) {
+        const int quad = int(t / 6), chart = (quad % nx) / k + 1000 * ((quad / nx) / k);
+        for (int c3 = 0; c3 < 3; ++c3) {
+            const std::uint32_t v = patch.indices[t + c3];
+            const auto [it, added] = copy.try_emplace({v, chart}, std::uint32_t(c.positions.size() / 3));
+            if (added) {
+                c.positions.insert(c.positions.end(), patch.positions.begin() + 3 * v, patch.positions.begin() + 3 * v + 3);
+                c.uvs.push_back(float((patch.uvs[2 * v] + 0.25 * (chart % 2)) / 1.25));
+                c.uvs.push_back(float((patch.uvs[2 * v + 1] + 0.25 * (chart / 1000 % 2)) / 1.25));
+            }
+            c.indices.push_back(it->second);
+        }
+    }
+    return c;
+}
+
+std::size_t draco_bytes(const std::vector<std::uint8_t>& glb) {
+    const Glb g = parse_glb(glb);
+    const int view = g.gltf["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]["bufferView"];
+    return g.gltf["bufferViews"][view]["byteLength"].get<std::size_t>();
+}
+
+TEST(GlbWriter, TextureSeamsDoNotCutTheConnectivity) {
+    // A seam vertex's copies share one position: Draco codes it once and keeps the surface whole
+    // across the seam (two uvs at one corner). Coded as separate vertices, the 100 charts of
+    // 4 × 4 quads took 1.54× the bytes of the uncut patch; with the positions shared, 1.19×.
+    const TileContent patch = make_patch(40, 40, 8.0, 8.0);
+    const TileContent cut = cut_into_charts(patch, 40, 4);
+    ASSERT_EQ(cut.positions.size() / 3, 100u * 25);
+    GlbOptions o;
+    o.position_step = 1e-3;
+    const auto bytes = write_glb(cut, o);
+    const double ratio = double(draco_bytes(bytes)) / double(draco_bytes(write_glb(patch, o)));
+    std::cout << "cut into charts / whole: " << ratio << "\n";
+    EXPECT_LT(ratio, 1.35);
+
+    // Decoded, every corner of every triangle is the input's (position and uv within half a step):
+    // no seam vertex took another chart's uv.
+    const Glb g = parse_glb(bytes);
+    const json& ext = g.gltf["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"];
+    draco::DecoderBuffer buffer;
+    buffer.Init(reinterpret_cast<const char*>(view_data(g, ext["bufferView"])),
+                g.gltf["bufferViews"][ext["bufferView"].get<int>()]["byteLength"].get<std::size_t>());
+    draco::Decoder decoder;
+    auto decoded = decoder.DecodeMeshFromBuffer(&buffer);
+    ASSERT_TRUE(decoded.ok());
+    const auto mesh = std::move(decoded).value();
+    EXPECT_EQ(mesh->num_points(), cut.positions.size() / 3);
+    ASSERT_EQ(mesh->num_faces(), cut.indices.size() / 3);
+    const auto* pos = mesh->GetAttributeByUniqueId(ext["attributes"]["POSITION"].get<int>());
+    const auto* uv = mesh->GetAttributeByUniqueId(ext["attributes"]["TEXCOORD_0"].get<int>());
+    // Each triangle by its corners as a multiset: x and y on the patch's 0.2 m grid, uvs on
+    // multiples of 0.02 (a corner decoded within half a step of its own lands on its own key).
+    auto key = [](const float p[3], const float t[2]) {
+        return std::array<long, 4>{std::lround(p[0] / 0.01), std::lround(-p[2] / 0.01), std::lround(t[0] / 0.005),
+                                   std::lround(t[1] / 0.005)};
+    };
+    std::map<std::array<std::array<long, 4>, 3>, int> triangles;
+    for (std::size_t t = 0; t < cut.indices.size(); t += 3) {
+        std::array<std::array<long, 4>, 3> corners;
+        for (int k = 0; k < 3; ++k) {
+            const std::uint32_t v = cut.indices[t + k];
+            const float p[3] = {cut.positions[3 * v], cut.positions[3 * v + 2], -cut.positions[3 * v + 1]};
+            corners[std::size_t(k)] = key(p, &cut.uvs[2 * v]);
+        }
+        std::sort(corners.begin(), corners.end());
+        ++triangles[corners];
+    }
+    for (draco::FaceIndex f(0); f < mesh->num_faces(); ++f) {
+        std::array<std::array<long, 4>, 3> corners;
+        for (int k = 0; k < 3; ++k) {
+            float p[3], t[2];
+            pos->ConvertValue<float>(pos->mapped_index(mesh->face(f)[k]), 3, p);
+            uv->ConvertValue<float>(uv->mapped_index(mesh->face(f)[k]), 2, t);
+            corners[std::size_t(k)] = key(p, t);
+        }
+        std::sort(corners.begin(), corners.end());
+        EXPECT_GT(triangles[corners]--, 0) << "decoded triangle " << f.value() << " is none of the input's";
+    }
 }
 
 TEST(GlbWriter, RecordsItsDracoPositionStep) {

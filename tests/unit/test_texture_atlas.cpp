@@ -7,8 +7,10 @@
 #include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <iostream>
 
 namespace {
 
@@ -354,6 +356,37 @@ TEST(TextureAtlas, EncodeJpegRoundTrip) {
     EXPECT_EQ(back.width, 40);
     EXPECT_EQ(back.height, 24);
     for (int k = 0; k < 3; ++k) EXPECT_NEAR(back.pixels[3 * 100 + k], img.pixels[3 * 100 + k], 4);
+}
+
+// The start-of-frame marker of a JPEG: 0xC0 baseline, 0xC2 progressive (0 if none is found).
+int jpeg_frame(const std::vector<std::uint8_t>& jpeg) {
+    for (std::size_t i = 2; i + 3 < jpeg.size() && jpeg[i] == 0xFF;) {
+        if (jpeg[i + 1] >= 0xC0 && jpeg[i + 1] <= 0xC3) return jpeg[i + 1];
+        i += 2 + (std::size_t(jpeg[i + 2]) << 8 | jpeg[i + 3]);
+    }
+    return 0;
+}
+
+TEST(TextureAtlas, JpegIsProgressiveSamePixelsFewerBytes) {
+    // A photo-like atlas: smooth gradients, a stone pattern and noise.
+    RgbImage img{320, 200, std::vector<std::uint8_t>(320 * 200 * 3)};
+    std::uint32_t seed = 7;
+    for (int y = 0; y < img.height; ++y)
+        for (int x = 0; x < img.width; ++x) {
+            seed = seed * 1664525u + 1013904223u;
+            const int noise = int(seed >> 28) - 8, mortar = (x % 40 < 3 || y % 25 < 2) ? -60 : 0;
+            for (int k = 0; k < 3; ++k)
+                img.pixels[(std::size_t(y) * img.width + x) * 3 + std::size_t(k)] =
+                    std::uint8_t(std::clamp(90 + 40 * k + x / 8 - y / 5 + mortar + noise, 0, 255));
+        }
+    const auto progressive = tessera::encode_jpeg(img, 90);
+    const auto baseline = tessera::encode_jpeg(img, 90, false);
+    EXPECT_EQ(jpeg_frame(progressive), 0xC2);
+    EXPECT_EQ(jpeg_frame(baseline), 0xC0);
+    // The same quantised coefficients, coded with tables made for the image: same pixels.
+    EXPECT_EQ(decode(progressive).pixels, decode(baseline).pixels);
+    std::cout << "progressive / baseline bytes: " << double(progressive.size()) / double(baseline.size()) << "\n";
+    EXPECT_LT(progressive.size(), 0.97 * double(baseline.size()));
 }
 
 }  // namespace

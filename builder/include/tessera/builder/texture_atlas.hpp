@@ -88,7 +88,9 @@ std::vector<std::uint32_t> vertex_materials(const Mesh& mesh);
 bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, std::vector<std::array<int, 2>>& at,
                      int& width, int& height);
 
-std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality);
+// Baseline (sequential) JPEG with libjpeg's standard Huffman tables, or progressive: the same
+// pixels in fewer bytes.
+std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality, bool progressive = true);
 std::vector<std::uint8_t> encode_png(const RgbImage& image);  // lossless
 
 // The material's texture decoded to RGB8. Throws InputError naming the file when it cannot be read.
