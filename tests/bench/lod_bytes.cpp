@@ -24,6 +24,8 @@ using nlohmann::json;
 
 namespace {
 
+constexpr double kInnerUvSteps = 2;  // uv steps per texel of a baked atlas (tile_builder.cpp)
+
 struct Depth {
     std::size_t tiles = 0, triangles = 0, skirt_triangles = 0, vertices = 0;
     double bytes = 0, jpeg = 0, draco = 0, draco_again = 0, draco_no_uv = 0, draco_no_skirt = 0;
@@ -83,11 +85,15 @@ void walk(const json& tile, int depth, const fs::path& folder, std::map<int, Dep
         }
         tessera::GlbOptions o;
         o.position_step = step;
-        // The writer's uv bits follow the atlas (an eighth of a texel): read its side from the JPEG.
+        // As the builder writes them: the uv bits follow the atlas (a leaf's on an eighth of a
+        // texel, a baked tile's on kInnerUvSteps per texel; the side read from the JPEG), and
+        // inner tiles at Draco's slowest setting.
+        const bool inner = tile["geometricError"].get<double>() > 0;
         if (!mesh.materials.empty()) {
             const int side = jpeg_side(mesh.materials[0].texture_bytes);
-            if (side > 0) o.uv_bits = std::min(o.uv_bits, int(std::ceil(std::log2(8.0 * side + 1))));
+            if (side > 0) o.uv_bits = std::min(o.uv_bits, int(std::ceil(std::log2((inner ? kInnerUvSteps : 8.0) * side + 1))));
         }
+        if (inner) o.draco_speed = 0;
         auto draco_bytes = [&](const tessera::TileContent& c) {
             const std::vector<std::uint8_t> glb = tessera::write_glb(c, o);
             std::vector<char> chars(glb.begin(), glb.end());
@@ -120,9 +126,8 @@ void walk(const json& tile, int depth, const fs::path& folder, std::map<int, Dep
             }
         tessera::TileContent surface = content;
         surface.indices.clear();
-        const bool leaf = tile["geometricError"].get<double>() == 0;  // leaves hang no skirt
         for (std::size_t t = 0; t < mesh.indices.size(); t += 3) {
-            const bool skirt = !leaf && (open[id[mesh.indices[t]]] || open[id[mesh.indices[t + 1]]] || open[id[mesh.indices[t + 2]]]);
+            const bool skirt = inner && (open[id[mesh.indices[t]]] || open[id[mesh.indices[t + 1]]] || open[id[mesh.indices[t + 2]]]);
             if (skirt)
                 ++d.skirt_triangles;
             else
