@@ -105,6 +105,17 @@ const std::uint8_t* view_data(const Glb& g, int view) {
     return g.bin.data() + g.gltf["bufferViews"][view]["byteOffset"].get<std::size_t>();
 }
 
+// The primitive's Draco mesh, or null if it does not decode.
+std::unique_ptr<draco::Mesh> decode_draco(const Glb& g) {
+    const int view = g.gltf["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]["bufferView"];
+    draco::DecoderBuffer buffer;
+    buffer.Init(reinterpret_cast<const char*>(view_data(g, view)), g.gltf["bufferViews"][view]["byteLength"].get<std::size_t>());
+    draco::Decoder decoder;
+    auto decoded = decoder.DecodeMeshFromBuffer(&buffer);
+    if (!decoded.ok()) return nullptr;
+    return std::move(decoded).value();
+}
+
 void check_common(const Glb& g, bool textured) {
     const json& j = g.gltf;
     EXPECT_EQ(j["asset"]["version"], "2.0");
@@ -261,15 +272,9 @@ TEST(GlbWriter, DracoFinePositionStepOnLargeExtent) {
     const auto bytes = write_glb(c, {});
     save_sample("draco_untextured.glb", bytes);
     const Glb g = parse_glb(bytes);
-    const json& prim = g.gltf["meshes"][0]["primitives"][0];
-    const json& ext = prim["extensions"]["KHR_draco_mesh_compression"];
-    draco::DecoderBuffer buffer;
-    buffer.Init(reinterpret_cast<const char*>(view_data(g, ext["bufferView"])),
-                g.gltf["bufferViews"][ext["bufferView"].get<int>()]["byteLength"].get<std::size_t>());
-    draco::Decoder decoder;
-    auto decoded = decoder.DecodeMeshFromBuffer(&buffer);
-    ASSERT_TRUE(decoded.ok());
-    auto mesh = std::move(decoded).value();
+    const json& ext = g.gltf["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"];
+    const auto mesh = decode_draco(g);
+    ASSERT_TRUE(mesh);
     const auto* pos = mesh->GetAttributeByUniqueId(ext["attributes"]["POSITION"].get<int>());
     double worst = 0;
     for (draco::PointIndex p(0); p < mesh->num_points(); ++p) {
@@ -332,13 +337,8 @@ TEST(GlbWriter, TextureSeamsDoNotCutTheConnectivity) {
     // no seam vertex took another chart's uv.
     const Glb g = parse_glb(bytes);
     const json& ext = g.gltf["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"];
-    draco::DecoderBuffer buffer;
-    buffer.Init(reinterpret_cast<const char*>(view_data(g, ext["bufferView"])),
-                g.gltf["bufferViews"][ext["bufferView"].get<int>()]["byteLength"].get<std::size_t>());
-    draco::Decoder decoder;
-    auto decoded = decoder.DecodeMeshFromBuffer(&buffer);
-    ASSERT_TRUE(decoded.ok());
-    const auto mesh = std::move(decoded).value();
+    const auto mesh = decode_draco(g);
+    ASSERT_TRUE(mesh);
     EXPECT_EQ(mesh->num_points(), cut.positions.size() / 3);
     ASSERT_EQ(mesh->num_faces(), cut.indices.size() / 3);
     const auto* pos = mesh->GetAttributeByUniqueId(ext["attributes"]["POSITION"].get<int>());
