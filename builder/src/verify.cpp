@@ -364,7 +364,16 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
         const double tile_texel = texel_size(t.positions, t.uvs, surface, [](std::size_t) { return true; }, t.atlas.width, t.atlas.height);
         std::mt19937 local(seed);
         std::uniform_real_distribution<double> unit(0, 1);
-        std::uniform_int_distribution<std::size_t> pick(0, surface.size() / 3 - 1);
+        // Points uniform over the surface (a triangle by its area): the mean is the surface's. A
+        // triangle picked uniformly weighted the small ones along the simplified borders 8 × their
+        // share of the area (11.5 % of level 1's samples on 1.4 % of a 400 k cave's surface).
+        std::vector<double> areas(surface.size() / 3);
+        for (std::size_t k = 0; k < areas.size(); ++k) {
+            const std::uint32_t* f = &surface[3 * k];
+            auto at = [&](int c) { return Eigen::Vector3d(t.positions[3 * f[c]], t.positions[3 * f[c] + 1], t.positions[3 * f[c] + 2]); };
+            areas[k] = 0.5 * (at(1) - at(0)).cross(at(2) - at(0)).norm();
+        }
+        std::discrete_distribution<std::size_t> pick(areas.begin(), areas.end());
         double sum = 0;
         std::size_t count = 0;
         for (std::size_t s = 0; s < options.colour_samples; ++s) {
