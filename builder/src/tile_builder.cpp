@@ -226,11 +226,11 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     r.skirt_triangles = add_skirts(content, content_source, source.open_boundary, measured);
     r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()});
     r.triangles = content.indices.size() / 3;
-    // A baked atlas is the tile's own: uvs on half a texel (a quarter at most off; 2–4 steps per
-    // texel as the bits round up) are below what its texels resolve. A quarter texel cost 5 % more
-    // of the inner Draco bytes for 0.01–0.02 less mean ΔE on the 1 M cave; a whole texel saved as
-    // much again for 0.06 more ΔE.
-    glb.uv_bits = glb_options(options, r.atlas, 2).uv_bits;
+    // A baked atlas is the tile's own: uvs on a whole texel (half a texel at most off; 1–2 steps
+    // per texel as the bits round up), about what its bilinear filter blurs anyway. A quarter
+    // texel cost 10 % more of the inner Draco bytes for 0.07 less mean ΔE on the 1 M cave, half a
+    // texel 5 % for 0.06.
+    glb.uv_bits = glb_options(options, r.atlas, 1).uv_bits;
     r.glb = write_glb(content, glb);
     r.times.glb_s = seconds_since(clock);
     return r;
