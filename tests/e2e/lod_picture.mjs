@@ -2,7 +2,7 @@
 // the viewer in headless Chromium (textured above, wireframe below), labelled with each level's
 // geometric error, saved as one JPEG.
 //   node tests/e2e/lod_picture.mjs [BUILD_DIR] [OUT.jpg]     (defaults: build, builder/doc/lod-levels.jpg)
-// Environment: TRIANGLES (1000000: the demo cave), LEVELS (0,1,3), NICHE (1: which niche of cave.json).
+// Environment: TRIANGLES (1000000: the demo cave), LEVELS (0,1,2: the demo cave's root, level 1 and leaves), NICHE (1: which niche of cave.json).
 //
 // Each level is pinned, not left to the renderer's error target: the tileset is written again per
 // level as tileset-L<d>.json, the tree cut at depth d (children removed there), beside the tiles, so
@@ -18,7 +18,7 @@ const source = resolve(dirname(fileURLToPath(import.meta.url)), '..', '..');
 const buildDir = resolve(process.argv[2] ?? join(source, 'build'));
 const output = resolve(process.argv[3] ?? join(source, 'builder', 'doc', 'lod-levels.jpg'));
 const TRIANGLES = Number(process.env.TRIANGLES ?? 1000000);
-const LEVELS = (process.env.LEVELS ?? '0,1,3').split(',').map(Number);
+const LEVELS = (process.env.LEVELS ?? '0,1,2').split(',').map(Number);
 const NICHE = Number(process.env.NICHE ?? 1);
 const PANEL = { width: 480, height: 360 };
 const MAX_BYTES = 300 * 1024;
