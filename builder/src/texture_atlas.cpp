@@ -70,28 +70,45 @@ bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, st
         widest = std::max({widest, s[0], s[1]});
     }
     if (widest > max_size) return false;
-    // The growing side is capped at max_size and max_size itself is tried last: charts that fit
-    // it exactly must not be downsampled.
-    int side = std::min(max_size, std::max(widest, int(std::ceil(std::sqrt(area * 1.1)))));
-    for (;; side = std::min(max_size, std::max(side + 4, int(side * 1.15)))) {
+    // Skyline packing into a square of `side`; the atlas is the packed rectangles' bounds.
+    auto pack = [&](int side, std::vector<std::array<int, 2>>& corner, int& w, int& h) {
         std::vector<stbrp_rect> rects(sizes.size());
         for (std::size_t i = 0; i < sizes.size(); ++i) rects[i] = stbrp_rect{int(i), sizes[i][0], sizes[i][1], 0, 0, 0};
         std::vector<stbrp_node> nodes(static_cast<std::size_t>(side), stbrp_node{});
         stbrp_context ctx;
         stbrp_init_target(&ctx, side, side, nodes.data(), side);
-        if (!stbrp_pack_rects(&ctx, rects.data(), int(rects.size()))) {
-            if (side == max_size) return false;
-            continue;
-        }
-        width = height = 0;
-        at.assign(sizes.size(), {0, 0});
+        if (!stbrp_pack_rects(&ctx, rects.data(), int(rects.size()))) return false;
+        w = h = 0;
+        corner.assign(sizes.size(), {0, 0});
         for (const auto& r : rects) {
-            at[std::size_t(r.id)] = {r.x, r.y};
-            width = std::max(width, r.x + r.w);
-            height = std::max(height, r.y + r.h);
+            corner[std::size_t(r.id)] = {r.x, r.y};
+            w = std::max(w, r.x + r.w);
+            h = std::max(h, r.y + r.h);
         }
         return true;
+    };
+    // The side grows by 15 % from about the charts' area until they fit (capped at max_size, which
+    // is tried last: charts that fit it exactly must not be downsampled), then a bisection between
+    // the last side that failed and the first that fits finds a tighter one: a 15 % step alone
+    // left up to 30 % of an atlas empty (the 10 M cave's emptiest inner atlas was 69.4 % used).
+    int failed = 0, side = std::min(max_size, std::max(widest, int(std::ceil(std::sqrt(area * 1.1)))));
+    while (!pack(side, at, width, height)) {
+        if (side == max_size) return false;
+        failed = side;
+        side = std::min(max_size, std::max(side + 4, int(side * 1.15)));
     }
+    std::vector<std::array<int, 2>> corner;
+    for (int low = std::max(failed, widest - 1), high = side; high - low > 1;) {
+        const int mid = low + (high - low) / 2;
+        int w = 0, h = 0;
+        if (!pack(mid, corner, w, h)) {
+            low = mid;
+            continue;
+        }
+        high = mid;
+        if (double(w) * h < double(width) * height) at.swap(corner), width = w, height = h;
+    }
+    return true;
 }
 
 RgbImage decode_texture(const Material& material) {
