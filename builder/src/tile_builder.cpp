@@ -159,17 +159,9 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         }
         seen[w] = 0;
     }
-    // The distance to the reference is 1-Lipschitz: a lattice point is no farther from it than from
-    // a corner of its triangle plus the farthest corner's distance, so points near a corner need no
-    // query once the maximum has grown past that (the result is the same).
-    std::vector<Eigen::Vector3d> corners(local.positions.size() / 3);
-    for (std::size_t v = 0; v < corners.size(); ++v) corners[v] = {local.positions[3 * v], local.positions[3 * v + 1], local.positions[3 * v + 2]};
-    const double corners_off = max_distance(corners, reference.distance, input.range);
-    Lattice lattice = lattice_samples(local.positions, local.indices, input.reference_triangle_area, 4 * options.error_samples);
-    for (double& b : lattice.corner_distance) b += corners_off;
-    const double measured =
-        max_distance(lattice.points, reference.distance, input.range, max_distance(reference_vertices, tile_surface, {}, corners_off),
-                     lattice.corner_distance);
+    const double measured = max_distance(reference_vertices, tile_surface, {},
+                                         lattice_max_distance(local.positions, local.indices, input.reference_triangle_area,
+                                                              4 * options.error_samples, reference.distance, input.range));
     r.measured_error = measured;
     r.times.measure_s = seconds_since(clock);
 

@@ -351,13 +351,8 @@ VerifyResult verify_tileset(const fs::path& tileset_file, const std::vector<fs::
         // deviation can peak anywhere inside it; a few random points per triangle found half of
         // it on the 10 M cave's level-2 tiles), with the bound the Lipschitz distance allows
         // near its corners; and every vertex of the leaves against the tile.
-        std::vector<Eigen::Vector3d> corners;
-        for (std::uint32_t v : surface) corners.emplace_back(t.positions[3 * v], t.positions[3 * v + 1], t.positions[3 * v + 2]);
-        const double corners_off = max_distance(corners, replaced_surface);
-        Lattice lattice = lattice_samples(t.positions, surface, surface_area(replaced_positions, replaced) / double(replaced.size() / 3),
-                                          2 * options.hausdorff_samples);
-        for (double& b : lattice.corner_distance) b += corners_off;
-        const double tile_off = max_distance(lattice.points, replaced_surface, {}, corners_off, lattice.corner_distance);
+        const double tile_off = lattice_max_distance(t.positions, surface, surface_area(replaced_positions, replaced) / double(replaced.size() / 3),
+                                                     2 * options.hausdorff_samples, replaced_surface);
         t.measured_error =
             max_distance(vertex_samples(replaced_positions, replaced, 2, options.hausdorff_samples, seed + 1), tile_surface, {}, tile_off);
         if (t.atlas.pixels.empty() || !source.has_uvs()) return;

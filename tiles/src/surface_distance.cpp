@@ -351,6 +351,15 @@ std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, st
     return samples;
 }
 
+namespace {
+
+// Points of the lattice lattice_max_distance describes, each with its distance to the nearest
+// corner of its triangle.
+struct Lattice {
+    std::vector<Eigen::Vector3d> points;
+    std::vector<double> corner_distance;
+};
+
 Lattice lattice_samples(std::span<const float> positions, std::span<const std::uint32_t> indices, double reference_triangle_area,
                         std::size_t limit) {
     auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
@@ -382,6 +391,8 @@ Lattice lattice_samples(std::span<const float> positions, std::span<const std::u
     }
     return lattice;
 }
+
+}  // namespace
 
 double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range,
                     double at_least, std::span<const double> bounds) {
@@ -425,6 +436,18 @@ double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDista
         }
     });
     return worst.load();
+}
+
+double lattice_max_distance(std::span<const float> positions, std::span<const std::uint32_t> indices,
+                            double reference_triangle_area, std::size_t limit, const SurfaceDistance& to, TriangleRange range) {
+    std::vector<char> used(positions.size() / 3, 0);
+    std::vector<Eigen::Vector3d> corners;
+    for (std::uint32_t v : indices)
+        if (!used[v]) used[v] = 1, corners.emplace_back(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]);
+    const double corners_off = max_distance(corners, to, range);
+    Lattice lattice = lattice_samples(positions, indices, reference_triangle_area, limit);
+    for (double& b : lattice.corner_distance) b += corners_off;
+    return max_distance(lattice.points, to, range, corners_off, lattice.corner_distance);
 }
 
 double hausdorff_distance(std::span<const float> positions_a, std::span<const std::uint32_t> indices_a,

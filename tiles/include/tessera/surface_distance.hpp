@@ -85,18 +85,6 @@ enum class Sampling { all, vertices, interior, dense };
 std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, std::span<const std::uint32_t> indices,
                                             std::size_t max_samples, Sampling sampling = Sampling::all);
 
-// Points inside triangles on a barycentric lattice as fine as a finer surface's triangles of mean
-// area `reference_triangle_area` (the finer surface's detail can peak anywhere under a large
-// triangle), 2–64 steps per triangle along its longest edge (so slivers are sampled along their
-// length too), coarsened until at most `limit` points in all; each point with its distance to the
-// nearest corner of its triangle (plus the corners' largest distance: a bound for max_distance).
-struct Lattice {
-    std::vector<Eigen::Vector3d> points;
-    std::vector<double> corner_distance;
-};
-Lattice lattice_samples(std::span<const float> positions, std::span<const std::uint32_t> indices, double reference_triangle_area,
-                        std::size_t limit);
-
 // Largest distance from the samples to the surface (or its triangles in `range`; parallel), and at
 // least `at_least`. Exact (the same as the largest of every sample's distance): a strided subset is
 // measured first, and any other sample only has its distance computed if no triangle lies within
@@ -104,6 +92,17 @@ Lattice lattice_samples(std::span<const float> positions, std::span<const std::u
 // distance) is within it.
 double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range = {},
                     double at_least = 0, std::span<const double> bounds = {});
+
+// Largest distance from a surface (`indices` into `positions`) to `to` (or its triangles in
+// `range`), exact at its vertices and, between them, on a barycentric lattice as fine as a finer
+// surface's triangles of mean area `reference_triangle_area` (that surface's detail can peak
+// anywhere under a large triangle): 2–64 steps per triangle along its longest edge (so slivers are
+// sampled along their length too), coarsened until at most `limit` points in all. The distance is
+// 1-Lipschitz, so a lattice point near a corner needs no query once the maximum exceeds its way to
+// the corner plus the corners' largest distance (the result is the same).
+double lattice_max_distance(std::span<const float> positions, std::span<const std::uint32_t> indices,
+                            double reference_triangle_area, std::size_t limit, const SurfaceDistance& to,
+                            TriangleRange range = {});
 
 // Sampled two-sided Hausdorff distance between surfaces A and B (max of both one-sided maxima).
 double hausdorff_distance(std::span<const float> positions_a, std::span<const std::uint32_t> indices_a,
