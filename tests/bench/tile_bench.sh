@@ -10,7 +10,7 @@
 #   tests/bench/tile_bench.sh                 ROUNDS (3) rounds of DURATION (10 s) per server
 # Installs nginx and wrk with apt-get when they are missing (not part of CI; the Debian nginx
 # package may start its own service on port 80). Environment: BUILD_DIR (build), BENCH_DIR
-# (build/bench-work), CONNECTIONS (64), THREADS (wrk threads, 2).
+# (build/bench-work), CONNECTIONS (64), THREADS (wrk threads, 2), SERVE_ARGS (extra tessera-serve options).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BUILD_DIR=${BUILD_DIR:-build}
@@ -94,7 +94,7 @@ http {
 CONF
 "$NGINX" -c "$tmp/nginx/nginx.conf" -e "$tmp/nginx/error.log" &
 nginx_pid=$!
-"$BUILD_DIR/server/tessera-serve" --tilesets "$BENCH_DIR/tilesets" --db "$tmp/bench.db" --port 0 --quiet \
+"$BUILD_DIR/server/tessera-serve" --tilesets "$BENCH_DIR/tilesets" --db "$tmp/bench.db" --port 0 --quiet ${SERVE_ARGS:-} \
   > "$tmp/serve.out" 2> "$tmp/serve.err" &
 serve_pid=$!
 for _ in $(seq 100); do grep -q listening "$tmp/serve.out" 2>/dev/null && break; sleep 0.1; done
