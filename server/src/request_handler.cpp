@@ -4,6 +4,10 @@
 
 #include <nlohmann/json.hpp>
 
+#include <boost/beast/core/buffers_to_string.hpp>
+
+#include <fcntl.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -11,7 +15,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
+#include <cerrno>
 #include <stdexcept>
 
 #ifndef TESSERA_VERSION
@@ -65,12 +69,24 @@ void add_vary(http::fields& f, std::string_view token) {
     else if (current.find(token) == std::string_view::npos) f.set(http::field::vary, std::string(current) + ", " + std::string(token));
 }
 
-std::optional<std::string> read_file(const fs::path& file, std::uint64_t size) {
-    std::ifstream in(file, std::ios::binary);
-    if (!in) return std::nullopt;
+// The first `size` bytes of an open file; nullopt if it has fewer or cannot be read.
+std::optional<std::string> read_file(int fd, std::uint64_t size) {
     std::string data(size, '\0');
-    if (!in.read(data.data(), static_cast<std::streamsize>(size))) return std::nullopt;
+    for (std::size_t done = 0; done < size;) {
+        const auto n = ::pread(fd, data.data() + done, size - done, static_cast<off_t>(done));
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) return std::nullopt;
+        done += static_cast<std::size_t>(n);
+    }
     return data;
+}
+
+// A quarter of the open-file limit for the cache's files: the rest serves connections and the
+// database.
+std::size_t cached_file_limit() {
+    rlimit limit{};
+    if (::getrlimit(RLIMIT_NOFILE, &limit) != 0 || limit.rlim_cur == RLIM_INFINITY) return 100'000;
+    return std::clamp<std::size_t>(limit.rlim_cur / 4, 16, 100'000);
 }
 
 // HEAD gets the headers GET would have, Content-Length included, and no body.
@@ -107,6 +123,15 @@ bool unchanged(const struct stat& st, const CachedFile& f) {
 }
 
 }  // namespace
+
+std::string header_bytes(const http::response_header<>& header) {
+    http::fields::writer writer(header, header.version(), header.result_int());
+    return boost::beast::buffers_to_string(writer.get());
+}
+
+CachedFile::~CachedFile() {
+    if (fd >= 0) ::close(fd);
+}
 
 std::shared_ptr<const std::string> GzipCache::get(const std::string& key, const std::string& etag) {
     std::lock_guard lock(mutex_);
@@ -159,7 +184,7 @@ void FileCache::put(const std::string& key, std::shared_ptr<const CachedFile> en
         bytes_ -= it->second->data ? it->second->data->size() : 0;
         entries_.erase(it);
     }
-    if (bytes_ + bytes > kBudget || entries_.size() >= 100'000) {
+    if (bytes_ + bytes > kBudget || entries_.size() >= max_entries_) {
         entries_.clear();
         bytes_ = 0;
     }
@@ -173,7 +198,8 @@ RequestHandler::RequestHandler(const ServerOptions& options, AnnotationStore& st
       store_(store),
       read_limit_(options.rate_read),
       write_limit_(options.rate_write),
-      annotations_(options, store, checked_tilesets_root(options.tilesets)) {
+      annotations_(options, store, checked_tilesets_root(options.tilesets)),
+      file_cache_(cached_file_limit()) {
     tilesets_root_ = checked_tilesets_root(options.tilesets);
     std::error_code ec;
     auto web = fs::canonical(options.web, ec);
@@ -226,21 +252,22 @@ Response RequestHandler::handle(const Request& req) {
 }
 
 void RequestHandler::decorate(const Request& req, Response& res) const {
+    const auto apply = [&](auto& msg) {
+        msg.version(req.version());
+        msg.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
+        if (!msg.has_content_length() && msg.result() != http::status::not_modified && msg.result() != http::status::no_content)
+            msg.content_length(0);
+        msg.keep_alive(req.keep_alive());
+        if (!cors_origin_.empty()) {
+            msg.set(http::field::access_control_allow_origin, cors_origin_);
+            msg.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
+            if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
+        }
+    };
     std::visit(
         [&](auto& msg) {
-            if constexpr (!std::is_same_v<std::decay_t<decltype(msg)>, FileReply>) {  // a FileReply's header is prepared whole
-                msg.version(req.version());
-                msg.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
-                if (!msg.has_content_length() && msg.result() != http::status::not_modified &&
-                    msg.result() != http::status::no_content)
-                    msg.content_length(0);
-                msg.keep_alive(req.keep_alive());
-                if (!cors_origin_.empty()) {
-                    msg.set(http::field::access_control_allow_origin, cors_origin_);
-                    msg.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
-                    if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
-                }
-            }
+            if constexpr (!std::is_same_v<std::decay_t<decltype(msg)>, FileReply>) apply(msg);
+            else if (msg.header) apply(*msg.header);  // else the entry's prepared header, decorated when made
         },
         res);
 }
@@ -364,7 +391,7 @@ Response RequestHandler::handle_static(const Request& req, std::string_view path
     if (auto hit = file_cache_.get(key)) {
         if (auto whole = send_whole(req, hit)) return std::move(*whole);
         struct stat st {};
-        if (::stat(hit->file.c_str(), &st) == 0 && unchanged(st, *hit)) return serve_cached(req, *hit);
+        if (::stat(hit->file.c_str(), &st) == 0 && unchanged(st, *hit)) return serve_cached(req, hit);
     }
     auto segments = decode_path_segments(path);
     if (!segments) return error(req, http::status::bad_request, "malformed or escaping path", false);
@@ -399,9 +426,11 @@ Response RequestHandler::handle_static(const Request& req, std::string_view path
 
 Response RequestHandler::serve_file(const Request& req, const std::string& key, const fs::path& file,
                                     const std::string& cache_control) {
-    struct stat st {};
-    if (::stat(file.c_str(), &st) != 0 || !S_ISREG(st.st_mode)) return error(req, http::status::not_found, "not found", false);
     auto entry = std::make_shared<CachedFile>();
+    entry->fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
+    if (entry->fd < 0 && errno == EACCES) return error(req, http::status::forbidden, "cannot read file", false);
+    struct stat st {};
+    if (entry->fd < 0 || ::fstat(entry->fd, &st) != 0 || !S_ISREG(st.st_mode)) return error(req, http::status::not_found, "not found", false);
     entry->file = file;
     entry->cache_control = cache_control;
     entry->type = std::string(mime_type(file.filename().string()));
@@ -413,15 +442,15 @@ Response RequestHandler::serve_file(const Request& req, const std::string& key, 
     entry->device = static_cast<std::uint64_t>(st.st_dev);
     entry->etag = make_etag(entry->size, entry->mtime_ns);
     entry->last_modified = http_date(st.st_mtim.tv_sec);
-    if (entry->size <= FileCache::kMaxBytes) {
-        auto data = read_file(file, entry->size);
+    if (entry->size <= FileCache::kMemoryBytes) {
+        auto data = read_file(entry->fd, entry->size);
         if (!data) return error(req, http::status::forbidden, "cannot read file", false);
         entry->data = std::make_shared<const std::string>(std::move(*data));
     }
     entry->head_keep_alive = prepared_head(*entry, true);
     entry->head_close = prepared_head(*entry, false);
     file_cache_.put(key, entry);
-    return serve_cached(req, *entry);
+    return serve_cached(req, entry);
 }
 
 // The header serve_cached() and decorate() give a 200 with the whole file, as bytes.
@@ -443,29 +472,22 @@ std::string RequestHandler::prepared_head(const CachedFile& f, bool keep_alive) 
         h.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
         if (cors_origin_ != "*") add_vary(h, "Origin");
     }
-    std::string out = "HTTP/1.1 200 OK\r\n";
-    for (const auto& field : h) {
-        out.append(field.name_string().data(), field.name_string().size());
-        out += ": ";
-        out.append(field.value().data(), field.value().size());
-        out += "\r\n";
-    }
-    return out + "\r\n";
+    return header_bytes(h);
 }
 
 std::optional<Response> RequestHandler::send_whole(const Request& req, const std::shared_ptr<const CachedFile>& f) {
-    if (req.method() != http::verb::get || req.version() != 11 || !f->data || req.count(http::field::range) ||
+    if (req.method() != http::verb::get || req.version() != 11 || req.count(http::field::range) ||
         req.count(http::field::if_none_match) || req.count(http::field::if_modified_since) ||
         (f->compressible && f->size >= kMinGzipBytes && accepts_gzip(field(req, http::field::accept_encoding))))
         return std::nullopt;
-    // One stat(2) tells whether the entry still is the file (a rebuilt tileset is served at once);
-    // the bytes sent are the entry's, so they always match its ETag.
+    // One stat(2) tells whether the entry still is the file (a rebuilt tileset is served at once).
     struct stat st {};
     if (::stat(f->file.c_str(), &st) != 0 || !unchanged(st, *f)) return std::nullopt;
-    return Response(FileReply{f, req.keep_alive()});
+    return Response(FileReply{f, req.keep_alive(), 0, f->size, std::nullopt});
 }
 
-Response RequestHandler::serve_cached(const Request& req, const CachedFile& f) {
+Response RequestHandler::serve_cached(const Request& req, const std::shared_ptr<const CachedFile>& entry) {
+    const CachedFile& f = *entry;
     const auto size = f.size;
     const auto range_header = field(req, http::field::range);
     const bool gzip = f.compressible && range_header.empty() && size >= kMinGzipBytes && size <= kMaxGzipBytes &&
@@ -505,23 +527,10 @@ Response RequestHandler::serve_cached(const Request& req, const CachedFile& f) {
         res.set(http::field::content_range, "bytes */" + std::to_string(size));
         return res;
     }
-    // The bytes [first, first + length): from memory when cached, else streamed from the file.
+    // The bytes [first, first + length) of the entry, sent by the session.
     auto body = [&](std::uint64_t first, std::uint64_t length) -> Response {
         if (head) return headers_only(header, length);
-        if (f.data) {
-            SharedResponse res{header};
-            res.body() = {f.data, static_cast<std::size_t>(first), static_cast<std::size_t>(length)};
-            res.content_length(length);
-            return res;
-        }
-        boost::beast::error_code ec;
-        SpanResponse res{header};
-        res.body().file.open(f.file.c_str(), boost::beast::file_mode::scan, ec);
-        if (ec) return error(req, http::status::forbidden, "cannot read file", false);
-        res.body().offset = first;
-        res.body().length = length;
-        res.content_length(length);
-        return res;
+        return FileReply{entry, req.keep_alive(), first, length, headers_only(header, length)};
     };
     if (range.status == RangeStatus::ok) {
         const auto length = range.range.last - range.range.first + 1;
@@ -536,7 +545,7 @@ Response RequestHandler::serve_cached(const Request& req, const CachedFile& f) {
         auto data = gzip_cache_.get(cache_key, etag);
         if (!data) {
             std::optional<std::string> raw;
-            if (!f.data) raw = read_file(f.file, size);
+            if (!f.data) raw = read_file(f.fd, size);
             if (!f.data && !raw) return error(req, http::status::forbidden, "cannot read file", false);
             data = std::make_shared<const std::string>(gzip_compress(f.data ? *f.data : *raw));
             gzip_cache_.put(cache_key, etag, data);

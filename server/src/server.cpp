@@ -6,22 +6,23 @@
 #include <boost/asio/dispatch.hpp>
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/ip/tcp.hpp>
-#include <boost/asio/signal_set.hpp>
-#include <boost/asio/strand.hpp>
-#include <boost/asio/thread_pool.hpp>
 #include <boost/asio/post.hpp>
+#include <boost/asio/signal_set.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/asio/thread_pool.hpp>
 #include <boost/beast/core.hpp>
 
+#include <sys/resource.h>
+#include <sys/sendfile.h>
 #include <sys/socket.h>
 #include <sys/uio.h>
-#include <sys/socket.h>
 
-#include <array>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <mutex>
 #include <unordered_map>
+#include <cerrno>
 #include <csignal>
 #include <cstdio>
 #include <iostream>
@@ -36,6 +37,12 @@ namespace {
 namespace beast = boost::beast;
 namespace net = boost::asio;
 using tcp = net::ip::tcp;
+// Each I/O thread runs its own io_context, so a connection's handlers never pass between threads
+// and need no strand; the concrete executor type spares the type-erased one's indirection.
+using Executor = net::io_context::executor_type;
+using Stream = beast::basic_stream<tcp, Executor, beast::unlimited_rate_policy>;
+using Socket = Stream::socket_type;
+using Acceptor = net::basic_socket_acceptor<tcp, Executor>;
 // Writes get the request timeout plus time for the body at a slow-but-alive 64 KiB/s, so a large
 // tile is not cut off while a client that stops reading is eventually dropped.
 constexpr std::uint64_t kMinWriteBytesPerSecond = 64 * 1024;
@@ -65,7 +72,7 @@ struct ServerContext {
 
 class Session : public std::enable_shared_from_this<Session> {
 public:
-    Session(tcp::socket&& socket, ServerContext& ctx) : stream_(std::move(socket)), ctx_(ctx) {
+    Session(Socket&& socket, ServerContext& ctx) : stream_(std::move(socket)), write_timer_(stream_.get_executor()), ctx_(ctx) {
         beast::error_code ec;
         const auto remote = stream_.socket().remote_endpoint(ec);
         address_ = ec ? std::string("?") : remote.address().to_string();
@@ -77,7 +84,7 @@ public:
 
     void run() {
         beast::error_code ec;
-        stream_.socket().native_non_blocking(true, ec);  // send_whole() writes without waiting
+        stream_.socket().native_non_blocking(true, ec);  // write_file() sends without waiting
         {
             std::lock_guard lock(ctx_.sessions_mutex);
             ctx_.sessions.emplace(this, weak_from_this());
@@ -144,7 +151,7 @@ private:
     }
 
     void send(Response&& response) {
-        if (auto* whole = std::get_if<FileReply>(&response)) return send_whole(std::move(*whole));
+        if (auto* file = std::get_if<FileReply>(&response)) return send_file(std::move(*file));
         auto res = std::make_shared<Response>(std::move(response));
         std::visit(
             [&](auto& msg) {
@@ -160,29 +167,87 @@ private:
             *res);
     }
 
-    // The prepared header and the entry's bytes in one sendmsg(2), without waiting (the socket is
-    // non-blocking); whatever the socket does not take now follows as any other reply.
-    void send_whole(FileReply&& reply) {
-        const auto& file = *reply.file;
-        const bool close = !reply.keep_alive || ctx_.stopping;
-        const std::string& head = close ? file.head_close : file.head_keep_alive;
-        status_ = 200;
-        bytes_ = file.size;
-        const std::size_t total = head.size() + file.data->size();
-        iovec parts[2] = {{const_cast<char*>(head.data()), head.size()}, {const_cast<char*>(file.data->data()), file.data->size()}};
-        msghdr message{};
-        message.msg_iov = parts;
-        message.msg_iovlen = 2;
-        const auto sent = ::sendmsg(stream_.socket().native_handle(), &message, MSG_NOSIGNAL | MSG_DONTWAIT);
-        const std::size_t done = sent > 0 ? static_cast<std::size_t>(sent) : 0;
-        if (done == total) return on_write({}, close, {}, 0);
-        const std::size_t in_head = std::min(done, head.size());
-        const std::array<net::const_buffer, 2> rest{net::buffer(head.data() + in_head, head.size() - in_head),
-                                                    net::buffer(file.data->data() + (done - in_head), file.data->size() - (done - in_head))};
-        stream_.expires_after(ctx_.request_timeout + std::chrono::seconds(bytes_ / kMinWriteBytesPerSecond));
-        net::async_write(stream_, rest, [self = shared_from_this(), keep = reply.file, close](beast::error_code ec, std::size_t n) {
-            self->on_write({}, close, ec, n);
+    void send_file(FileReply&& reply) {
+        out_.close = !reply.keep_alive || ctx_.stopping;
+        if (reply.header) {
+            if (ctx_.stopping) reply.header->keep_alive(false);
+            status_ = reply.header->result_int();
+            out_.own_head = header_bytes(reply.header->base());
+            out_.head = &out_.own_head;
+        } else {
+            status_ = 200;
+            out_.head = out_.close ? &reply.file->head_close : &reply.file->head_keep_alive;
+        }
+        out_.file = std::move(reply.file);
+        out_.head_sent = 0;
+        out_.next = reply.offset;
+        out_.end = reply.offset + reply.length;
+        out_.waited = false;
+        bytes_ = reply.length;
+        write_file();
+    }
+
+    // Sends what is left of the file reply without waiting: header and bytes from memory in one
+    // sendmsg(2), or the header (MSG_MORE) then sendfile(2) from the entry's open file. When the
+    // socket takes no more, waits until it does, within the same deadline as any other reply.
+    void write_file() {
+        const int socket = stream_.socket().native_handle();
+        const CachedFile& file = *out_.file;
+        for (;;) {
+            const std::string& head = *out_.head;
+            const std::size_t head_left = head.size() - out_.head_sent;
+            const std::uint64_t body_left = out_.end - out_.next;
+            if (head_left == 0 && body_left == 0) return finish_file({});
+            ssize_t sent;
+            if (file.data) {
+                iovec parts[2] = {{const_cast<char*>(head.data()) + out_.head_sent, head_left},
+                                  {const_cast<char*>(file.data->data()) + out_.next, static_cast<std::size_t>(body_left)}};
+                msghdr message{};
+                message.msg_iov = head_left ? parts : parts + 1;
+                message.msg_iovlen = head_left ? 2 : 1;
+                sent = ::sendmsg(socket, &message, MSG_NOSIGNAL | MSG_DONTWAIT);
+            } else if (head_left) {
+                sent = ::send(socket, head.data() + out_.head_sent, head_left, MSG_NOSIGNAL | MSG_DONTWAIT | (body_left ? MSG_MORE : 0));
+            } else {
+                auto offset = static_cast<off_t>(out_.next);
+                sent = ::sendfile(socket, file.fd, &offset, static_cast<std::size_t>(std::min<std::uint64_t>(body_left, 1 << 30)));
+                if (sent == 0) return finish_file(beast::errc::make_error_code(beast::errc::io_error));  // the file shrank
+            }
+            if (sent < 0) {
+                if (errno == EINTR) continue;
+                if (errno == EAGAIN || errno == EWOULDBLOCK) return wait_writable();
+                return finish_file(beast::error_code(errno, boost::system::system_category()));
+            }
+            auto n = static_cast<std::size_t>(sent);
+            const auto in_head = std::min(n, head_left);
+            out_.head_sent += in_head;
+            out_.next += n - in_head;
+        }
+    }
+
+    void wait_writable() {
+        if (!out_.waited) {
+            out_.waited = true;
+            write_timer_.expires_after(ctx_.request_timeout + std::chrono::seconds(bytes_ / kMinWriteBytesPerSecond));
+            write_timer_.async_wait([self = shared_from_this()](beast::error_code ec) {
+                // A handler queued just before the reply finished finds the timer reset to never.
+                if (ec || self->write_timer_.expiry() > std::chrono::steady_clock::now()) return;
+                self->timed_out_ = true;
+                beast::error_code ignored;
+                self->stream_.socket().close(ignored);
+            });
+        }
+        stream_.socket().async_wait(Socket::wait_write, [self = shared_from_this()](beast::error_code ec) {
+            if (self->timed_out_) return self->finish_file(beast::error::timeout);
+            if (ec) return self->finish_file(ec);
+            self->write_file();
         });
+    }
+
+    void finish_file(beast::error_code ec) {
+        if (out_.waited) write_timer_.expires_at(std::chrono::steady_clock::time_point::max());
+        out_.file.reset();
+        on_write(nullptr, out_.close, ec, 0);
     }
 
     void on_write(std::shared_ptr<Response>, bool close, beast::error_code ec, std::size_t) {
@@ -209,23 +274,37 @@ private:
         stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
     }
 
-    beast::tcp_stream stream_;
+    Stream stream_;
+    net::basic_waitable_timer<std::chrono::steady_clock, net::wait_traits<std::chrono::steady_clock>, Executor> write_timer_;
     ServerContext& ctx_;
     std::string address_;
     beast::flat_buffer buffer_;
     std::optional<http::request_parser<http::string_body>> parser_;
     bool reading_ = false;
-    bool shut_ = false;  // closed by a shutdown while waiting for a request
+    bool shut_ = false;      // closed by a shutdown while waiting for a request
+    bool timed_out_ = false;  // a file reply passed its write deadline
+    // The file reply being sent: its header (the entry's prepared one or own_head) and the bytes
+    // [next, end) still to go.
+    struct {
+        std::shared_ptr<const CachedFile> file;
+        const std::string* head = nullptr;
+        std::string own_head;
+        std::size_t head_sent = 0;
+        std::uint64_t next = 0, end = 0;
+        bool close = false, waited = false;
+    } out_;
     std::chrono::steady_clock::time_point start_;
     std::string method_, target_;
     unsigned status_ = 0;
     std::uint64_t bytes_ = 0;
 };
 
+// Accepts on the first I/O thread's io_context and hands the connections to the io_contexts in
+// turn.
 class Listener : public std::enable_shared_from_this<Listener> {
 public:
-    Listener(net::io_context& ioc, const tcp::endpoint& endpoint, ServerContext& ctx)
-        : ioc_(ioc), acceptor_(net::make_strand(ioc)), ctx_(ctx) {
+    Listener(std::vector<std::unique_ptr<net::io_context>>& contexts, const tcp::endpoint& endpoint, ServerContext& ctx)
+        : contexts_(contexts), acceptor_(contexts.front()->get_executor()), ctx_(ctx) {
         beast::error_code ec;
         acceptor_.open(endpoint.protocol(), ec);
         if (!ec) acceptor_.set_option(net::socket_base::reuse_address(true), ec);
@@ -249,11 +328,12 @@ public:
 
 private:
     void do_accept() {
-        acceptor_.async_accept(net::make_strand(ioc_), beast::bind_front_handler(&Listener::on_accept, shared_from_this()));
+        auto& context = *contexts_[next_++ % contexts_.size()];
+        acceptor_.async_accept(context, beast::bind_front_handler(&Listener::on_accept, shared_from_this()));
     }
 
-    void on_accept(beast::error_code ec, tcp::socket socket) {
-        if (ec == net::error::operation_aborted || !acceptor_.is_open()) return;
+    void on_accept(beast::error_code ec, Socket socket) {
+        if (ec == net::error::operation_aborted || !acceptor_.is_open() || ctx_.stopping) return;
         if (ec) {
             std::fprintf(stderr, "tessera-serve: accept failed: %s\n", ec.message().c_str());
         } else {
@@ -263,10 +343,19 @@ private:
         do_accept();
     }
 
-    net::io_context& ioc_;
-    tcp::acceptor acceptor_;
+    std::vector<std::unique_ptr<net::io_context>>& contexts_;
+    Acceptor acceptor_;
     ServerContext& ctx_;
+    std::size_t next_ = 0;
 };
+
+// Every cached file holds a descriptor: the soft limit is raised to the hard one.
+void raise_open_file_limit() {
+    rlimit limit{};
+    if (::getrlimit(RLIMIT_NOFILE, &limit) != 0 || limit.rlim_cur >= limit.rlim_max) return;
+    limit.rlim_cur = limit.rlim_max;
+    ::setrlimit(RLIMIT_NOFILE, &limit);
+}
 
 tcp::endpoint resolve_endpoint(net::io_context& ioc, const std::string& host, std::uint16_t port) {
     beast::error_code ec;
@@ -281,6 +370,9 @@ tcp::endpoint resolve_endpoint(net::io_context& ioc, const std::string& host, st
 }  // namespace
 
 void run_server(const ServerOptions& options) {
+    // A client that closes while sendfile(2) writes to it must give EPIPE, not kill the server.
+    std::signal(SIGPIPE, SIG_IGN);
+    raise_open_file_limit();
     const auto store = open_annotation_store(options.db);
     RequestHandler handler(options, *store);
     if (!handler.has_web_root())
@@ -288,19 +380,26 @@ void run_server(const ServerOptions& options) {
                      options.web.c_str());
 
     const unsigned threads = options.threads ? options.threads : std::max(1u, std::thread::hardware_concurrency());
-    net::io_context ioc{static_cast<int>(threads)};
     net::thread_pool api_workers(kApiWorkers);
     ServerContext ctx{handler, api_workers, options.quiet, std::chrono::seconds(options.request_timeout)};
-    auto listener = std::make_shared<Listener>(ioc, resolve_endpoint(ioc, options.host, options.port), ctx);
+    // Declared after ctx: sessions still queued when a loop is destroyed (after the watchdog) use it.
+    std::vector<std::unique_ptr<net::io_context>> contexts;
+    std::vector<net::executor_work_guard<Executor>> open_until_stopped;  // a loop with no connection yet keeps running
+    for (unsigned i = 0; i < threads; ++i) {
+        contexts.push_back(std::make_unique<net::io_context>(1));
+        open_until_stopped.push_back(net::make_work_guard(contexts.back()->get_executor()));
+    }
+    net::io_context& first = *contexts.front();
+    auto listener = std::make_shared<Listener>(contexts, resolve_endpoint(first, options.host, options.port), ctx);
 
     // Graceful stop: no new connections, idle ones closed, in-flight requests answered (with
-    // Connection: close); run() returns when the last session ends. A watchdog stops the loop
+    // Connection: close); the loops return when their last session ends. A watchdog stops them
     // if that takes longer than --shutdown-timeout.
     std::mutex stop_mutex;
     std::condition_variable stop_cv;
     bool finished = false;
     std::thread watchdog;
-    net::signal_set signals(ioc, SIGINT, SIGTERM);
+    net::signal_set signals(first, SIGINT, SIGTERM);
     signals.async_wait([&](beast::error_code ec, int) {
         if (ec) return;
         ctx.stopping = true;
@@ -312,11 +411,12 @@ void run_server(const ServerOptions& options) {
                 if (auto s = weak.lock()) open.push_back(std::move(s));
         }
         for (auto& s : open) s->shut_down();
+        for (auto& guard : open_until_stopped) guard.reset();
         watchdog = std::thread([&, timeout = std::chrono::seconds(options.shutdown_timeout)] {
             std::unique_lock lock(stop_mutex);
             if (!stop_cv.wait_for(lock, timeout, [&] { return finished; })) {
                 std::fputs("tessera-serve: in-flight requests did not finish in time; stopping\n", stderr);
-                ioc.stop();
+                for (auto& context : contexts) context->stop();
             }
         });
     });
@@ -329,8 +429,8 @@ void run_server(const ServerOptions& options) {
 
     std::vector<std::thread> pool;
     pool.reserve(threads - 1);
-    for (unsigned i = 1; i < threads; ++i) pool.emplace_back([&ioc] { ioc.run(); });
-    ioc.run();
+    for (unsigned i = 1; i < threads; ++i) pool.emplace_back([&context = *contexts[i]] { context.run(); });
+    first.run();
     for (auto& t : pool) t.join();
     {
         std::lock_guard lock(stop_mutex);

@@ -6,7 +6,9 @@
 #include <gtest/gtest.h>
 #include <zlib.h>
 
+#include <chrono>
 #include <map>
+#include <thread>
 
 namespace {
 
@@ -270,6 +272,93 @@ TEST_F(Serve, CachedFilesGiveTheSameHeadersAndBytesEveryTime) {
     EXPECT_EQ(get(port(), "/tilesets/site/tiles/big.glb").body(), changed);
     fs::remove(dir_ / "tilesets/site/tiles/big.glb");
     EXPECT_EQ(get(port(), "/tilesets/site/tiles/big.glb").result_int(), 404);
+}
+
+// Bytes that differ at every offset of a long file, so a wrong offset cannot pass.
+std::string pattern(std::size_t size, unsigned seed) {
+    std::string out(size, '\0');
+    for (std::size_t i = 0; i < size; ++i) out[i] = static_cast<char>((i * 131 + i / 4099 + seed) & 0xff);
+    return out;
+}
+
+// The builder replaces files by rename: the cache entry (which keeps its old file open) must give
+// way to the new file at once, whole and in ranges.
+TEST_F(Serve, FileReplacedByRenameIsServedNew) {
+    const auto file = dir_ / "tilesets/site/tiles/renamed.glb";
+    for (std::size_t size : {std::size_t(3000), std::size_t(200'000), std::size_t(5 * 1024 * 1024 + 3)}) {
+        const auto before = pattern(size, 1), after = pattern(size, 2);
+        write_file(file, before);
+        Connection c(port());
+        EXPECT_EQ(c.send(http::verb::get, "/tilesets/site/tiles/renamed.glb").body(), before) << size;
+        EXPECT_EQ(c.send(http::verb::get, "/tilesets/site/tiles/renamed.glb").body(), before) << size;
+        write_file(dir_ / "tilesets/site/tiles/renamed.glb.partial", after);
+        fs::rename(dir_ / "tilesets/site/tiles/renamed.glb.partial", file);
+        EXPECT_EQ(c.send(http::verb::get, "/tilesets/site/tiles/renamed.glb").body(), after) << size;
+        EXPECT_EQ(c.send(http::verb::get, "/tilesets/site/tiles/renamed.glb", {{"Range", "bytes=1000-1999"}}).body(),
+                  after.substr(1000, 1000))
+            << size;
+        EXPECT_EQ(get(port(), "/tilesets/site/tiles/renamed.glb").body(), after) << size;
+    }
+    fs::remove(file);
+}
+
+// Files above the in-memory size go out with sendfile from the entry's open file: every range
+// must be exactly its bytes, and HTTP/1.0 gets the whole file with its own header.
+TEST_F(Serve, RangesOfALargeFileAreExact) {
+    const auto big = pattern(6 * 1024 * 1024 + 11, 3);
+    write_file(dir_ / "tilesets/site/tiles/large.glb", big);
+    const std::string url = "/tilesets/site/tiles/large.glb";
+    Connection c(port());
+    EXPECT_EQ(c.send(http::verb::get, url).body(), big);
+    const auto size = std::to_string(big.size());
+    struct Case {
+        std::string range;
+        std::size_t first, length;
+    };
+    for (const auto& [range, first, length] : std::vector<Case>{{"bytes=0-0", 0, 1},
+                                                                {"bytes=1234567-3456789", 1234567, 3456789 - 1234567 + 1},
+                                                                {"bytes=6000000-", 6000000, big.size() - 6000000},
+                                                                {"bytes=-70000", big.size() - 70000, 70000},
+                                                                {"bytes=0-99999999", 0, big.size()}}) {
+        auto r = c.send(http::verb::get, url, {{"Range", range}});
+        ASSERT_EQ(r.result_int(), 206) << range;
+        EXPECT_EQ(header(r, http::field::content_range),
+                  "bytes " + std::to_string(first) + "-" + std::to_string(first + length - 1) + "/" + size)
+            << range;
+        EXPECT_EQ(header(r, http::field::content_length), std::to_string(length)) << range;
+        EXPECT_TRUE(r.body() == big.substr(first, length)) << range;
+    }
+    const auto raw = Connection(port()).raw("GET " + url + " HTTP/1.0\r\n\r\n");
+    EXPECT_TRUE(raw.starts_with("HTTP/1.0 200 OK\r\n")) << raw.substr(0, 100);
+    EXPECT_NE(raw.find("Content-Length: " + size + "\r\n"), std::string::npos);
+    EXPECT_TRUE(raw.ends_with(big));
+    fs::remove(dir_ / "tilesets/site/tiles/large.glb");
+}
+
+// Clients that go away in the middle of large replies: the server keeps running and holds no
+// more descriptors than before (the cached file's own stays open).
+TEST_F(Serve, ClientsClosingMidTransferLeakNothing) {
+    const auto big = pattern(24 * 1024 * 1024, 4);  // more than the socket buffers hold
+    write_file(dir_ / "tilesets/site/tiles/huge.glb", big);
+    const std::string url = "/tilesets/site/tiles/huge.glb";
+    ASSERT_EQ(get(port(), url).body(), big);
+    const auto fd_dir = fs::path("/proc") / std::to_string(server_->pid()) / "fd";
+    auto open_fds = [&] { return std::distance(fs::directory_iterator(fd_dir), fs::directory_iterator()); };
+    const auto before = open_fds();
+    for (int i = 0; i < 20; ++i) {
+        Connection c(port());
+        c.write_only("GET " + url + " HTTP/1.1\r\nHost: x\r\n\r\n");
+        EXPECT_GT(c.read_some(1 << 16), 0u);
+        if (i % 2) c.reset();  // else a plain close; the rest of the reply is refused either way
+    }
+    auto after = open_fds();
+    for (int i = 0; i < 100 && after > before; ++i) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        after = open_fds();
+    }
+    EXPECT_EQ(after, before);
+    EXPECT_EQ(get(port(), url).body(), big);
+    fs::remove(dir_ / "tilesets/site/tiles/huge.glb");
 }
 
 TEST_F(Serve, NoCorsHeadersUnlessConfigured) {

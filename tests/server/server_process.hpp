@@ -68,6 +68,7 @@ public:
 
     unsigned short port() const { return port_; }
     const std::string& line() const { return line_; }
+    pid_t pid() const { return pid_; }
 
     // SIGKILL: no chance to finish anything (durability tests).
     void kill_hard() {
@@ -121,6 +122,18 @@ public:
     }
 
     void write_only(const std::string& bytes) { net::write(socket_, net::buffer(bytes)); }
+
+    // Some bytes of what the server sends (blocking until there are some).
+    std::size_t read_some(std::size_t n) {
+        std::string buf(n, '\0');
+        return socket_.read_some(net::buffer(buf));
+    }
+
+    // Closes with a reset (SO_LINGER 0), as a client that goes away mid-reply does.
+    void reset() {
+        socket_.set_option(net::socket_base::linger(true, 0));
+        socket_.close();
+    }
 
     // Raw bytes out; everything the server answers until it closes the connection.
     // The server may answer and close before all bytes are sent (413): a failed write still reads.

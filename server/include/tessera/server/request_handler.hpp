@@ -3,7 +3,6 @@
 // viewer for every other path. Thread-safe; one instance is shared by all sessions.
 #include "tessera/server/annotation_api.hpp"
 #include "tessera/server/database.hpp"
-#include "tessera/server/file_span_body.hpp"
 #include "tessera/server/options.hpp"
 #include "tessera/server/shared_buffer_body.hpp"
 
@@ -28,19 +27,24 @@ namespace http = boost::beast::http;
 
 using Request = http::request<http::string_body>;
 using StringResponse = http::response<http::string_body>;
-using SpanResponse = http::response<FileSpanBody>;
 using EmptyResponse = http::response<http::empty_body>;
 using SharedResponse = http::response<SharedBufferBody>;
 struct CachedFile;
 
-// The whole of a cached file for a plain GET over HTTP/1.1 (no range, no validators, no gzip),
-// its file just checked unchanged: the session sends the header prepared with the cache entry and
-// the entry's bytes together, in one call while the socket takes them.
+// Bytes [offset, offset + length) of a cached file, its file just checked unchanged: the session
+// sends the header, then the bytes from the entry's memory or with sendfile(2) from its open
+// file, each in as few calls as the socket takes. A plain GET of the whole file over HTTP/1.1 (no
+// range, no validators, no gzip) uses the header prepared with the entry; other replies (ranges,
+// HTTP/1.0) carry their own.
 struct FileReply {
     std::shared_ptr<const CachedFile> file;
     bool keep_alive = true;
+    std::uint64_t offset = 0, length = 0;
+    std::optional<EmptyResponse> header;  // with Content-Length; decorated like any reply
 };
-using Response = std::variant<StringResponse, SpanResponse, EmptyResponse, SharedResponse, FileReply>;
+// The bytes of a response header as sent: status line, fields, blank line.
+std::string header_bytes(const http::response_header<>& header);
+using Response = std::variant<StringResponse, EmptyResponse, SharedResponse, FileReply>;
 
 // Limits the session applies while reading, and the handler for the target.
 inline constexpr std::size_t kHeaderLimit = 16 * 1024;
@@ -64,10 +68,15 @@ private:
     std::size_t bytes_ = 0;
 };
 
-// What a static file's answer needs, kept per URL path: the resolved file, its validators and,
-// for files up to kMaxBytes, the bytes. Every request stat()s the file and compares inode, size
-// and mtime, so a rebuilt or replaced file is re-resolved and re-read, never served stale.
+// What a static file's answer needs, kept per URL path: the resolved file, its validators, the
+// file opened once and, for files up to kMemoryBytes, the bytes. Every request stat()s the file
+// and compares inode, size and mtime, so a rebuilt or replaced file is re-resolved and re-opened,
+// never served stale.
 struct CachedFile {
+    CachedFile() = default;
+    CachedFile(const CachedFile&) = delete;
+    CachedFile& operator=(const CachedFile&) = delete;
+    ~CachedFile();
     std::filesystem::path file;
     std::string cache_control, type, etag, last_modified;
     bool compressible = false;
@@ -75,19 +84,27 @@ struct CachedFile {
     std::int64_t mtime_ns = 0;
     std::time_t mtime_s = 0;
     std::uint64_t inode = 0, device = 0;
-    std::shared_ptr<const std::string> data;  // null for large files (streamed from disk)
+    int fd = -1;                              // open for reading, O_CLOEXEC; closed with the entry
+    std::shared_ptr<const std::string> data;  // null for larger files (sent with sendfile)
     // The complete header block of the 200 reply (FileReply), keeping the connection or closing it.
     std::string head_keep_alive, head_close;
 };
 
+// Cleared whole when its bytes or its open files pass their budget; the open files are bounded by
+// `max_entries` (each entry holds one).
 class FileCache {
 public:
-    static constexpr std::size_t kMaxBytes = 4 * 1024 * 1024;
+    // Up to this size a file's bytes are kept and go out with the header in one sendmsg(2); larger
+    // ones go with sendfile(2), which spares the copy into the socket (the demo cave's 60 KiB tiles:
+    // 27.8 µs CPU per request, against 29.6 µs with every file up to 4 MiB kept, in one run).
+    static constexpr std::size_t kMemoryBytes = 16 * 1024;
+    explicit FileCache(std::size_t max_entries) : max_entries_(max_entries) {}
     std::shared_ptr<const CachedFile> get(const std::string& key);
     void put(const std::string& key, std::shared_ptr<const CachedFile> entry);
 
 private:
     static constexpr std::size_t kBudget = 512 * 1024 * 1024;
+    const std::size_t max_entries_;
     std::shared_mutex mutex_;
     std::unordered_map<std::string, std::shared_ptr<const CachedFile>> entries_;
     std::size_t bytes_ = 0;
@@ -137,7 +154,7 @@ private:
     Response handle_static(const Request& req, std::string_view path);
     Response serve_file(const Request& req, const std::string& key, const std::filesystem::path& file,
                         const std::string& cache_control);
-    Response serve_cached(const Request& req, const CachedFile& file);
+    Response serve_cached(const Request& req, const std::shared_ptr<const CachedFile>& file);
     // FileReply for the entry if the request is a plain GET it fits and the file is unchanged.
     std::optional<Response> send_whole(const Request& req, const std::shared_ptr<const CachedFile>& file);
     std::string prepared_head(const CachedFile& file, bool keep_alive) const;
