@@ -7,8 +7,12 @@
 #include <boost/beast/core/buffers_to_string.hpp>
 
 #include <fcntl.h>
+#include <linux/magic.h>
+#include <sys/inotify.h>
+#include <sys/ioctl.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
+#include <sys/vfs.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -127,6 +131,44 @@ bool unchanged(const struct stat& st, const CachedFile& f) {
 std::string header_bytes(const http::response_header<>& header) {
     http::fields::writer writer(header, header.version(), header.result_int());
     return boost::beast::buffers_to_string(writer.get());
+}
+
+ChangeWatch::ChangeWatch() : fd_(::inotify_init1(IN_NONBLOCK | IN_CLOEXEC)) {}
+
+ChangeWatch::~ChangeWatch() {
+    if (fd_ >= 0) ::close(fd_);
+}
+
+std::uint64_t ChangeWatch::generation() {
+    int pending = 0;
+    if (fd_ < 0 || (::ioctl(fd_, FIONREAD, &pending) == 0 && pending == 0 && !draining_)) return generation_;
+    // Whoever finds events drains them and then advances the counter; a request meanwhile finds
+    // the queue empty but `draining_` set, and waits here for the new count.
+    std::lock_guard lock(mutex_);
+    draining_ = true;
+    alignas(inotify_event) char events[16 * 1024];
+    while (::read(fd_, events, sizeof events) > 0) {
+    }
+    ++generation_;
+    draining_ = false;
+    return generation_;
+}
+
+bool ChangeWatch::watch(const fs::path& file, const fs::path& root) {
+    if (fd_ < 0) return false;
+    constexpr std::uint32_t kChanges = IN_MODIFY | IN_ATTRIB | IN_CLOSE_WRITE | IN_MOVED_FROM | IN_MOVED_TO | IN_CREATE |
+                                       IN_DELETE | IN_DELETE_SELF | IN_MOVE_SELF;
+    for (auto folder = file.parent_path();; folder = folder.parent_path()) {
+        struct statfs fs {};
+        if (::statfs(folder.c_str(), &fs) != 0) return false;
+        switch (static_cast<unsigned long>(fs.f_type)) {
+            case EXT4_SUPER_MAGIC: case XFS_SUPER_MAGIC: case BTRFS_SUPER_MAGIC: case TMPFS_MAGIC:
+            case RAMFS_MAGIC: case F2FS_SUPER_MAGIC: case OVERLAYFS_SUPER_MAGIC: break;
+            default: return false;
+        }
+        if (::inotify_add_watch(fd_, folder.c_str(), kChanges) < 0) return false;
+        if (folder == root || !folder.has_relative_path()) return true;
+    }
 }
 
 CachedFile::~CachedFile() {
@@ -388,10 +430,9 @@ Response RequestHandler::handle_static(const Request& req, std::string_view path
     }
     // The cached answer for this URL path stands while the file it resolved to is unchanged.
     const std::string key(path);
-    if (auto hit = file_cache_.get(key)) {
-        if (auto whole = send_whole(req, hit)) return std::move(*whole);
-        struct stat st {};
-        if (::stat(hit->file.c_str(), &st) == 0 && unchanged(st, *hit)) return serve_cached(req, hit);
+    if (auto hit = file_cache_.get(key); hit && fresh(*hit)) {
+        if (plain_get(req, *hit)) return FileReply{hit, req.keep_alive(), 0, hit->size, std::nullopt};
+        return serve_cached(req, hit);
     }
     auto segments = decode_path_segments(path);
     if (!segments) return error(req, http::status::bad_request, "malformed or escaping path", false);
@@ -421,12 +462,17 @@ Response RequestHandler::handle_static(const Request& req, std::string_view path
     // everything else is revalidated after max-age.
     const auto ext = resolved.path.extension();
     const bool revalidate = (tileset && ext == ".json") || (!tileset && ext == ".html");
-    return serve_file(req, key, resolved.path, revalidate ? "no-cache" : asset_cache_control_);
+    return serve_file(req, key, resolved.path, *root, revalidate ? "no-cache" : asset_cache_control_);
 }
 
-Response RequestHandler::serve_file(const Request& req, const std::string& key, const fs::path& file,
+Response RequestHandler::serve_file(const Request& req, const std::string& key, const fs::path& file, const fs::path& root,
                                     const std::string& cache_control) {
     auto entry = std::make_shared<CachedFile>();
+    // Watched before the file is opened: a change after the open is reported, one before it is
+    // what the open finds.
+    const auto generation = watch_.generation();
+    entry->watched = watch_.watch(file, root);
+    entry->checked_at = generation;
     entry->fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
     if (entry->fd < 0 && errno == EACCES) return error(req, http::status::forbidden, "cannot read file", false);
     struct stat st {};
@@ -475,15 +521,19 @@ std::string RequestHandler::prepared_head(const CachedFile& f, bool keep_alive) 
     return header_bytes(h);
 }
 
-std::optional<Response> RequestHandler::send_whole(const Request& req, const std::shared_ptr<const CachedFile>& f) {
-    if (req.method() != http::verb::get || req.version() != 11 || req.count(http::field::range) ||
-        req.count(http::field::if_none_match) || req.count(http::field::if_modified_since) ||
-        (f->compressible && f->size >= kMinGzipBytes && accepts_gzip(field(req, http::field::accept_encoding))))
-        return std::nullopt;
-    // One stat(2) tells whether the entry still is the file (a rebuilt tileset is served at once).
+bool RequestHandler::plain_get(const Request& req, const CachedFile& f) {
+    return req.method() == http::verb::get && req.version() == 11 && !req.count(http::field::range) &&
+           !req.count(http::field::if_none_match) && !req.count(http::field::if_modified_since) &&
+           !(f.compressible && f.size >= kMinGzipBytes && accepts_gzip(field(req, http::field::accept_encoding)));
+}
+
+bool RequestHandler::fresh(const CachedFile& f) {
+    const auto generation = watch_.generation();
+    if (f.watched && f.checked_at == generation) return true;
     struct stat st {};
-    if (::stat(f->file.c_str(), &st) != 0 || !unchanged(st, *f)) return std::nullopt;
-    return Response(FileReply{f, req.keep_alive(), 0, f->size, std::nullopt});
+    if (::stat(f.file.c_str(), &st) != 0 || !unchanged(st, f)) return false;
+    f.checked_at = generation;  // the count from before the stat: a change during it is seen next time
+    return true;
 }
 
 Response RequestHandler::serve_cached(const Request& req, const std::shared_ptr<const CachedFile>& entry) {

@@ -9,7 +9,7 @@
 #include <boost/beast/http.hpp>
 
 #include <algorithm>
-
+#include <atomic>
 #include <filesystem>
 #include <memory>
 #include <ctime>
@@ -68,10 +68,36 @@ private:
     std::size_t bytes_ = 0;
 };
 
+// Tells, without a path lookup per request, whether anything in the folders of the cached files
+// may have changed: inotify watches each cached file's folder and every folder above it up to its
+// root, and any event advances a counter. generation() first applies what the kernel has queued
+// (one ioctl(FIONREAD) when nothing is), so a change made before a request arrived is always
+// seen. Folders on filesystems whose changes may come from other machines (NFS, SMB, FUSE …),
+// where inotify reports nothing, are not watched.
+class ChangeWatch {
+public:
+    ChangeWatch();
+    ~ChangeWatch();
+    ChangeWatch(const ChangeWatch&) = delete;
+    ChangeWatch& operator=(const ChangeWatch&) = delete;
+
+    std::uint64_t generation();
+    // Watches the folders from `file`'s up to `root`; false if one cannot be (then the caller
+    // checks the file itself on every request).
+    bool watch(const std::filesystem::path& file, const std::filesystem::path& root);
+
+private:
+    int fd_ = -1;
+    std::atomic<std::uint64_t> generation_{1};
+    std::atomic<bool> draining_{false};
+    std::mutex mutex_;
+};
+
 // What a static file's answer needs, kept per URL path: the resolved file, its validators, the
-// file opened once and, for files up to kMemoryBytes, the bytes. Every request stat()s the file
-// and compares inode, size and mtime, so a rebuilt or replaced file is re-resolved and re-opened,
-// never served stale.
+// file opened once and, for files up to kMemoryBytes, the bytes. A request checks that the file is
+// unchanged (inode, size and mtime from a stat(2)) unless the ChangeWatch has reported nothing
+// since the last check, so a rebuilt or replaced file is re-resolved and re-opened, never served
+// stale.
 struct CachedFile {
     CachedFile() = default;
     CachedFile(const CachedFile&) = delete;
@@ -85,6 +111,8 @@ struct CachedFile {
     std::time_t mtime_s = 0;
     std::uint64_t inode = 0, device = 0;
     int fd = -1;                              // open for reading, O_CLOEXEC; closed with the entry
+    bool watched = false;                     // its folders are in the ChangeWatch
+    mutable std::atomic<std::uint64_t> checked_at{0};  // the watch's generation at the last check
     std::shared_ptr<const std::string> data;  // null for larger files (sent with sendfile)
     // The complete header block of the 200 reply (FileReply), keeping the connection or closing it.
     std::string head_keep_alive, head_close;
@@ -153,10 +181,12 @@ private:
     Response handle_api(const Request& req, std::string_view path, std::string_view query);
     Response handle_static(const Request& req, std::string_view path);
     Response serve_file(const Request& req, const std::string& key, const std::filesystem::path& file,
-                        const std::string& cache_control);
+                        const std::filesystem::path& root, const std::string& cache_control);
+    // Whether the entry still is its file (see CachedFile).
+    bool fresh(const CachedFile& file);
     Response serve_cached(const Request& req, const std::shared_ptr<const CachedFile>& file);
-    // FileReply for the entry if the request is a plain GET it fits and the file is unchanged.
-    std::optional<Response> send_whole(const Request& req, const std::shared_ptr<const CachedFile>& file);
+    // A GET of the whole file over HTTP/1.1 without validators or gzip: the prepared header fits.
+    static bool plain_get(const Request& req, const CachedFile& file);
     std::string prepared_head(const CachedFile& file, bool keep_alive) const;
     StringResponse error(const Request& req, http::status status, const std::string& message, bool api) const;
     StringResponse json_response(const Request& req, http::status status, std::string body) const;
@@ -171,6 +201,7 @@ private:
     RateLimiter read_limit_, write_limit_;
     AnnotationApi annotations_;
     GzipCache gzip_cache_;
+    ChangeWatch watch_;
     FileCache file_cache_;
 };
 
