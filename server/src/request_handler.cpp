@@ -158,16 +158,17 @@ bool ChangeWatch::watch(const fs::path& file, const fs::path& root) {
     if (fd_ < 0) return false;
     constexpr std::uint32_t kChanges = IN_MODIFY | IN_ATTRIB | IN_CLOSE_WRITE | IN_MOVED_FROM | IN_MOVED_TO | IN_CREATE |
                                        IN_DELETE | IN_DELETE_SELF | IN_MOVE_SELF;
-    for (auto folder = file.parent_path();; folder = folder.parent_path()) {
+    // The file itself too: a write through another hard link is reported only to its own watch.
+    for (auto path = file;; path = path.parent_path()) {
         struct statfs fs {};
-        if (::statfs(folder.c_str(), &fs) != 0) return false;
+        if (::statfs(path.c_str(), &fs) != 0) return false;
         switch (static_cast<unsigned long>(fs.f_type)) {
             case EXT4_SUPER_MAGIC: case XFS_SUPER_MAGIC: case BTRFS_SUPER_MAGIC: case TMPFS_MAGIC:
             case RAMFS_MAGIC: case F2FS_SUPER_MAGIC: case OVERLAYFS_SUPER_MAGIC: break;
             default: return false;
         }
-        if (::inotify_add_watch(fd_, folder.c_str(), kChanges) < 0) return false;
-        if (folder == root || !folder.has_relative_path()) return true;
+        if (::inotify_add_watch(fd_, path.c_str(), kChanges) < 0) return false;
+        if (path == root || !path.has_relative_path()) return true;
     }
 }
 

@@ -302,6 +302,28 @@ TEST_F(Serve, FileReplacedByRenameIsServedNew) {
     fs::remove(file);
 }
 
+// A write through a hard link outside the served folders is seen too (only the file's own watch
+// reports it).
+TEST_F(Serve, FileWrittenThroughAHardLinkIsServedNew) {
+    const auto file = dir_ / "tilesets/site/tiles/linked.glb";
+    const auto before = pattern(100'000, 5), after = pattern(100'000, 6);
+    write_file(file, before);
+    fs::create_directories(dir_ / "elsewhere");
+    fs::create_hard_link(file, dir_ / "elsewhere/linked.glb");
+    Connection c(port());
+    EXPECT_EQ(c.send(http::verb::get, "/tilesets/site/tiles/linked.glb").body(), before);
+    const auto old = c.send(http::verb::get, "/tilesets/site/tiles/linked.glb");
+    EXPECT_EQ(old.body(), before);
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));  // a modification time of its own
+    write_file(dir_ / "elsewhere/linked.glb", after);
+    // The open file shows the new bytes either way; the ETag tells whether the change was seen.
+    const auto now = c.send(http::verb::get, "/tilesets/site/tiles/linked.glb");
+    EXPECT_EQ(now.body(), after);
+    EXPECT_NE(header(now, http::field::etag), header(old, http::field::etag));
+    fs::remove(file);
+    fs::remove(dir_ / "elsewhere/linked.glb");
+}
+
 // Files above the in-memory size go out with sendfile from the entry's open file: every range
 // must be exactly its bytes, and HTTP/1.0 gets the whole file with its own header.
 TEST_F(Serve, RangesOfALargeFileAreExact) {

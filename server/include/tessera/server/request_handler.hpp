@@ -68,9 +68,9 @@ private:
     std::size_t bytes_ = 0;
 };
 
-// Tells, without a path lookup per request, whether anything in the folders of the cached files
-// may have changed: inotify watches each cached file's folder and every folder above it up to its
-// root, and any event advances a counter. generation() first applies what the kernel has queued
+// Tells, without a path lookup per request, whether any cached file may have changed: inotify
+// watches each cached file and every folder above it up to its root, and any event advances a
+// counter. generation() first applies what the kernel has queued
 // (one ioctl(FIONREAD) when nothing is), so a change made before a request arrived is always
 // seen. Folders on filesystems whose changes may come from other machines (NFS, SMB, FUSE …),
 // where inotify reports nothing, are not watched.
@@ -82,8 +82,8 @@ public:
     ChangeWatch& operator=(const ChangeWatch&) = delete;
 
     std::uint64_t generation();
-    // Watches the folders from `file`'s up to `root`; false if one cannot be (then the caller
-    // checks the file itself on every request).
+    // Watches `file` and the folders above it up to `root`; false if one cannot be (then the
+    // caller checks the file on every request).
     bool watch(const std::filesystem::path& file, const std::filesystem::path& root);
 
 private:
@@ -111,7 +111,7 @@ struct CachedFile {
     std::time_t mtime_s = 0;
     std::uint64_t inode = 0, device = 0;
     int fd = -1;                              // open for reading, O_CLOEXEC; closed with the entry
-    bool watched = false;                     // its folders are in the ChangeWatch
+    bool watched = false;                     // it and its folders are in the ChangeWatch
     mutable std::atomic<std::uint64_t> checked_at{0};  // the watch's generation at the last check
     std::shared_ptr<const std::string> data;  // null for larger files (sent with sendfile)
     // The complete header block of the 200 reply (FileReply), keeping the connection or closing it.
