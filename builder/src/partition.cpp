@@ -1,4 +1,5 @@
 #include "tessera/builder/partition.hpp"
+#include "tessera/large_buffer.hpp"
 
 #include <algorithm>
 #include <array>
@@ -7,6 +8,7 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <memory>
 #include <numeric>
 #include <span>
 #include <unordered_set>
@@ -22,8 +24,14 @@ namespace {
 // Below this many triangles a node's subtree is built on the calling thread.
 constexpr std::size_t kParallelTriangles = 1 << 16;
 
+// A triangle and its centroid, side by side: the median cuts move these, so a cut reads its
+// triangles' centroids in order instead of gathering them from an array indexed by triangle.
+struct Item {
+    float c[3];
+    std::uint32_t triangle;
+};
+
 struct Partitioner {
-    const std::vector<float>& centroids;  // 3 per triangle
     const std::vector<std::uint32_t>& indices;
     std::size_t max_triangles;
 
@@ -34,37 +42,38 @@ struct Partitioner {
         std::vector<Node> children;
     };
 
-    // Median split of `tris` along the longest axis of their centroid bounds.
-    std::array<std::span<std::uint32_t>, 2> split(std::span<std::uint32_t> tris) const {
+    // Median split of `items` along the longest axis of their centroid bounds.
+    static std::array<std::span<Item>, 2> split(std::span<Item> items) {
         float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-        for (std::uint32_t t : tris)
+        for (const Item& item : items)
             for (int k = 0; k < 3; ++k) {
-                lo[k] = std::min(lo[k], centroids[3 * std::size_t(t) + k]);
-                hi[k] = std::max(hi[k], centroids[3 * std::size_t(t) + k]);
+                lo[k] = std::min(lo[k], item.c[k]);
+                hi[k] = std::max(hi[k], item.c[k]);
             }
         int axis = 0;
         for (int k = 1; k < 3; ++k)
             if (hi[k] - lo[k] > hi[axis] - lo[axis]) axis = k;
-        const std::size_t mid = tris.size() / 2;
-        std::nth_element(tris.begin(), tris.begin() + std::ptrdiff_t(mid), tris.end(), [&](std::uint32_t a, std::uint32_t b) {
-            return centroids[3 * std::size_t(a) + axis] < centroids[3 * std::size_t(b) + axis];
-        });
-        return {tris.subspan(0, mid), tris.subspan(mid)};
+        const std::size_t mid = items.size() / 2;
+        std::nth_element(items.begin(), items.begin() + std::ptrdiff_t(mid), items.end(),
+                         [axis](const Item& a, const Item& b) { return a.c[axis] < b.c[axis]; });
+        return {items.subspan(0, mid), items.subspan(mid)};
     }
 
-    void build(std::span<std::uint32_t> tris, int depth, Node& node) const {
-        if (tris.size() <= max_triangles || depth >= 30) {
+    void build(std::span<Item> items, int depth, Node& node) const {
+        if (items.size() <= max_triangles || depth >= 30) {
+            std::vector<std::uint32_t> tris(items.size());
+            for (std::size_t i = 0; i < items.size(); ++i) tris[i] = items[i].triangle;
+            std::sort(tris.begin(), tris.end());  // keeps the source order: better vertex locality
             auto& leaf = node.indices;
             leaf.reserve(tris.size() * 3);
-            std::sort(tris.begin(), tris.end());  // keeps the source order: better vertex locality
             for (std::uint32_t t : tris)
                 for (int c = 0; c < 3; ++c) leaf.push_back(indices[3 * std::size_t(t) + c]);
             return;
         }
         // kSplitsPerLevel median cuts in turn, each part cut along its own longest axis.
-        std::vector<std::span<std::uint32_t>> parts{tris};
+        std::vector<std::span<Item>> parts{items};
         for (int s = 0; s < kSplitsPerLevel; ++s) {
-            std::vector<std::span<std::uint32_t>> next(2 * parts.size());
+            std::vector<std::span<Item>> next(2 * parts.size());
             tbb::parallel_for(std::size_t(0), parts.size(), [&](std::size_t i) {
                 const auto halves = split(parts[i]);
                 next[2 * i] = halves[0];
@@ -72,9 +81,9 @@ struct Partitioner {
             });
             parts = std::move(next);
         }
-        std::erase_if(parts, [](std::span<std::uint32_t> part) { return part.empty(); });
+        std::erase_if(parts, [](std::span<Item> part) { return part.empty(); });
         node.children.resize(parts.size());
-        if (tris.size() < kParallelTriangles) {
+        if (items.size() < kParallelTriangles) {
             for (std::size_t i = 0; i < parts.size(); ++i) build(parts[i], depth + 1, node.children[i]);
             return;
         }
@@ -106,15 +115,18 @@ void triangle_centroid(const Mesh& mesh, std::size_t t, float c[3]) {
 std::vector<TileNode> partition_kdtree(const Mesh& mesh, std::size_t max_triangles) {
     assert(max_triangles > 0);
     const std::size_t n = mesh.triangle_count();
-    std::vector<float> centroids(3 * n);
+    // Not value-initialised: the pages are first touched by the threads that fill them.
+    const std::unique_ptr<Item[]> items(new Item[n]);
+    advise_huge_pages(items.get(), n * sizeof(Item));
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t t = r.begin(); t < r.end(); ++t) triangle_centroid(mesh, t, &centroids[3 * t]);
+        for (std::size_t t = r.begin(); t < r.end(); ++t) {
+            triangle_centroid(mesh, t, items[t].c);
+            items[t].triangle = std::uint32_t(t);
+        }
     });
-    std::vector<std::uint32_t> order(n);
-    std::iota(order.begin(), order.end(), 0u);
-    const Partitioner p{centroids, mesh.indices, max_triangles};
+    const Partitioner p{mesh.indices, max_triangles};
     Partitioner::Node root;
-    p.build(order, 0, root);
+    p.build(std::span<Item>(items.get(), n), 0, root);
     std::vector<TileNode> nodes;
     Partitioner::number(root, "", 0, nodes);
     return nodes;

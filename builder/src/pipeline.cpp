@@ -639,7 +639,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
         if (ingest.triangles == 0) throw InputError("the input has no triangles");
         for (Mesh& part : ingest.held) {
             part_triangles.push_back(part.triangle_count());
-            append_mesh(mesh, part);
+            append_mesh(mesh, std::move(part));
             part = Mesh();
         }
         const std::vector<Material>& materials = ingest.staged.empty() ? mesh.materials : ingest.materials;

@@ -1,11 +1,14 @@
 #include "tessera/builder/skirt.hpp"
 #include "tessera/builder/simplify.hpp"
+#include "tessera/large_buffer.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <stdexcept>
 #include <unordered_map>
+#include <utility>
 
 #include <Eigen/Geometry>
 
@@ -13,32 +16,84 @@ namespace tessera {
 
 namespace {
 
-std::uint64_t edge_key(std::uint32_t a, std::uint32_t b) {
-    return a < b ? (std::uint64_t(a) << 32 | b) : (std::uint64_t(b) << 32 | a);
-}
+// The undirected edges of triangles whose vertices are welded (`weld`), grouped by their lower
+// end: a counting sort, linear where sorting 64-bit edge keys cost n log n. Entry i of the bucket
+// of vertex u is a half-edge (u, other[i]) or (other[i], u), `corner[i]` the corner it leaves
+// (3 t + k: triangle t, from corner k to corner k + 1). Half-edges between welded-equal ends are
+// left out.
+struct EdgeBuckets {
+    std::vector<std::uint32_t> first;  // per vertex, and one past the last: where its bucket starts
+    std::vector<std::uint32_t> other;  // the edge's higher end
+    std::vector<std::uint32_t> corner;
+
+    EdgeBuckets(std::span<const std::uint32_t> weld, std::span<const std::uint32_t> indices, bool corners) {
+        if (indices.size() > std::numeric_limits<std::uint32_t>::max())
+            throw std::length_error("border edges: more than 4 billion corners");
+        const std::size_t triangles = indices.size() / 3;
+        const auto ends = [&](std::size_t t, int k) {
+            const std::uint32_t a = weld[indices[3 * t + k]], b = weld[indices[3 * t + (k + 1) % 3]];
+            return std::pair(std::min(a, b), std::max(a, b));
+        };
+        // Counts, summed into where each bucket ends; then filled from its end back to its start.
+        reserve_huge(first, weld.size() + 1);
+        first.assign(weld.size() + 1, 0);
+        for (std::size_t t = 0; t < triangles; ++t)
+            for (int k = 0; k < 3; ++k)
+                if (const auto [lo, hi] = ends(t, k); lo != hi) ++first[lo];
+        for (std::size_t v = 1; v < first.size(); ++v) first[v] += first[v - 1];
+        reserve_huge(other, first.back());
+        other.resize(first.back());
+        if (corners) {
+            reserve_huge(corner, first.back());
+            corner.resize(first.back());
+        }
+        for (std::size_t t = 0; t < triangles; ++t)
+            for (int k = 0; k < 3; ++k)
+                if (const auto [lo, hi] = ends(t, k); lo != hi) {
+                    const std::uint32_t at = --first[lo];
+                    other[at] = hi;
+                    if (corners) corner[at] = std::uint32_t(3 * t + std::size_t(k));
+                }
+    }
+
+    // Calls fn(lower end, entry) for every edge used by one half-edge only.
+    template <class Fn>
+    void for_each_single(Fn&& fn) const {
+        std::vector<std::pair<std::uint32_t, std::size_t>> large;  // a bucket too long to compare pairwise
+        for (std::size_t u = 0; u + 1 < first.size(); ++u) {
+            const std::size_t b = first[u], e = first[u + 1];
+            if (e - b <= 16) {
+                for (std::size_t i = b; i < e; ++i) {
+                    bool single = true;
+                    for (std::size_t j = b; j < e && single; ++j) single = j == i || other[j] != other[i];
+                    if (single) fn(std::uint32_t(u), i);
+                }
+                continue;
+            }
+            large.clear();
+            for (std::size_t i = b; i < e; ++i) large.emplace_back(other[i], i);
+            std::sort(large.begin(), large.end());
+            for (std::size_t i = 0; i < large.size();) {
+                std::size_t j = i + 1;
+                while (j < large.size() && large[j].first == large[i].first) ++j;
+                if (j - i == 1) fn(std::uint32_t(u), large[i].second);
+                i = j;
+            }
+        }
+    }
+};
 
 }  // namespace
 
 std::vector<BorderEdge> border_edges(std::span<const float> positions, std::span<const std::uint32_t> indices) {
     const std::vector<std::uint32_t> weld = weld_by_position(positions);
-    struct Use {
-        BorderEdge edge;
-        std::uint32_t count;
-    };
-    std::unordered_map<std::uint64_t, Use> edges;
-    edges.reserve(indices.size());
-    for (std::size_t t = 0; t + 2 < indices.size(); t += 3) {
-        for (int k = 0; k < 3; ++k) {
-            const std::uint32_t a = indices[t + k], b = indices[t + (k + 1) % 3], c = indices[t + (k + 2) % 3];
-            if (weld[a] == weld[b]) continue;
-            auto [it, inserted] = edges.try_emplace(edge_key(weld[a], weld[b]), Use{{a, b, c}, 0});
-            ++it->second.count;
-        }
-    }
+    const EdgeBuckets edges(weld, indices.first(indices.size() / 3 * 3), true);
     std::vector<BorderEdge> out;
-    for (const auto& [key, use] : edges)
-        if (use.count == 1) out.push_back(use.edge);
-    // Deterministic output whatever the hash order.
+    edges.for_each_single([&](std::uint32_t, std::size_t i) {
+        const std::size_t t = edges.corner[i] / 3, k = edges.corner[i] % 3;
+        out.push_back({indices[3 * t + k], indices[3 * t + (k + 1) % 3], indices[3 * t + (k + 2) % 3]});
+    });
+    // Deterministic output, whatever the grouping.
     std::sort(out.begin(), out.end(), [](const BorderEdge& x, const BorderEdge& y) {
         return std::tie(x.a, x.b, x.c) < std::tie(y.a, y.b, y.c);
     });
@@ -47,23 +102,14 @@ std::vector<BorderEdge> border_edges(std::span<const float> positions, std::span
 
 std::vector<std::uint8_t> open_boundary_vertices(const Mesh& mesh) {
     const std::vector<std::uint32_t> weld = weld_by_position(mesh.positions);
-    std::vector<std::uint64_t> keys;
-    keys.reserve(mesh.indices.size());
-    for (std::size_t t = 0; t + 2 < mesh.indices.size(); t += 3)
-        for (int k = 0; k < 3; ++k) {
-            const std::uint32_t a = weld[mesh.indices[t + k]], b = weld[mesh.indices[t + (k + 1) % 3]];
-            if (a != b) keys.push_back(edge_key(a, b));
-        }
-    std::sort(keys.begin(), keys.end());
-    std::vector<std::uint8_t> open_welded(mesh.vertex_count(), 0);
-    for (std::size_t i = 0; i < keys.size();) {
-        std::size_t j = i + 1;
-        while (j < keys.size() && keys[j] == keys[i]) ++j;
-        if (j - i == 1) open_welded[keys[i] >> 32] = open_welded[keys[i] & 0xFFFFFFFFu] = 1;
-        i = j;
-    }
-    std::vector<std::uint8_t> open(mesh.vertex_count());
-    for (std::size_t v = 0; v < open.size(); ++v) open[v] = open_welded[weld[v]];
+    const EdgeBuckets edges(weld, std::span(mesh.indices).first(mesh.indices.size() / 3 * 3), false);
+    std::vector<std::uint8_t> open_welded;
+    reserve_huge(open_welded, mesh.vertex_count());
+    open_welded.assign(mesh.vertex_count(), 0);
+    edges.for_each_single([&](std::uint32_t u, std::size_t i) { open_welded[u] = open_welded[edges.other[i]] = 1; });
+    std::vector<std::uint8_t> open;
+    reserve_huge(open, mesh.vertex_count());
+    for (std::uint32_t w : weld) open.push_back(open_welded[w]);
     return open;
 }
 

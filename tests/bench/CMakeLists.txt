@@ -17,3 +17,8 @@ target_link_libraries(tessera_lod_bytes PRIVATE tessera_tiles tessera_warnings n
 # The glTF reader whole and streamed, time and peak RSS: tests/bench/gltf_read.cpp.
 add_executable(tessera_gltf_read gltf_read.cpp)
 target_link_libraries(tessera_gltf_read PRIVATE tessera_tiles tessera_warnings)
+
+# The stages around the LOD (read, partition, open boundary, border edges), time and a hash of
+# each result: tests/bench/ingest_bench.cpp.
+add_executable(tessera_ingest_bench ingest_bench.cpp)
+target_link_libraries(tessera_ingest_bench PRIVATE tessera_builder tessera_warnings TBB::tbb)

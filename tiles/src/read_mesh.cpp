@@ -12,7 +12,9 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <utility>
 
+#include "tessera/large_buffer.hpp"
 #include "tessera/readers.hpp"
 #include "reader_detail.hpp"
 
@@ -75,10 +77,10 @@ Mesh read_mesh(const std::filesystem::path& file) {
                      "' (expected .obj, .ply, .gltf or .glb)");
 }
 
-void append_mesh(Mesh& into, const Mesh& part) {
+void append_mesh(Mesh& into, Mesh&& part) {
     if (into.vertex_count() == 0 && into.triangle_count() == 0) {
-        const auto materials = std::move(into.materials);
-        into = part;
+        auto materials = std::move(into.materials);
+        into = std::move(part);
         // Materials `into` had without geometry stay first, so its indices remain valid.
         if (!materials.empty()) {
             into.materials.insert(into.materials.begin(), materials.begin(), materials.end());
@@ -86,17 +88,23 @@ void append_mesh(Mesh& into, const Mesh& part) {
         }
         return;
     }
+    append_mesh(into, std::as_const(part));
+}
+
+void append_mesh(Mesh& into, const Mesh& part) {
+    if (into.vertex_count() == 0 && into.triangle_count() == 0) return append_mesh(into, Mesh(part));
     const std::size_t base_vertex = into.vertex_count();
     const std::size_t part_vertices = part.vertex_count();
     const auto base_material = static_cast<std::uint32_t>(into.materials.size());
 
     const double offset[3] = {part.origin[0] - into.origin[0], part.origin[1] - into.origin[1],
                               part.origin[2] - into.origin[2]};
-    into.positions.reserve(into.positions.size() + part.positions.size());
+    reserve_huge(into.positions, into.positions.size() + part.positions.size());
     for (std::size_t i = 0; i < part.positions.size(); ++i)
         into.positions.push_back(static_cast<float>(double(part.positions[i]) + offset[i % 3]));
 
     if (into.has_uvs() || part.has_uvs()) {
+        reserve_huge(into.uvs, 2 * (base_vertex + part_vertices));
         into.uvs.resize(2 * base_vertex, 0.0f);
         if (part.has_uvs())
             into.uvs.insert(into.uvs.end(), part.uvs.begin(), part.uvs.end());
@@ -104,6 +112,7 @@ void append_mesh(Mesh& into, const Mesh& part) {
             into.uvs.resize(2 * (base_vertex + part_vertices), 0.0f);
     }
     if (into.has_colors() || part.has_colors()) {
+        reserve_huge(into.colors, 4 * (base_vertex + part_vertices));
         into.colors.resize(4 * base_vertex, 255);
         if (part.has_colors())
             into.colors.insert(into.colors.end(), part.colors.begin(), part.colors.end());
@@ -111,9 +120,9 @@ void append_mesh(Mesh& into, const Mesh& part) {
             into.colors.resize(4 * (base_vertex + part_vertices), 255);
     }
 
-    into.indices.reserve(into.indices.size() + part.indices.size());
+    reserve_huge(into.indices, into.indices.size() + part.indices.size());
     for (std::uint32_t i : part.indices) into.indices.push_back(i + static_cast<std::uint32_t>(base_vertex));
-    into.triangle_material.reserve(into.triangle_material.size() + part.triangle_material.size());
+    reserve_huge(into.triangle_material, into.triangle_material.size() + part.triangle_material.size());
     for (std::uint32_t m : part.triangle_material) into.triangle_material.push_back(m + base_material);
     into.materials.insert(into.materials.end(), part.materials.begin(), part.materials.end());
 }

@@ -19,6 +19,7 @@
 #include <tbb/global_control.h>
 #include <tbb/parallel_pipeline.h>
 
+#include "tessera/large_buffer.hpp"
 #include "tessera/readers.hpp"
 #include "reader_detail.hpp"
 
@@ -390,6 +391,9 @@ private:
     // emitted, its material lines take effect where they stood.
     void stitch(const Piece& piece, const std::function<void(Mesh&)>* chunk, std::size_t max_triangles) {
         std::size_t v = 0, t = 0, m = 0;  // the piece's vertices, uvs and material lines taken
+        grow_huge(pool_positions_, piece.positions.size());
+        grow_huge(first_vertex_of_position_, piece.colored.size());
+        grow_huge(pool_uvs_, piece.uvs.size());
         const auto take = [&](std::size_t vertices, std::size_t uvs) {
             for (; v < vertices; ++v) add_vertex(&piece.positions[3 * v], &piece.colors[4 * v], piece.colored[v] != 0);
             pool_uvs_.insert(pool_uvs_.end(), piece.uvs.begin() + std::ptrdiff_t(2 * t), piece.uvs.begin() + std::ptrdiff_t(2 * uvs));
@@ -539,6 +543,8 @@ private:
     }
 
     void emit(std::size_t a, std::size_t b, std::size_t c) {
+        grow_huge(mesh_.indices, 3);
+        grow_huge(mesh_.triangle_material, 1);
         mesh_.indices.push_back(vertex_for(corners_[a]));
         mesh_.indices.push_back(vertex_for(corners_[b]));
         mesh_.indices.push_back(vertex_for(corners_[c]));
@@ -549,23 +555,28 @@ private:
     // stay seams. Each position keeps a short chain of the vertices made from it.
     std::uint32_t vertex_for(const Corner& c) {
         std::uint32_t& head = first_vertex_of_position_[c.position];
-        for (std::uint32_t v = head; v != kNone; v = next_same_position_[v])
-            if (vertex_uv_[v] == c.uv && vertex_material_[v] == material_) return v;
+        for (std::uint32_t v = head; v != kNone; v = vertex_key_[v].next)
+            if (vertex_key_[v].uv == c.uv && vertex_key_[v].material == material_) return v;
         const std::size_t id = vertex_position_.size();
         if (id >= kNone) fail("more than 4 billion vertices");
         const float* q = &pool_positions_[3 * std::size_t(c.position)];
+        grow_huge(mesh_.positions, 3);
         mesh_.positions.insert(mesh_.positions.end(), q, q + 3);
-        if (c.uv != kNoUv) {
-            mesh_.uvs.push_back(pool_uvs_[2 * std::size_t(c.uv)]);
-            mesh_.uvs.push_back(pool_uvs_[2 * std::size_t(c.uv) + 1]);
+        if (c.uv != kNoUv && !any_uv_) {
+            mesh_.uvs.assign(2 * id, 0.0f);  // the vertices before had none
             any_uv_ = true;
-        } else {
-            mesh_.uvs.insert(mesh_.uvs.end(), {0.0f, 0.0f});
         }
+        if (any_uv_) {
+            grow_huge(mesh_.uvs, 2);
+            if (c.uv != kNoUv)
+                mesh_.uvs.insert(mesh_.uvs.end(), &pool_uvs_[2 * std::size_t(c.uv)], &pool_uvs_[2 * std::size_t(c.uv)] + 2);
+            else
+                mesh_.uvs.insert(mesh_.uvs.end(), {0.0f, 0.0f});
+        }
+        grow_huge(vertex_position_, 1);
+        grow_huge(vertex_key_, 1);
         vertex_position_.push_back(c.position);
-        vertex_uv_.push_back(c.uv);
-        vertex_material_.push_back(material_);
-        next_same_position_.push_back(head);
+        vertex_key_.push_back({c.uv, material_, head});
         head = static_cast<std::uint32_t>(id);
         return head;
     }
@@ -698,9 +709,7 @@ private:
         detail::finish_vertices(part, std::span<const std::uint64_t>(vertex_position_), pool_colors_, any_uv_, origin_);
         for (std::uint64_t position : vertex_position_) first_vertex_of_position_[position] = kNone;
         vertex_position_.clear();
-        vertex_uv_.clear();
-        vertex_material_.clear();
-        next_same_position_.clear();
+        vertex_key_.clear();
         ++chunks_;
         chunk(part);
     }
@@ -721,8 +730,12 @@ private:
     std::vector<float> pool_uvs_;         // every `vt`, v already flipped
     std::vector<std::uint32_t> first_vertex_of_position_;
 
-    std::vector<std::uint64_t> vertex_position_, vertex_uv_;  // per vertex of the chunk: its `v` and `vt`
-    std::vector<std::uint32_t> vertex_material_, next_same_position_;
+    struct VertexKey {
+        std::uint64_t uv;                 // its `vt`, or kNoUv
+        std::uint32_t material, next;     // next: the chunk's previous vertex made from its `v`
+    };
+    std::vector<std::uint64_t> vertex_position_;  // per vertex of the chunk: its `v`
+    std::vector<VertexKey> vertex_key_;
     std::vector<Corner> corners_;
     std::vector<std::uint32_t> ring_;
 

@@ -15,6 +15,7 @@
 #include <string_view>
 #include <vector>
 
+#include "tessera/large_buffer.hpp"
 #include "tessera/readers.hpp"
 #include "reader_detail.hpp"
 
@@ -350,9 +351,9 @@ private:
         if (!has[int(Role::x)] || !has[int(Role::y)] || !has[int(Role::z)]) fail("vertex element lacks x, y or z");
         const bool colors = has[int(Role::r)] || has[int(Role::g)] || has[int(Role::b)];
         vertex_has_uv_ = has[int(Role::u)] && has[int(Role::v)];
-        pool_positions_.reserve(3 * plausible(e.count));
-        if (colors) pool_colors_.reserve(4 * plausible(e.count));
-        if (vertex_has_uv_) pool_uvs_.reserve(2 * plausible(e.count));
+        reserve_huge(pool_positions_, 3 * plausible(e.count));
+        if (colors) reserve_huge(pool_colors_, 4 * plausible(e.count));
+        if (vertex_has_uv_) reserve_huge(pool_uvs_, 2 * plausible(e.count));
         for (record_ = 0; record_ < e.count; ++record_) {
             double xyz[3] = {0, 0, 0}, rgba[4] = {255, 255, 255, 255}, uv[2] = {0, 0};
             for (const Property& prop : e.properties) {
@@ -378,6 +379,7 @@ private:
                 pool_uvs_.push_back(static_cast<float>(1.0 - uv[1]));  // PLY v grows upwards
             }
         }
+        reserve_huge(first_vertex_of_source_, std::size_t(e.count));
         first_vertex_of_source_.assign(std::size_t(e.count), kNone);
     }
 
@@ -389,7 +391,7 @@ private:
         if (!has_indices) fail("face element has no vertex_indices list");
         if (mesh_.materials.empty()) mesh_.materials.push_back(Material{"default"});
         const std::size_t nv = pool_positions_.size() / 3;
-        mesh_.indices.reserve(3 * plausible(e.count));
+        reserve_huge(mesh_.indices, 3 * plausible(e.count));
         for (record_ = 0; record_ < e.count; ++record_) {
             corners_.clear();
             corner_uvs_.clear();
@@ -436,8 +438,10 @@ private:
                         uv[0] = pool_uvs_[2 * std::size_t(corners_[c])], uv[1] = pool_uvs_[2 * std::size_t(corners_[c]) + 1];
                         has_uv = true;
                     }
+                    grow_huge(mesh_.indices, 1);
                     mesh_.indices.push_back(vertex_for(corners_[c], uv, has_uv, material));
                 }
+            grow_huge(mesh_.triangle_material, corners_.size() - 2);
             mesh_.triangle_material.insert(mesh_.triangle_material.end(), corners_.size() - 2, material);
             if (chunk_ && mesh_.triangle_count() >= max_triangles_) flush();
         }
@@ -458,6 +462,11 @@ private:
         const std::size_t id = vertex_source_.size();
         if (id >= kNone) fail("more than 4 billion vertices");
         const float* q = &pool_positions_[3 * std::size_t(source)];
+        grow_huge(mesh_.positions, 3);
+        grow_huge(mesh_.uvs, 2);
+        grow_huge(vertex_source_, 1);
+        grow_huge(vertex_material_, 1);
+        grow_huge(next_same_source_, 1);
         mesh_.positions.insert(mesh_.positions.end(), q, q + 3);
         mesh_.uvs.insert(mesh_.uvs.end(), uv, uv + 2);
         any_uv_ |= has_uv;

@@ -45,6 +45,8 @@ std::uint64_t gltf_triangle_count(const std::filesystem::path& file);
 Mesh read_mesh(const std::filesystem::path& file);
 
 // Append `part` to `into`, offsetting indices and materials; origins are reconciled in double.
+// The rvalue form moves `part` into an empty `into` instead of copying it.
 void append_mesh(Mesh& into, const Mesh& part);
+void append_mesh(Mesh& into, Mesh&& part);
 
 }  // namespace tessera
