@@ -8,6 +8,9 @@
 # (user + system of all its threads: what a shared, loaded machine changes least), then the mean
 # ratio tessera-serve / nginx.
 #   tests/bench/tile_bench.sh                 ROUNDS (3) rounds of DURATION (10 s) per server
+#   PIN=1 tests/bench/tile_bench.sh           an extra view, not the benchmark's setting: each server
+#                                             on CPU 0 (one nginx worker, one tessera-serve I/O
+#                                             thread), wrk on CPU 1, so that they do not share cores
 # Installs nginx and wrk with apt-get when they are missing (not part of CI; the Debian nginx
 # package may start its own service on port 80). Environment: BUILD_DIR (build), BENCH_DIR
 # (build/bench-work), CONNECTIONS (64), THREADS (wrk threads, 2), SERVE_ARGS (extra tessera-serve options).
@@ -15,7 +18,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 BUILD_DIR=${BUILD_DIR:-build}
 BENCH_DIR=${BENCH_DIR:-$BUILD_DIR/bench-work}
-ROUNDS=${ROUNDS:-3} DURATION=${DURATION:-10} CONNECTIONS=${CONNECTIONS:-64} THREADS=${THREADS:-2}
+ROUNDS=${ROUNDS:-3} DURATION=${DURATION:-10} CONNECTIONS=${CONNECTIONS:-64} THREADS=${THREADS:-2} PIN=${PIN:-0}
 NGINX=$(command -v nginx || echo /usr/sbin/nginx)
 if ! command -v wrk >/dev/null || [ ! -x "$NGINX" ]; then
   sudo=""; [ "$(id -u)" = 0 ] || sudo=sudo
@@ -61,13 +64,17 @@ end
 LUA
 
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
-cores=$(nproc)
+cores=$(nproc) workers=$(nproc) server_cpu="" client_cpu="" pin_args=""
+if [ "$PIN" = 1 ]; then
+  [ "$cores" -ge 2 ] || { echo "PIN=1 needs two CPUs" >&2; exit 1; }
+  workers=1 server_cpu="taskset -c 0" client_cpu="taskset -c 1" pin_args="--threads 1"
+fi
 nginx_port=$(free_port)
 mkdir -p "$tmp/nginx"
 user_line=""; [ "$(id -u)" = 0 ] && user_line="user $(id -un) $(id -gn);"
 cat > "$tmp/nginx/nginx.conf" <<CONF
 $user_line
-worker_processes $cores;
+worker_processes $workers;
 daemon off;
 pid $tmp/nginx/nginx.pid;
 error_log $tmp/nginx/error.log warn;
@@ -92,9 +99,9 @@ http {
   }
 }
 CONF
-"$NGINX" -c "$tmp/nginx/nginx.conf" -e "$tmp/nginx/error.log" &
+$server_cpu "$NGINX" -c "$tmp/nginx/nginx.conf" -e "$tmp/nginx/error.log" &
 nginx_pid=$!
-"$BUILD_DIR/server/tessera-serve" --tilesets "$BENCH_DIR/tilesets" --db "$tmp/bench.db" --port 0 --quiet ${SERVE_ARGS:-} \
+$server_cpu "$BUILD_DIR/server/tessera-serve" --tilesets "$BENCH_DIR/tilesets" --db "$tmp/bench.db" --port 0 --quiet $pin_args ${SERVE_ARGS:-} \
   > "$tmp/serve.out" 2> "$tmp/serve.err" &
 serve_pid=$!
 for _ in $(seq 100); do grep -q listening "$tmp/serve.out" 2>/dev/null && break; sleep 0.1; done
@@ -108,6 +115,7 @@ cmp <(curl -sf "http://127.0.0.1:$serve_port$first") <(curl -sf "http://127.0.0.
 
 echo "machine: $cores cores, load $(cut -d' ' -f1-3 /proc/loadavg); $files files ($((bytes / 1024)) KiB, $((bytes / files / 1024)) KiB average)"
 echo "wrk: $THREADS threads, $CONNECTIONS connections, keep-alive, ${DURATION} s per server and round"
+[ "$PIN" = 1 ] && echo "pinned (PIN=1): servers on CPU 0 (one nginx worker, tessera-serve --threads 1), wrk on CPU 1"
 printf "%-6s %-14s %10s %10s %10s %10s %8s %12s\n" round server req_per_s p50_ms p99_ms MiB_per_s errors cpu_us_per_req
 declare -A total
 ticks() {  # clock ticks of user + system time of the given processes and all their threads
@@ -119,9 +127,9 @@ ticks() {  # clock ticks of user + system time of the given processes and all th
 }
 run() {  # round name port pid...
   local round=$1 name=$2 port=$3; shift 3
-  wrk -t"$THREADS" -c"$CONNECTIONS" -d1s -s "$tmp/cycle.lua" "http://127.0.0.1:$port" -- "$tmp/paths" >/dev/null  # warm-up
+  $client_cpu wrk -t"$THREADS" -c"$CONNECTIONS" -d1s -s "$tmp/cycle.lua" "http://127.0.0.1:$port" -- "$tmp/paths" >/dev/null  # warm-up
   local t0; t0=$(ticks "$@")
-  read -r rps p50 p99 mibs errors requests < <(wrk -t"$THREADS" -c"$CONNECTIONS" -d"${DURATION}s" -s "$tmp/cycle.lua" \
+  read -r rps p50 p99 mibs errors requests < <($client_cpu wrk -t"$THREADS" -c"$CONNECTIONS" -d"${DURATION}s" -s "$tmp/cycle.lua" \
     "http://127.0.0.1:$port" -- "$tmp/paths" | sed -n 's/^RESULT //p')
   local cpu; cpu=$(awk -v t="$(( $(ticks "$@") - t0 ))" -v hz="$(getconf CLK_TCK)" -v n="$requests" 'BEGIN { printf "%.1f", t / hz * 1e6 / n }')
   printf "%-6s %-14s %10s %10s %10s %10s %8s %12s\n" "$round" "$name" "$rps" "$p50" "$p99" "$mibs" "$errors" "$cpu"
