@@ -4,7 +4,8 @@
 // (open_boundary_vertices) and the border edges of every leaf tile (border_edges, as the LOD asks
 // for them per tile), each ROUNDS times (default 1). Prints one JSON line per stage: wall and CPU
 // seconds (of the fastest round) and a hash of what the stage gave, so that a change to a stage can
-// be checked to give the same result (the hashes) in less time (the seconds).
+// be checked to give the same result (the hashes) in less time (the seconds), and the minor page
+// faults (fresh memory first touched: in a VM they cost as much as the work).
 #include <sys/resource.h>
 
 #include <algorithm>
@@ -44,19 +45,24 @@ struct Hash {
     }
 };
 
-// Runs `stage` `rounds` times and prints the fastest round's figures with the hash it returned.
-void measure(const char* name, int rounds, const std::function<std::uint64_t()>& stage) {
+// Runs `stage` `rounds` times and prints the fastest round's figures (minor page faults of the
+// last) with the hash of what it made (`hash`, not timed).
+void measure(const char* name, int rounds, const std::function<void()>& stage, const std::function<std::uint64_t()>& hash) {
     double best_wall = 1e300, best_cpu = 1e300;
-    std::uint64_t hash = 0;
+    long faults = 0;
     for (int r = 0; r < rounds; ++r) {
+        rusage u0{}, u1{};
+        ::getrusage(RUSAGE_SELF, &u0);
         const double c0 = cpu_seconds();
         const auto t0 = std::chrono::steady_clock::now();
-        hash = stage();
+        stage();
         best_wall = std::min(best_wall, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
         best_cpu = std::min(best_cpu, cpu_seconds() - c0);
+        ::getrusage(RUSAGE_SELF, &u1);
+        faults = u1.ru_minflt - u0.ru_minflt;
     }
-    std::printf("{\"stage\": \"%s\", \"wall_s\": %.3f, \"cpu_s\": %.3f, \"hash\": \"%016llx\"}\n", name, best_wall, best_cpu,
-                static_cast<unsigned long long>(hash));
+    std::printf("{\"stage\": \"%s\", \"wall_s\": %.3f, \"cpu_s\": %.3f, \"minor_faults\": %ld, \"hash\": \"%016llx\"}\n", name,
+                best_wall, best_cpu, faults, static_cast<unsigned long long>(hash()));
     std::fflush(stdout);
 }
 
@@ -71,46 +77,58 @@ int main(int argc, char** argv) {
     const int rounds = argc > 3 ? std::max(1, std::atoi(argv[3])) : 1;
     try {
         tessera::Mesh mesh;
-        measure("read", rounds, [&] {
-            mesh = tessera::Mesh();
-            mesh = tessera::read_mesh(argv[1]);
-            Hash h;
-            h.add(mesh.positions);
-            h.add(mesh.uvs);
-            h.add(mesh.colors);
-            h.add(mesh.indices);
-            h.add(mesh.triangle_material);
-            h.bytes(mesh.origin.data(), sizeof mesh.origin);
-            return h.h;
-        });
+        measure(
+            "read", rounds,
+            [&] {
+                mesh = tessera::Mesh();
+                mesh = tessera::read_mesh(argv[1]);
+            },
+            [&] {
+                Hash h;
+                h.add(mesh.positions);
+                h.add(mesh.uvs);
+                h.add(mesh.colors);
+                h.add(mesh.indices);
+                h.add(mesh.triangle_material);
+                h.bytes(mesh.origin.data(), sizeof mesh.origin);
+                return h.h;
+            });
         std::printf("{\"triangles\": %zu, \"vertices\": %zu}\n", mesh.triangle_count(), mesh.vertex_count());
         std::vector<tessera::TileNode> nodes;
-        measure("partition", rounds, [&] {
-            nodes = tessera::partition_kdtree(mesh, tile_triangles);
-            Hash h;
-            for (const auto& n : nodes) {
-                h.bytes(n.path.data(), n.path.size());
-                h.add(n.children);
-                h.add(n.indices);
-            }
-            return h.h;
-        });
-        measure("open_boundary", rounds, [&] {
-            Hash h;
-            h.add(tessera::open_boundary_vertices(mesh));
-            return h.h;
-        });
+        measure(
+            "partition", rounds, [&] { nodes = tessera::partition_kdtree(mesh, tile_triangles); },
+            [&] {
+                Hash h;
+                for (const auto& n : nodes) {
+                    h.bytes(n.path.data(), n.path.size());
+                    h.add(n.children);
+                    h.add(n.indices);
+                }
+                return h.h;
+            });
+        std::vector<std::uint8_t> open;
+        measure(
+            "open_boundary", rounds, [&] { open = tessera::open_boundary_vertices(mesh); },
+            [&] {
+                Hash h;
+                h.add(open);
+                return h.h;
+            });
         std::vector<tessera::LocalMesh> leaves;
         for (const auto& n : nodes)
             if (n.children.empty()) leaves.push_back(tessera::make_local(mesh, n.indices));
-        measure("border_edges", rounds, [&] {
-            std::vector<std::vector<tessera::BorderEdge>> borders(leaves.size());
-            tbb::parallel_for(std::size_t(0), leaves.size(),
-                              [&](std::size_t i) { borders[i] = tessera::border_edges(leaves[i].positions, leaves[i].indices); });
-            Hash h;
-            for (const auto& b : borders) h.add(b);
-            return h.h;
-        });
+        std::vector<std::vector<tessera::BorderEdge>> borders(leaves.size());
+        measure(
+            "border_edges", rounds,
+            [&] {
+                tbb::parallel_for(std::size_t(0), leaves.size(),
+                                  [&](std::size_t i) { borders[i] = tessera::border_edges(leaves[i].positions, leaves[i].indices); });
+            },
+            [&] {
+                Hash h;
+                for (const auto& b : borders) h.add(b);
+                return h.h;
+            });
     } catch (const std::exception& e) {
         std::fprintf(stderr, "%s\n", e.what());
         return 1;

@@ -171,6 +171,40 @@ TEST_F(ReadTest, ReadObjVertexColorsCrlfContinuationAndComments) {
     EXPECT_EQ(m.colors[8], 0);
 }
 
+TEST_F(ReadTest, ReadObjPositionOnlyFacesAndUvsLater) {
+    // Lines the reader's line count does not see as `v`/`f` (tab, leading blank, CRLF, continued)
+    // read as any others; faces without uvs, then faces with uvs on the same positions.
+    const auto obj = write("a.obj",
+                           "v\t0 0 0\r\n"
+                           " v 1 0 0\n"
+                           "v 1 1 0\nv 0 1 0\n"
+                           "f\t1 2 3\r\n"
+                           "f 1 3 \\\n 4\n"
+                           "vt 0 0\nvt 1 0\nvt 1 1\n"
+                           "f 1/1 2/2 3/3\n"
+                           "f -4 -2 -1\n");
+    const Mesh m = read_obj(obj);
+    expect_invariants(m);
+    ASSERT_EQ(m.triangle_count(), 4u);
+    EXPECT_EQ(m.vertex_count(), 4u + 3u) << "a position with and without a uv is two vertices";
+    const std::vector<std::uint32_t> expected{0, 1, 2, 0, 2, 3, 4, 5, 6, 0, 2, 3};
+    EXPECT_EQ(m.indices, expected);
+    ASSERT_TRUE(m.has_uvs());
+    for (std::size_t k = 0; k < 8; ++k) EXPECT_EQ(m.uvs[k], 0.0f) << "the vertices made before any uv";
+    EXPECT_FLOAT_EQ(m.uvs[2 * 5], 1.0f);
+    EXPECT_FLOAT_EQ(m.uvs[2 * 5 + 1], 1.0f);  // v' = 1 - v
+
+    // The same surface with one `vt` per `v` on every corner: the same positions and indices.
+    const Mesh plain = read_obj(write("p.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\nf 3 4 1\n"));
+    const Mesh with_uvs =
+        read_obj(write("u.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                                "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\nf 3/3 4/4 1/1\n"));
+    EXPECT_FALSE(plain.has_uvs());
+    EXPECT_EQ(plain.positions, with_uvs.positions);
+    EXPECT_EQ(plain.indices, with_uvs.indices);
+    EXPECT_EQ(plain.triangle_material, with_uvs.triangle_material);
+}
+
 TEST_F(ReadTest, ReadObjConcavePolygonsAreEarClipped) {
     // Quad with its reflex corner at vertex 2 (a dart), and an L-shaped hexagon.
     const auto obj = write("a.obj",

@@ -16,7 +16,9 @@
 #include <unordered_map>
 #include <vector>
 
+#include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
+#include <tbb/parallel_reduce.h>
 #include <tbb/parallel_pipeline.h>
 
 #include "tessera/large_buffer.hpp"
@@ -155,6 +157,18 @@ struct Piece {
     std::size_t error_line = 0;
     bool error_in_face = false;
 
+    // Room for what a piece of kPieceBytes can hold at most (the shortest lines: "v 1 2 3",
+    // "vt 1", "f 1 2 3"), in buffers the kernel faults in as they fill, 2 MB at a time.
+    void reserve() {
+        constexpr std::size_t lines = kPieceBytes / 8, uv_lines = kPieceBytes / 5, face_corners = kPieceBytes / 2;
+        reserve_huge(positions, 3 * lines);
+        reserve_huge(colors, 4 * lines);
+        reserve_huge(colored, lines);
+        reserve_huge(uvs, 2 * uv_lines);
+        reserve_huge(faces, lines);
+        reserve_huge(corners, 2 * face_corners);
+    }
+
     void clear() {
         lines = 0;
         positions.clear();
@@ -182,6 +196,41 @@ const char* piece_end(const char* from, const char* end) {
         p = nl + 1;
     }
     return end;
+}
+
+// Lines starting "v " and "f " (tabs and continued lines aside): what the reader reserves room for.
+// One pass over the file on TBB's threads, in byte counters that the compiler vectorises: a few
+// percent of the parse.
+struct LineCounts {
+    std::size_t vertices = 0, faces = 0;
+};
+LineCounts count_lines(std::string_view text) {
+    if (text.size() < 3) return {};
+    const char* t = text.data();
+    LineCounts c = tbb::parallel_reduce(
+        tbb::blocked_range<std::size_t>(0, text.size() - 2, std::size_t(1) << 20), LineCounts{},
+        [t](const tbb::blocked_range<std::size_t>& r, LineCounts c) {
+            for (std::size_t b = r.begin(); b < r.end(); b += 255) {
+                const std::size_t e = std::min(b + 255, r.end());
+                std::uint8_t v = 0, f = 0;
+                for (std::size_t i = b; i < e; ++i) {
+                    const std::uint8_t line = (t[i] == '\n') & (t[i + 2] == ' ');
+                    v += line & (t[i + 1] == 'v');
+                    f += line & (t[i + 1] == 'f');
+                }
+                c.vertices += v;
+                c.faces += f;
+            }
+            return c;
+        },
+        [](LineCounts a, const LineCounts& b) {
+            a.vertices += b.vertices;
+            a.faces += b.faces;
+            return a;
+        });
+    c.vertices += t[0] == 'v' && t[1] == ' ';
+    c.faces += t[0] == 'f' && t[1] == ' ';
+    return c;
 }
 
 class PieceParser {
@@ -336,6 +385,13 @@ private:
     // back to the kernel.
     void parse(const std::function<void(Mesh&)>* chunk, std::size_t max_triangles) {
         const auto text = detail::map_file(file_);
+        const LineCounts lines = count_lines(*text);
+        vertex_hint_ = lines.vertices;
+        triangle_hint_ = lines.faces;
+        chunk_triangles_ = chunk ? max_triangles : 0;
+        reserve_huge(pool_positions_, 3 * vertex_hint_);
+        reserve_huge(first_vertex_of_position_, vertex_hint_);
+        reserve_chunk();
         const char* const end = text->data() + text->size();
         const char* next = text->data();
         const char* released = text->data();
@@ -365,7 +421,7 @@ private:
                                             if (piece)
                                                 piece->clear();
                                             else
-                                                piece = std::make_shared<Piece>();
+                                                piece = std::make_shared<Piece>(), piece->reserve();
                                             piece->begin = next;
                                             piece->end = next = piece_end(next, end);
                                             return piece;
@@ -429,6 +485,7 @@ private:
 
     void add_vertex(const double* v, const std::uint8_t* color, bool colored) {
         if (pool_positions_.empty()) origin_ = detail::choose_origin(v[0], v[1], v[2]);
+        if (first_vertex_of_position_.size() >= kNone) fail("more than 4 billion vertices");
         for (int i = 0; i < 3; ++i) pool_positions_.push_back(static_cast<float>(v[i] - origin_[std::size_t(i)]));
         first_vertex_of_position_.push_back(kNone);
         if (colored) {
@@ -556,27 +613,30 @@ private:
     std::uint32_t vertex_for(const Corner& c) {
         std::uint32_t& head = first_vertex_of_position_[c.position];
         for (std::uint32_t v = head; v != kNone; v = vertex_key_[v].next)
-            if (vertex_key_[v].uv == c.uv && vertex_key_[v].material == material_) return v;
+            if ((any_uv_ ? vertex_uv_[v] : kNoUv) == c.uv && vertex_key_[v].material == material_) return v;
         const std::size_t id = vertex_position_.size();
         if (id >= kNone) fail("more than 4 billion vertices");
         const float* q = &pool_positions_[3 * std::size_t(c.position)];
         grow_huge(mesh_.positions, 3);
         mesh_.positions.insert(mesh_.positions.end(), q, q + 3);
-        if (c.uv != kNoUv && !any_uv_) {
-            mesh_.uvs.assign(2 * id, 0.0f);  // the vertices before had none
+        if (c.uv != kNoUv && !any_uv_) {  // the vertices before had none
+            mesh_.uvs.assign(2 * id, 0.0f);
+            vertex_uv_.assign(id, kNoUv);
             any_uv_ = true;
         }
         if (any_uv_) {
             grow_huge(mesh_.uvs, 2);
+            grow_huge(vertex_uv_, 1);
             if (c.uv != kNoUv)
                 mesh_.uvs.insert(mesh_.uvs.end(), &pool_uvs_[2 * std::size_t(c.uv)], &pool_uvs_[2 * std::size_t(c.uv)] + 2);
             else
                 mesh_.uvs.insert(mesh_.uvs.end(), {0.0f, 0.0f});
+            vertex_uv_.push_back(c.uv);
         }
         grow_huge(vertex_position_, 1);
         grow_huge(vertex_key_, 1);
-        vertex_position_.push_back(c.position);
-        vertex_key_.push_back({c.uv, material_, head});
+        vertex_position_.push_back(std::uint32_t(c.position));
+        vertex_key_.push_back({material_, head});
         head = static_cast<std::uint32_t>(id);
         return head;
     }
@@ -703,20 +763,35 @@ private:
         settle();
     }
 
+    // Room for a chunk's vertices and triangles as the line counts suggest (a vertex per `v`, a
+    // triangle per `f`): the arrays are allocated once, not doubled from empty, every doubling a
+    // fresh buffer that the kernel faults in and zeroes.
+    void reserve_chunk() {
+        const std::size_t triangles = chunk_triangles_ ? std::min(triangle_hint_, chunk_triangles_ + 64) : triangle_hint_;
+        const std::size_t vertices = chunk_triangles_ ? std::min(vertex_hint_, chunk_triangles_) : vertex_hint_;
+        reserve_huge(mesh_.indices, 3 * triangles);
+        reserve_huge(mesh_.triangle_material, triangles);
+        reserve_huge(mesh_.positions, 3 * vertices);
+        reserve_huge(vertex_position_, vertices);
+        reserve_huge(vertex_key_, vertices);
+    }
+
     // Hands the faces so far to `chunk` as a mesh of their own and starts the next chunk.
     void flush(const std::function<void(Mesh&)>& chunk) {
         Mesh part = detail::take_chunk(mesh_);
-        detail::finish_vertices(part, std::span<const std::uint64_t>(vertex_position_), pool_colors_, any_uv_, origin_);
-        for (std::uint64_t position : vertex_position_) first_vertex_of_position_[position] = kNone;
+        detail::finish_vertices(part, std::span<const std::uint32_t>(vertex_position_), pool_colors_, any_uv_, origin_);
+        for (std::uint32_t position : vertex_position_) first_vertex_of_position_[position] = kNone;
         vertex_position_.clear();
         vertex_key_.clear();
+        vertex_uv_.clear();
         ++chunks_;
         chunk(part);
+        reserve_chunk();
     }
 
     Mesh finish() {
         if (mesh_.triangle_count() == 0 && chunks_ == 0) throw InputError(file_.string() + ": no faces");
-        detail::finish_vertices(mesh_, std::span<const std::uint64_t>(vertex_position_), pool_colors_, any_uv_, origin_);
+        detail::finish_vertices(mesh_, std::span<const std::uint32_t>(vertex_position_), pool_colors_, any_uv_, origin_);
         return std::move(mesh_);
     }
 
@@ -730,12 +805,14 @@ private:
     std::vector<float> pool_uvs_;         // every `vt`, v already flipped
     std::vector<std::uint32_t> first_vertex_of_position_;
 
+    // Per vertex of the chunk: its `v`, its material and the chunk's vertex made from that `v`
+    // before it, and once the file has had a `vt` in a face, its `vt` (kNoUv: none).
     struct VertexKey {
-        std::uint64_t uv;                 // its `vt`, or kNoUv
-        std::uint32_t material, next;     // next: the chunk's previous vertex made from its `v`
+        std::uint32_t material, next;
     };
-    std::vector<std::uint64_t> vertex_position_;  // per vertex of the chunk: its `v`
+    std::vector<std::uint32_t> vertex_position_;
     std::vector<VertexKey> vertex_key_;
+    std::vector<std::uint64_t> vertex_uv_;
     std::vector<Corner> corners_;
     std::vector<std::uint32_t> ring_;
 
@@ -745,6 +822,7 @@ private:
     std::uint32_t default_material_ = kNone;
     bool any_uv_ = false;
     std::size_t chunks_ = 0;
+    std::size_t vertex_hint_ = 0, triangle_hint_ = 0, chunk_triangles_ = 0;  // chunk_triangles_: 0 when read whole
     Mesh mesh_;
 };
 
