@@ -37,65 +37,72 @@ std::vector<std::uint32_t> weld_by_position(std::span<const float> positions) {
     return shadow;
 }
 
-std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                         std::size_t target_triangles, Seams seams, Borders borders, double max_error) {
-    // meshopt_simplify asserts target ≤ input: a tile already within its target stays as it is.
-    if (target_triangles * 3 >= indices.size()) return {indices.begin(), indices.end()};
+LocalMesh simplification_input(const Mesh& mesh, std::span<const std::uint32_t> indices, Seams seams) {
     LocalMesh local = make_local(mesh, indices);
-    if (seams == Seams::ignore) {
-        // One vertex per position, and only those: meshopt reads unused duplicates as seams.
-        const std::vector<std::uint32_t> weld = weld_by_position(local.positions);
-        std::vector<std::uint32_t> compact(weld.size(), ~0u);
-        LocalMesh welded;
-        for (std::size_t v = 0; v < weld.size(); ++v) {
-            if (weld[v] != v) continue;
-            compact[v] = std::uint32_t(welded.source_vertex.size());
-            welded.source_vertex.push_back(local.source_vertex[v]);
-            welded.positions.insert(welded.positions.end(), &local.positions[3 * v], &local.positions[3 * v] + 3);
-        }
-        welded.indices.reserve(local.indices.size());
-        for (std::uint32_t v : local.indices) welded.indices.push_back(compact[weld[v]]);
-        local = std::move(welded);
+    if (seams == Seams::keep) return local;
+    // One vertex per position, and only those: meshopt reads unused duplicates as seams.
+    const std::vector<std::uint32_t> weld = weld_by_position(local.positions);
+    std::vector<std::uint32_t> compact(weld.size(), ~0u);
+    LocalMesh welded;
+    for (std::size_t v = 0; v < weld.size(); ++v) {
+        if (weld[v] != v) continue;
+        compact[v] = std::uint32_t(welded.source_vertex.size());
+        welded.source_vertex.push_back(local.source_vertex[v]);
+        welded.positions.insert(welded.positions.end(), &local.positions[3 * v], &local.positions[3 * v] + 3);
     }
-    std::vector<std::uint32_t> out(local.indices.size());
-    // The triangle count drives the simplification, unless an error limit stops it first (meshopt
-    // takes it relative to the mesh's extent); the measured error is what gets declared.
-    float error_limit = 1.0f;
-    if (max_error > 0) {
-        const float scale = meshopt_simplifyScale(local.positions.data(), local.source_vertex.size(), sizeof(float) * 3);
-        if (scale > 0) error_limit = float(std::min(1.0, max_error / scale));
-    }
-    std::size_t count = meshopt_simplify(out.data(), local.indices.data(), local.indices.size(), local.positions.data(),
-                                         local.source_vertex.size(), sizeof(float) * 3, target_triangles * 3,
-                                         error_limit, borders == Borders::lock ? meshopt_SimplifyLockBorder : 0, nullptr);
+    welded.indices.reserve(local.indices.size());
+    for (std::uint32_t v : local.indices) welded.indices.push_back(compact[weld[v]]);
+    return welded;
+}
+
+namespace {
+
+// meshopt_simplify on a prepared input; local indices out.
+std::vector<std::uint32_t> simplify_to_local(const LocalMesh& input, std::size_t target_triangles, Borders borders) {
+    // meshopt_simplify asserts target ≤ input: a tile already within its target stays as it is.
+    if (target_triangles * 3 >= input.indices.size()) return input.indices;
+    std::vector<std::uint32_t> out(input.indices.size());
+    const std::size_t count = meshopt_simplify(out.data(), input.indices.data(), input.indices.size(), input.positions.data(),
+                                               input.source_vertex.size(), sizeof(float) * 3, target_triangles * 3, 1.0f,
+                                               borders == Borders::lock ? meshopt_SimplifyLockBorder : 0, nullptr);
     out.resize(count);
-    for (auto& v : out) v = local.source_vertex[v];
     return out;
 }
 
-std::vector<std::uint32_t> simplify_within_budget(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                                  std::size_t target_triangles, std::size_t budget, Seams seams,
-                                                  CoarserUntil coarser) {
+std::vector<std::uint32_t> to_source(const LocalMesh& input, std::vector<std::uint32_t> local) {
+    for (auto& v : local) v = input.source_vertex[v];
+    return local;
+}
+
+}  // namespace
+
+std::vector<std::uint32_t> simplify_tile(const LocalMesh& input, std::size_t target_triangles, Borders borders) {
+    return to_source(input, simplify_to_local(input, target_triangles, borders));
+}
+
+std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
+                                         std::size_t target_triangles, Seams seams, Borders borders) {
+    if (target_triangles * 3 >= indices.size()) return {indices.begin(), indices.end()};
+    return simplify_tile(simplification_input(mesh, indices, seams), target_triangles, borders);
+}
+
+std::vector<std::uint32_t> simplify_within_budget(const LocalMesh& input, std::size_t target_triangles, std::size_t budget) {
     std::size_t target = std::max<std::size_t>(1, std::min(target_triangles, budget));
     std::vector<std::uint32_t> out;
     // The skirt grows with the border, which shrinks as the surface does: two rounds settle it.
     for (int round = 0; round < 4; ++round) {
-        if (round == 0 && coarser.error > 0) {
-            // Down to the floor unless the error limit stops it first, so never above the target.
-            out = simplify_tile(mesh, indices, std::min(target, std::max<std::size_t>(1, coarser.floor_triangles)), seams,
-                                Borders::simplify, coarser.error);
-            if (out.size() / 3 > target) out = simplify_tile(mesh, indices, target, seams);
-            target = std::max<std::size_t>(1, out.size() / 3);
-        } else {
-            out = simplify_tile(mesh, indices, target, seams);
-        }
-        const LocalMesh local = make_local(mesh, out);
-        const std::size_t skirt = 2 * border_edges(local.positions, local.indices).size();
+        out = simplify_to_local(input, target, Borders::simplify);
+        const std::size_t skirt = 2 * border_edges(input.positions, out).size();
         if (out.size() / 3 + skirt <= budget || target == 1) break;
         const std::size_t over = out.size() / 3 + skirt - budget;
         target = target > over + 1 ? target - over : 1;
     }
-    return out;
+    return to_source(input, std::move(out));
+}
+
+std::vector<std::uint32_t> simplify_within_budget(const Mesh& mesh, std::span<const std::uint32_t> indices,
+                                                  std::size_t target_triangles, std::size_t budget, Seams seams) {
+    return simplify_within_budget(simplification_input(mesh, indices, seams), target_triangles, budget);
 }
 
 }  // namespace tessera

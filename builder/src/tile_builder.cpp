@@ -61,7 +61,11 @@ OrientedBox fit_box(const TileContent& content, std::vector<double> box_points) 
 }  // namespace
 
 ReferenceSurface::ReferenceSurface(const TileSource& source, std::vector<std::uint32_t> triangles)
-    : indices(std::move(triangles)), distance(source.mesh.positions, indices), rays(source.mesh.positions, indices),
+    : indices(std::move(triangles)), distance(source.mesh.positions, indices),
+      rays(source.mesh.has_uvs() && std::any_of(source.mesh.materials.begin(), source.mesh.materials.end(),
+                                                [](const Material& m) { return m.has_texture(); })
+               ? std::make_unique<const RayCaster>(source.mesh.positions, indices)
+               : nullptr),
       mesh_(source.mesh), cache_(source.textures) {
     const Mesh& mesh = source.mesh;
     triangle_texture_.resize(indices.size() / 3);
@@ -85,7 +89,7 @@ SourceSurface ReferenceSurface::bake_source(TriangleRange range) const {
     s.textures = textures_;
     s.solid = solid_;
     s.texture_level = [&cache = cache_](std::uint32_t texture, int shift) -> const RgbImage& { return cache.get(texture, shift); };
-    s.rays = &rays;
+    s.rays = rays.get();
     s.nearest = &distance;
     s.range = range;
     return s;
@@ -119,11 +123,11 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     // they meet, so the merged surface is whole and its border is the tile's own at full
     // resolution. Each level thus simplifies about four tiles' worth of triangles, whatever the
     // depth (simplifying every level from the full resolution costs the whole input per level).
-    r.indices = simplify_within_budget(mesh, input.merged, input.target_triangles, options.tile_triangles, Seams::ignore);
+    const LocalMesh merged = simplification_input(mesh, input.merged, Seams::ignore);
+    r.indices = simplify_within_budget(merged, input.target_triangles, options.tile_triangles);
     // Its locked border takes about a triangle per border edge: the interior keeps the tile's density.
-    const LocalMesh merged = make_local(mesh, input.merged);
     const std::size_t border = border_edges(merged.positions, merged.indices).size();
-    r.lod_input = simplify_tile(mesh, input.merged, input.target_triangles + border, Seams::ignore, Borders::lock);
+    r.lod_input = simplify_tile(merged, input.target_triangles + border, Borders::lock);
     const LocalMesh local = make_local(mesh, r.indices);
     r.times.simplify_s = seconds_since(clock);
 

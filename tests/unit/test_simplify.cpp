@@ -114,24 +114,6 @@ TEST(Simplify, WithinBudgetCountsTheSkirt) {
     }
 }
 
-TEST(Simplify, CoarserUntilAnErrorGoesBelowTheTarget) {
-    // The bump is 0.05 high: a limit far below it keeps the count target, one above it lets the
-    // flat-enough grid go down to the floor, one in between stops in between; never above the target.
-    const Mesh mesh = grid(48);
-    const std::size_t target = 1000, floor = 100;
-    auto count = [&](double error) {
-        return tessera::simplify_within_budget(mesh, mesh.indices, target, 4096, tessera::Seams::keep, {error, floor}).size() / 3;
-    };
-    const std::size_t plain = tessera::simplify_within_budget(mesh, mesh.indices, target, 4096, tessera::Seams::keep).size() / 3;
-    const std::size_t fine = count(1e-7), middle = count(2e-4), coarse = count(1.0);
-    EXPECT_EQ(fine, plain);
-    EXPECT_LE(plain, target);
-    EXPECT_LT(middle, fine);
-    EXPECT_GT(middle, coarse);
-    EXPECT_LE(coarse, floor + 2);
-    EXPECT_GE(coarse, floor / 2);
-}
-
 TEST(Simplify, KeepsBoundaryOfMergedChildren) {
     // Two children concatenated (left and right half): the seam between them is interior and may
     // go, the outer boundary stays on the outer boundary.

@@ -145,6 +145,37 @@ TEST(SurfaceDistance, MaxDistanceIsTheLargestOfAllSamples) {
     EXPECT_EQ(tessera::max_distance({}, flat, {}, 0.5), 0.5);
 }
 
+// A coarse surface over a fine wavy one, both ways round and within a range: the lattice's
+// maximum is the largest distance of every one of its points, however few are queried.
+TEST(SurfaceDistance, LatticeMaxDistanceIsTheLargestOfItsPoints) {
+    const Soup wavy = grid(48, [](double u, double v) { return std::array<double, 3>{u, v, 0.04 * std::sin(11 * u) * std::cos(8 * v)}; });
+    const Soup coarse = grid(5, [](double u, double v) { return std::array<double, 3>{u, v, 0.01 * u}; });
+    const double fine_area = 1.0 / (2 * 48 * 48);
+    const tessera::SurfaceDistance to_wavy(wavy.positions, wavy.indices), to_coarse(coarse.positions, coarse.indices);
+    auto brute = [](const std::vector<Eigen::Vector3d>& points, const tessera::SurfaceDistance& to, tessera::TriangleRange range) {
+        double worst = 0;
+        for (const auto& p : points) worst = std::max(worst, to.distance(p, range));
+        return worst;
+    };
+    const auto coarse_points = tessera::lattice_points(coarse.positions, coarse.indices, fine_area, 800000);
+    ASSERT_GT(coarse_points.size(), 50u * coarse.indices.size() / 3) << "as fine as the wavy surface's triangles";
+    EXPECT_EQ(tessera::lattice_max_distance(coarse.positions, coarse.indices, fine_area, 800000, to_wavy),
+              brute(coarse_points, to_wavy, {}));
+    // Against half of the wavy surface only: points over the other half are far from it.
+    const tessera::TriangleRange half{0, std::uint32_t(wavy.indices.size() / 6)};
+    const double far = tessera::lattice_max_distance(coarse.positions, coarse.indices, fine_area, 800000, to_wavy, half);
+    EXPECT_EQ(far, brute(coarse_points, to_wavy, half));
+    EXPECT_GT(far, 0.4);
+    // A limit coarsens the lattice, and the answer is still that of its points.
+    const auto few = tessera::lattice_points(coarse.positions, coarse.indices, fine_area, 2000);
+    EXPECT_LE(few.size(), 2000u);
+    EXPECT_EQ(tessera::lattice_max_distance(coarse.positions, coarse.indices, fine_area, 2000, to_wavy), brute(few, to_wavy, {}));
+    // The fine surface against the coarse one: its lattice is its vertices and a few more.
+    const auto wavy_points = tessera::lattice_points(wavy.positions, wavy.indices, fine_area, 800000);
+    EXPECT_EQ(tessera::lattice_max_distance(wavy.positions, wavy.indices, fine_area, 800000, to_coarse),
+              brute(wavy_points, to_coarse, {}));
+}
+
 TEST(SurfaceDistance, PlaneToShiftedPlaneIsTheShift) {
     const Soup a = plane(10, 0.0f), b = plane(7, 0.375f);
     EXPECT_NEAR(tessera::hausdorff_distance(a.positions, a.indices, b.positions, b.indices), 0.375, 1e-9);

@@ -351,48 +351,6 @@ std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, st
     return samples;
 }
 
-namespace {
-
-// Points of the lattice lattice_max_distance describes, each with its distance to the nearest
-// corner of its triangle.
-struct Lattice {
-    std::vector<Eigen::Vector3d> points;
-    std::vector<double> corner_distance;
-};
-
-Lattice lattice_samples(std::span<const float> positions, std::span<const std::uint32_t> indices, double reference_triangle_area,
-                        std::size_t limit) {
-    auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
-    std::vector<int> order(indices.size() / 3);
-    std::size_t total = 0;
-    for (double scale = 2.0;; scale *= 0.7) {
-        total = 0;
-        for (std::size_t t = 0; t < order.size(); ++t) {
-            // By the longest edge, so that slivers are sampled along their length too.
-            const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
-            const double longest = std::max({(b - a).norm(), (c - b).norm(), (a - c).norm()});
-            order[t] = std::clamp(int(std::ceil(scale * longest / std::sqrt(2 * std::max(reference_triangle_area, 1e-30)))), 2, 64);
-            total += std::size_t(order[t] + 1) * (order[t] + 2) / 2;
-        }
-        if (total <= limit || scale < 0.1) break;
-    }
-    Lattice lattice;
-    lattice.points.reserve(total);
-    lattice.corner_distance.reserve(total);
-    for (std::size_t t = 0; t < order.size(); ++t) {
-        const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
-        const int n = order[t];
-        for (int i = 0; i <= n; ++i)
-            for (int j = 0; i + j <= n; ++j) {
-                const Eigen::Vector3d p = a + (b - a) * (double(i) / n) + (c - a) * (double(j) / n);
-                lattice.points.push_back(p);
-                lattice.corner_distance.push_back(std::min({(p - a).norm(), (p - b).norm(), (p - c).norm()}));
-            }
-    }
-    return lattice;
-}
-
-}  // namespace
 
 double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range,
                     double at_least, std::span<const double> bounds) {
@@ -438,16 +396,101 @@ double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDista
     return worst.load();
 }
 
+namespace {
+
+// Steps of each triangle's lattice (lattice_max_distance): by the longest edge, so that slivers are
+// sampled along their length too, coarsened until at most `limit` points in all.
+std::vector<int> lattice_orders(std::span<const float> positions, std::span<const std::uint32_t> indices,
+                                double reference_triangle_area, std::size_t limit) {
+    auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
+    std::vector<int> order(indices.size() / 3);
+    for (double scale = 2.0;; scale *= 0.7) {
+        std::size_t total = 0;
+        for (std::size_t t = 0; t < order.size(); ++t) {
+            const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
+            const double longest = std::max({(b - a).norm(), (c - b).norm(), (a - c).norm()});
+            order[t] = std::clamp(int(std::ceil(scale * longest / std::sqrt(2 * std::max(reference_triangle_area, 1e-30)))), 2, 64);
+            total += std::size_t(order[t] + 1) * (order[t] + 2) / 2;
+        }
+        if (total <= limit || scale < 0.1) break;
+    }
+    return order;
+}
+
+// Lattice point (i, j) of triangle abc with n steps.
+Eigen::Vector3d lattice_point(const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c, int n, int i, int j) {
+    return a + (b - a) * (double(i) / n) + (c - a) * (double(j) / n);
+}
+
+}  // namespace
+
+std::vector<Eigen::Vector3d> lattice_points(std::span<const float> positions, std::span<const std::uint32_t> indices,
+                                            double reference_triangle_area, std::size_t limit) {
+    auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
+    const std::vector<int> order = lattice_orders(positions, indices, reference_triangle_area, limit);
+    std::vector<Eigen::Vector3d> points;
+    for (std::size_t t = 0; t < order.size(); ++t) {
+        const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
+        for (int i = 0; i <= order[t]; ++i)
+            for (int j = 0; i + j <= order[t]; ++j) points.push_back(lattice_point(a, b, c, order[t], i, j));
+    }
+    return points;
+}
+
 double lattice_max_distance(std::span<const float> positions, std::span<const std::uint32_t> indices,
                             double reference_triangle_area, std::size_t limit, const SurfaceDistance& to, TriangleRange range) {
+    auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
     std::vector<char> used(positions.size() / 3, 0);
     std::vector<Eigen::Vector3d> corners;
     for (std::uint32_t v : indices)
         if (!used[v]) used[v] = 1, corners.emplace_back(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]);
     const double corners_off = max_distance(corners, to, range);
-    Lattice lattice = lattice_samples(positions, indices, reference_triangle_area, limit);
-    for (double& b : lattice.corner_distance) b += corners_off;
-    return max_distance(lattice.points, to, range, corners_off, lattice.corner_distance);
+    if (indices.size() < 3 || !std::isfinite(corners_off)) return corners_off;
+    const std::vector<int> order = lattice_orders(positions, indices, reference_triangle_area, limit);
+    std::atomic<double> worst{corners_off};
+    auto raise = [&](double d) {
+        double known = worst.load(std::memory_order_relaxed);
+        while (d > known && !worst.compare_exchange_weak(known, d, std::memory_order_relaxed)) {
+        }
+    };
+    // The result is the largest distance of any lattice point (a point within the largest so far of
+    // some triangle cannot raise it, so it needs no distance): a strided few first, exactly, so
+    // that the rest mostly need none. The points are made as they are measured: at up to 800,000
+    // a tile, holding them cost more in fresh pages than their queries.
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, (order.size() + 15) / 16), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t k = r.begin(); k != r.end(); ++k) {
+            const std::size_t t = 16 * k;
+            const int n = order[t];
+            raise(to.distance(lattice_point(at(indices[3 * t]), at(indices[3 * t + 1]), at(indices[3 * t + 2]), n, n / 3, n / 3), range));
+        }
+    });
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, order.size(), 16), [&](const tbb::blocked_range<std::size_t>& r) {
+        // The distance is 1-Lipschitz: a point is no farther than the way to a corner plus the
+        // corners' largest, nor than the last queried point's bound (the distance to the triangle
+        // its query found) plus the way to it.
+        Eigen::Vector3d anchor = Eigen::Vector3d::Zero();
+        double anchor_bound = INFINITY;
+        for (std::size_t t = r.begin(); t != r.end(); ++t) {
+            const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
+            const int n = order[t];
+            for (int i = 0; i <= n; ++i)
+                for (int j = 0; i + j <= n; ++j) {
+                    const Eigen::Vector3d p = lattice_point(a, b, c, n, i, j);
+                    const double known = worst.load(std::memory_order_relaxed);
+                    if (std::min({(p - a).norm(), (p - b).norm(), (p - c).norm()}) + corners_off <= known) continue;
+                    const double slack = known - anchor_bound;
+                    if (slack >= 0 && (p - anchor).squaredNorm() <= slack * slack) continue;
+                    double bound = to.near_bound(p, known, range);
+                    if (bound > known) {
+                        bound = to.distance(p, range);
+                        raise(bound);
+                    }
+                    anchor = p;
+                    anchor_bound = bound;
+                }
+        }
+    });
+    return worst.load();
 }
 
 double hausdorff_distance(std::span<const float> positions_a, std::span<const std::uint32_t> indices_a,

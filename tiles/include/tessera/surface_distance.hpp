@@ -97,12 +97,17 @@ double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDista
 // `range`), exact at its vertices and, between them, on a barycentric lattice as fine as a finer
 // surface's triangles of mean area `reference_triangle_area` (that surface's detail can peak
 // anywhere under a large triangle): 2–64 steps per triangle along its longest edge (so slivers are
-// sampled along their length too), coarsened until at most `limit` points in all. The distance is
-// 1-Lipschitz, so a lattice point near a corner needs no query once the maximum exceeds its way to
-// the corner plus the corners' largest distance (the result is the same).
+// sampled along their length too), coarsened until at most `limit` points in all. The result is
+// the largest distance of any point of lattice_points(); most points need no distance, only a
+// triangle of `to` within the largest so far (the distance is 1-Lipschitz: a point near a corner
+// or near the last point queried needs not even that).
 double lattice_max_distance(std::span<const float> positions, std::span<const std::uint32_t> indices,
                             double reference_triangle_area, std::size_t limit, const SurfaceDistance& to,
                             TriangleRange range = {});
+
+// The points lattice_max_distance() measures, corners included (shared corners once per triangle).
+std::vector<Eigen::Vector3d> lattice_points(std::span<const float> positions, std::span<const std::uint32_t> indices,
+                                            double reference_triangle_area, std::size_t limit);
 
 // Sampled two-sided Hausdorff distance between surfaces A and B (max of both one-sided maxima).
 double hausdorff_distance(std::span<const float> positions_a, std::span<const std::uint32_t> indices_a,

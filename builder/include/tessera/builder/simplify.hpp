@@ -20,26 +20,16 @@ namespace tessera {
 // indices into mesh's vertices (a subset of the input's).
 // Borders::lock keeps every border vertex (meshopt_SimplifyLockBorder): the LOD input a tile
 // hands to its parent, whose merged children then weld along their shared borders.
-// With `max_error` (metres, 0 = none) it stops short of the target once a further collapse would
-// move the surface farther than that (meshoptimizer's quadric estimate).
 enum class Seams { keep, ignore };
 enum class Borders { simplify, lock };
 std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::uint32_t> indices,
                                          std::size_t target_triangles, Seams seams = Seams::keep,
-                                         Borders borders = Borders::simplify, double max_error = 0);
+                                         Borders borders = Borders::simplify);
 
 // A parent tile: `indices` simplified towards `target_triangles`, and further if needed so that
-// the surface plus its skirt (2 triangles per border edge) stays within `budget` triangles. With
-// `coarse_error` (metres, 0 = none) it goes on below the target, down to `floor_triangles`, as long
-// as meshoptimizer's error estimate stays within `coarse_error`: a tile whose texture can hold no
-// finer detail than that need not keep finer geometry.
-struct CoarserUntil {
-    double error = 0;
-    std::size_t floor_triangles = 1;
-};
+// the surface plus its skirt (2 triangles per border edge) stays within `budget` triangles.
 std::vector<std::uint32_t> simplify_within_budget(const Mesh& mesh, std::span<const std::uint32_t> indices,
-                                                  std::size_t target_triangles, std::size_t budget, Seams seams,
-                                                  CoarserUntil coarser = {});
+                                                  std::size_t target_triangles, std::size_t budget, Seams seams);
 
 // A tile's geometry as a compact mesh: the vertices it uses, in first-use order.
 struct LocalMesh {
@@ -51,5 +41,12 @@ LocalMesh make_local(const Mesh& mesh, std::span<const std::uint32_t> indices);
 
 // Vertex → the first vertex with the same position (texture seams split vertices, not the surface).
 std::vector<std::uint32_t> weld_by_position(std::span<const float> positions);
+
+// What meshopt_simplify takes: the triangles as a compact mesh, with Seams::ignore one vertex per
+// position. One input serves several simplifications of the same surface (the tile and its LOD
+// input), each then as above.
+LocalMesh simplification_input(const Mesh& mesh, std::span<const std::uint32_t> indices, Seams seams);
+std::vector<std::uint32_t> simplify_tile(const LocalMesh& input, std::size_t target_triangles, Borders borders);
+std::vector<std::uint32_t> simplify_within_budget(const LocalMesh& input, std::size_t target_triangles, std::size_t budget);
 
 }  // namespace tessera

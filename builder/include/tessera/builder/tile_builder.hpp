@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <vector>
 
@@ -67,7 +68,7 @@ public:
     ReferenceSurface(const TileSource& source, std::vector<std::uint32_t> indices);
     const std::vector<std::uint32_t> indices;  // triangles of the source mesh
     const SurfaceDistance distance;
-    const RayCaster rays;
+    const std::unique_ptr<const RayCaster> rays;  // for the bake: only when a material has a texture
     // The source to bake a tile from: these triangles with their textures, within `range`.
     SourceSurface bake_source(TriangleRange range) const;
 
