@@ -351,7 +351,6 @@ std::vector<Eigen::Vector3d> sample_surface(std::span<const float> positions, st
     return samples;
 }
 
-
 double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDistance& to, TriangleRange range,
                     double at_least, std::span<const double> bounds) {
     if (samples.empty()) return at_least;
