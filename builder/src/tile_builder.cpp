@@ -41,16 +41,13 @@ double surface_area(std::span<const float> positions, std::span<const std::uint3
     return area;
 }
 
+int atlas_uv_bits(int max_bits, int atlas_side, double steps_per_texel) {
+    return atlas_side > 0 ? std::min(max_bits, int(std::ceil(std::log2(steps_per_texel * atlas_side + 1)))) : max_bits;
+}
+
 namespace {
 
-// Texture coordinates on a step of 1/`steps` of a texel of the tile's atlas (no finer than the
-// option's): a small atlas needs fewer bits than a 4096² one.
-GlbOptions glb_options(const TileOptions& options, const AtlasStats& atlas, double steps) {
-    GlbOptions glb = options.glb;
-    const int side = std::max(atlas.width, atlas.height);
-    if (side > 0) glb.uv_bits = std::min(glb.uv_bits, int(std::ceil(std::log2(steps * side + 1))));
-    return glb;
-}
+int atlas_side(const AtlasStats& atlas) { return std::max(atlas.width, atlas.height); }
 
 // Bounds of everything the tile draws (skirt included) and of its children.
 OrientedBox fit_box(const TileContent& content, std::vector<double> box_points) {
@@ -109,7 +106,9 @@ TileResult build_leaf_tile(const TileSource& source, std::vector<std::uint32_t> 
     r.box = fit_box(content, {});
     r.triangles = content.indices.size() / 3;
     r.times.texture_s = seconds_since(clock);
-    r.glb = write_glb(content, glb_options(options, r.atlas, 8));  // the source's texels, as they were
+    GlbOptions glb = options.glb;
+    glb.uv_bits = atlas_uv_bits(glb.uv_bits, atlas_side(r.atlas), kLeafUvSteps);
+    r.glb = write_glb(content, glb);
     r.times.glb_s = seconds_since(clock);
     return r;
 }
@@ -222,11 +221,10 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     r.skirt_triangles = add_skirts(content, content_source, source.open_boundary, measured);
     r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()});
     r.triangles = content.indices.size() / 3;
-    // A baked atlas is the tile's own: uvs on a whole texel (half a texel at most off; 1–2 steps
-    // per texel as the bits round up), about what its bilinear filter blurs anyway. A quarter
-    // texel cost 10 % more of the inner Draco bytes for 0.07 less mean ΔE on the 1 M cave, half a
-    // texel 5 % for 0.06.
-    glb.uv_bits = glb_options(options, r.atlas, 1).uv_bits;
+    // A baked atlas's uvs on a whole texel (half a texel at most off; 1–2 steps per texel as the
+    // bits round up). A quarter texel cost 10 % more of the inner Draco bytes for 0.07 less mean
+    // ΔE on the 1 M cave, half a texel 5 % for 0.06.
+    glb.uv_bits = atlas_uv_bits(glb.uv_bits, atlas_side(r.atlas), kBakedUvSteps);
     r.glb = write_glb(content, glb);
     r.times.glb_s = seconds_since(clock);
     return r;

@@ -12,7 +12,7 @@ add_dependencies(tessera_annotation_bench tessera-serve)
 
 # Where a tileset's bytes go per depth (JPEG, Draco geometry, its uvs and skirts): tests/bench/lod_bytes.cpp.
 add_executable(tessera_lod_bytes lod_bytes.cpp)
-target_link_libraries(tessera_lod_bytes PRIVATE tessera_tiles tessera_warnings nlohmann_json::nlohmann_json)
+target_link_libraries(tessera_lod_bytes PRIVATE tessera_builder tessera_tiles tessera_warnings nlohmann_json::nlohmann_json)
 
 # The glTF reader whole and streamed, time and peak RSS: tests/bench/gltf_read.cpp.
 add_executable(tessera_gltf_read gltf_read.cpp)

@@ -16,6 +16,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "tessera/builder/tile_builder.hpp"
 #include "tessera/glb_writer.hpp"
 #include "tessera/readers.hpp"
 
@@ -23,8 +24,6 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
-
-constexpr double kInnerUvSteps = 2;  // uv steps per texel of a baked atlas (tile_builder.cpp)
 
 struct Depth {
     std::size_t tiles = 0, triangles = 0, skirt_triangles = 0, vertices = 0;
@@ -85,14 +84,12 @@ void walk(const json& tile, int depth, const fs::path& folder, std::map<int, Dep
         }
         tessera::GlbOptions o;
         o.position_step = step;
-        // As the builder writes them: the uv bits follow the atlas (a leaf's on an eighth of a
-        // texel, a baked tile's on kInnerUvSteps per texel; the side read from the JPEG), and
-        // inner tiles at Draco's slowest setting.
+        // As the builder writes them: the uv bits follow the atlas (its side read from the JPEG),
+        // and inner tiles at Draco's slowest setting.
         const bool inner = tile["geometricError"].get<double>() > 0;
-        if (!mesh.materials.empty()) {
-            const int side = jpeg_side(mesh.materials[0].texture_bytes);
-            if (side > 0) o.uv_bits = std::min(o.uv_bits, int(std::ceil(std::log2((inner ? kInnerUvSteps : 8.0) * side + 1))));
-        }
+        if (!mesh.materials.empty())
+            o.uv_bits = tessera::atlas_uv_bits(o.uv_bits, jpeg_side(mesh.materials[0].texture_bytes),
+                                               inner ? tessera::kBakedUvSteps : tessera::kLeafUvSteps);
         if (inner) o.draco_speed = 0;
         auto draco_bytes = [&](const tessera::TileContent& c) {
             const std::vector<std::uint8_t> glb = tessera::write_glb(c, o);

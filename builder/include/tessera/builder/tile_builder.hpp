@@ -33,6 +33,14 @@ struct TileOptions {
     std::size_t tile_triangles = 32768;  // budget of every tile, skirts included
 };
 
+// Texture coordinates on a step of 1/`steps_per_texel` of a texel of an atlas of `atlas_side`
+// pixels, in as few bits as that takes (a small atlas needs fewer than a 4096² one), no more than
+// `max_bits`; `max_bits` when there is no atlas. A leaf keeps its source texels as they were
+// (an eighth of a texel); a baked atlas is the tile's own, a whole texel is about what its bilinear
+// filter blurs anyway.
+inline constexpr double kLeafUvSteps = 8, kBakedUvSteps = 1;
+int atlas_uv_bits(int max_bits, int atlas_side, double steps_per_texel);
+
 // Where a tile's build time goes (seconds on the thread that built it).
 struct TileTimes {
     double simplify_s = 0, measure_s = 0, texture_s = 0, jpeg_s = 0, glb_s = 0;
