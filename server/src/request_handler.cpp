@@ -294,23 +294,27 @@ Response RequestHandler::handle(const Request& req) {
     return res;
 }
 
+template <class Message>
+void RequestHandler::decorate_message(Message& msg, unsigned version, bool keep_alive) const {
+    msg.version(version);
+    msg.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
+    if (!msg.has_content_length() && msg.result() != http::status::not_modified && msg.result() != http::status::no_content)
+        msg.content_length(0);
+    msg.keep_alive(keep_alive);
+    if (!cors_origin_.empty()) {
+        msg.set(http::field::access_control_allow_origin, cors_origin_);
+        msg.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
+        if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
+    }
+}
+
 void RequestHandler::decorate(const Request& req, Response& res) const {
-    const auto apply = [&](auto& msg) {
-        msg.version(req.version());
-        msg.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
-        if (!msg.has_content_length() && msg.result() != http::status::not_modified && msg.result() != http::status::no_content)
-            msg.content_length(0);
-        msg.keep_alive(req.keep_alive());
-        if (!cors_origin_.empty()) {
-            msg.set(http::field::access_control_allow_origin, cors_origin_);
-            msg.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
-            if (cors_origin_ != "*") add_vary(msg.base(), "Origin");
-        }
-    };
     std::visit(
         [&](auto& msg) {
-            if constexpr (!std::is_same_v<std::decay_t<decltype(msg)>, FileReply>) apply(msg);
-            else if (msg.header) apply(*msg.header);  // else the entry's prepared header, decorated when made
+            if constexpr (!std::is_same_v<std::decay_t<decltype(msg)>, FileReply>)
+                decorate_message(msg, req.version(), req.keep_alive());
+            else if (msg.header)
+                decorate_message(*msg.header, req.version(), req.keep_alive());  // else the entry's prepared header
         },
         res);
 }
@@ -502,24 +506,16 @@ Response RequestHandler::serve_file(const Request& req, const std::string& key, 
 
 // The header serve_cached() and decorate() give a 200 with the whole file, as bytes.
 std::string RequestHandler::prepared_head(const CachedFile& f, bool keep_alive) const {
-    http::response_header<> h;
-    h.version(11);
-    h.result(http::status::ok);
+    EmptyResponse h{http::status::ok, 11};
     h.set(http::field::content_type, f.type);
     h.set(http::field::etag, f.etag);
     h.set(http::field::last_modified, f.last_modified);
     h.set(http::field::cache_control, f.cache_control);
     h.set(http::field::accept_ranges, "bytes");
     if (f.compressible) h.set(http::field::vary, "Accept-Encoding");
-    h.set(http::field::server, "tessera-serve/" TESSERA_VERSION);
-    h.set(http::field::content_length, std::to_string(f.size));
-    if (!keep_alive) h.set(http::field::connection, "close");
-    if (!cors_origin_.empty()) {
-        h.set(http::field::access_control_allow_origin, cors_origin_);
-        h.set(http::field::access_control_expose_headers, "ETag, Location, Content-Range, Content-Length, Content-Encoding");
-        if (cors_origin_ != "*") add_vary(h, "Origin");
-    }
-    return header_bytes(h);
+    h.content_length(f.size);
+    decorate_message(h, 11, keep_alive);
+    return header_bytes(h.base());
 }
 
 bool RequestHandler::plain_get(const Request& req, const CachedFile& f) {

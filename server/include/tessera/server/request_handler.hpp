@@ -192,6 +192,9 @@ private:
     StringResponse json_response(const Request& req, http::status status, std::string body) const;
     EmptyResponse options_response(const Request& req, const char* allow) const;
     void decorate(const Request& req, Response& res) const;
+    // The fields every reply carries: version, Server, Connection, CORS (and Content-Length 0 when unset).
+    template <class Message>
+    void decorate_message(Message& msg, unsigned version, bool keep_alive) const;
 
     std::filesystem::path tilesets_root_;
     std::optional<std::filesystem::path> web_root_;
