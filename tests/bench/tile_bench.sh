@@ -45,15 +45,16 @@ trap cleanup EXIT
 files=$(wc -l < "$tmp/paths")
 bytes=$(cd "$BENCH_DIR" && sed 's|^/||' "$tmp/paths" | xargs stat -c %s | awk '{s+=$1} END {print s}')
 cat > "$tmp/cycle.lua" <<'LUA'
--- Each wrk thread cycles over the file list from its own starting point.
-local paths, i = {}, 0
+-- Each wrk thread cycles over the file list from its own starting point. The requests are
+-- formatted once: wrk.format per request costs the client more than the server spends on it.
+local requests, i = {}, 0
 function init(args)
-  for line in io.lines(args[1]) do paths[#paths + 1] = line end
-  i = math.random(#paths)
+  for line in io.lines(args[1]) do requests[#requests + 1] = wrk.format("GET", line) end
+  i = math.random(#requests)
 end
 function request()
-  i = i % #paths + 1
-  return wrk.format("GET", paths[i])
+  i = i % #requests + 1
+  return requests[i]
 end
 function done(summary, latency, requests)
   local errors = summary.errors.connect + summary.errors.read + summary.errors.write + summary.errors.status + summary.errors.timeout
