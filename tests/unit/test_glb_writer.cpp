@@ -374,8 +374,9 @@ TEST(GlbWriter, TextureSeamsDoNotCutTheConnectivity) {
 }
 
 TEST(GlbWriter, RecordsItsDracoPositionStep) {
-    // The grid Draco used (range / (2^bits - 1), at most the option's step) is written in
-    // asset.extras, and glb_position_step reads it back from the file; plain buffers record none.
+    // The grid Draco used is the option's step (not Draco's own, range / (2^bits - 1), up to 2×
+    // finer), written in asset.extras, and glb_position_step reads it back from the file; plain
+    // buffers record none.
     TileContent c = make_patch(30, 20, 12.0, 9.0);
     for (double step : {1e-4, 2.5e-3}) {
         GlbOptions o;
@@ -383,7 +384,7 @@ TEST(GlbWriter, RecordsItsDracoPositionStep) {
         const auto bytes = write_glb(c, o);
         const double recorded = parse_glb(bytes).gltf["asset"]["extras"]["tessera"]["positionStep"].get<double>();
         EXPECT_LE(recorded, step);
-        EXPECT_GT(recorded, step / 2) << "one bit fewer would have done";
+        EXPECT_NEAR(recorded, step, 1e-6 * step);
         save_sample("draco_step.glb", bytes);
         EXPECT_DOUBLE_EQ(tessera::glb_position_step(samples_dir() / "draco_step.glb"), recorded);
     }

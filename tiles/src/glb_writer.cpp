@@ -102,8 +102,15 @@ struct DracoResult {
     int position_id = -1, uv_id = -1, color_id = -1;
 };
 
+// Draco's position grid: `bits` per axis from `origin`, spanning `range` (the same on every axis).
+struct PositionGrid {
+    int bits = 30;
+    float origin[3] = {0, 0, 0};
+    float range = 0;  // 0: Draco's own, the largest axis range
+};
+
 DracoResult encode_draco(const std::vector<float>& pos_yup, const TileContent& c, bool with_uvs,
-                         bool with_colors, int bits, const GlbOptions& o) {
+                         bool with_colors, const PositionGrid& grid, const GlbOptions& o) {
     const std::size_t n = pos_yup.size() / 3;
     const std::size_t t = c.indices.size() / 3;
     draco::Mesh mesh;
@@ -145,7 +152,10 @@ DracoResult encode_draco(const std::vector<float>& pos_yup, const TileContent& c
     mesh.DeduplicatePointIds();
     draco::Encoder enc;
     enc.SetTrackEncodedProperties(true);  // the accessor counts are those of the decoded mesh
-    enc.SetAttributeQuantization(draco::GeometryAttribute::POSITION, bits);
+    if (grid.range > 0)
+        enc.SetAttributeExplicitQuantization(draco::GeometryAttribute::POSITION, grid.bits, 3, grid.origin, grid.range);
+    else
+        enc.SetAttributeQuantization(draco::GeometryAttribute::POSITION, grid.bits);
     enc.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, std::clamp(o.uv_bits, 1, 30));
     const int speed = std::clamp(o.draco_speed, 0, 10);
     enc.SetSpeedOptions(speed, speed);
@@ -211,14 +221,27 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
     pos_acc["max"] = {mx[0], mx[1], mx[2]};
 
     if (o.draco) {
-        const int bits = position_bits(mn, mx, o.position_step);
-        // The grid Draco puts the positions on (its step: the largest axis range over 2^bits - 1
-        // intervals), so that readers of the tile know how far a vertex moved: up to half a step
-        // per axis. `tessera-build verify` tells a tile's surface from its skirt by it.
+        // The grid is the step asked for, not Draco's own (the largest axis range over 2^bits − 1
+        // intervals, up to 2× finer as the bits round up): the finer steps cost bytes that the
+        // declared error, which counts the step asked for, does not need.
+        PositionGrid grid;
+        grid.bits = position_bits(mn, mx, o.position_step);
         double range = 0.0;
         for (int a = 0; a < 3; ++a) range = std::max(range, double(mx[a]) - double(mn[a]));
-        gltf["asset"]["extras"] = {{"tessera", {{"positionStep", range / (std::ldexp(1.0, bits) - 1.0)}}}};
-        DracoResult d = encode_draco(pos, c, with_uvs, with_colors, bits, o);
+        if (o.position_step > 0 && n > 0) {
+            std::copy_n(mn, 3, grid.origin);
+            // In float, as Draco keeps it: not above the step asked for, and all of the extent.
+            const double want = o.position_step * (std::ldexp(1.0, grid.bits) - 1.0);
+            float r = float(want), extent = float(range);
+            if (double(r) > want) r = std::nextafter(r, 0.0f);
+            if (double(extent) < range) extent = std::nextafter(extent, INFINITY);
+            grid.range = std::max(r, extent);
+            range = grid.range;
+        }
+        // Readers of the tile learn from it how far a vertex moved: up to half a step per axis.
+        // `tessera-build verify` tells a tile's surface from its skirt by it.
+        gltf["asset"]["extras"] = {{"tessera", {{"positionStep", range / (std::ldexp(1.0, grid.bits) - 1.0)}}}};
+        DracoResult d = encode_draco(pos, c, with_uvs, with_colors, grid, o);
         const int view = bin.add_view(d.buffer.data(), d.buffer.size(), 0, views);
         json draco_attrs = {{"POSITION", d.position_id}};
         // Accessors of a Draco primitive describe the decoded data and have no bufferView.
