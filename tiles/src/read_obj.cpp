@@ -200,16 +200,25 @@ const char* piece_end(const char* from, const char* end) {
 
 // Lines starting "v " and "f " (tabs and continued lines aside): what the reader reserves room for.
 // One pass over the file on TBB's threads, in byte counters that the compiler vectorises: a few
-// percent of the parse.
+// percent of the parse. With `release` (a streamed file), the pages counted are given back to the
+// kernel as it goes: touched whole, the map of a 100 M-triangle OBJ made the read's peak RSS 7.5 GB.
 struct LineCounts {
     std::size_t vertices = 0, faces = 0;
 };
-LineCounts count_lines(std::string_view text) {
+LineCounts count_lines(std::string_view text, bool release) {
     if (text.size() < 3) return {};
     const char* t = text.data();
+    const std::uintptr_t page = std::uintptr_t(::sysconf(_SC_PAGESIZE));
     LineCounts c = tbb::parallel_reduce(
         tbb::blocked_range<std::size_t>(0, text.size() - 2, std::size_t(1) << 20), LineCounts{},
-        [t](const tbb::blocked_range<std::size_t>& r, LineCounts c) {
+        [t, release, page](const tbb::blocked_range<std::size_t>& r, LineCounts c) {
+            // Whole pages inside the range only (a neighbour may still read the bytes around it;
+            // a page given back reads the same again, from the page cache).
+            auto give_back = [&](std::size_t from, std::size_t to) {
+                const std::uintptr_t a = (reinterpret_cast<std::uintptr_t>(t + from) + page - 1) & ~(page - 1);
+                const std::uintptr_t b = reinterpret_cast<std::uintptr_t>(t + to) & ~(page - 1);
+                if (release && b > a) ::madvise(reinterpret_cast<void*>(a), b - a, MADV_DONTNEED);
+            };
             for (std::size_t b = r.begin(); b < r.end(); b += 255) {
                 const std::size_t e = std::min(b + 255, r.end());
                 std::uint8_t v = 0, f = 0;
@@ -221,6 +230,7 @@ LineCounts count_lines(std::string_view text) {
                 c.vertices += v;
                 c.faces += f;
             }
+            give_back(r.begin(), r.end());  // at most the grain, 1 MB
             return c;
         },
         [](LineCounts a, const LineCounts& b) {
@@ -385,7 +395,7 @@ private:
     // back to the kernel.
     void parse(const std::function<void(Mesh&)>* chunk, std::size_t max_triangles) {
         const auto text = detail::map_file(file_);
-        const LineCounts lines = count_lines(*text);
+        const LineCounts lines = count_lines(*text, chunk != nullptr);
         vertex_hint_ = lines.vertices;
         triangle_hint_ = lines.faces;
         chunk_triangles_ = chunk ? max_triangles : 0;
