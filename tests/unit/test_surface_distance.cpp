@@ -91,9 +91,9 @@ TEST(SurfaceDistance, QueriesWithinATriangleRangeSeeOnlyThoseTriangles) {
     EXPECT_EQ(d.near_bound(p, -1.0), INFINITY);
 }
 
-// near_bound agrees with distance, whatever triangle the thread's last query left to be tried
-// first (points near and far, within the radius and beyond it, inside a range): within the radius
-// it is a triangle's distance, so at least the distance and at most the radius; beyond, infinity.
+// near_bound agrees with distance, whatever triangles it is given to try first (those earlier
+// queries found, inside a range or not, and hints of no triangle): within the radius it is a
+// triangle's distance, so at least the distance and at most the radius; beyond, infinity.
 TEST(SurfaceDistance, NearBoundBoundsTheDistance) {
     const Soup wavy = grid(30, [](double u, double v) { return std::array<double, 3>{u, v, 0.05 * std::sin(9 * u) * std::cos(7 * v)}; });
     const tessera::SurfaceDistance d(wavy.positions, wavy.indices);
@@ -101,14 +101,19 @@ TEST(SurfaceDistance, NearBoundBoundsTheDistance) {
     std::mt19937 random(5);
     std::uniform_real_distribution<double> coordinate(-0.2, 1.2), radius(0.0, 0.3);
     int within = 0, beyond = 0;
+    std::array<tessera::SurfaceDistance::Hint, 3> hints{};
     for (int i = 0; i < 3000; ++i) {
         const Eigen::Vector3d p(coordinate(random), coordinate(random), 0.5 * coordinate(random) - 0.25);
         const double r = radius(random);
         const tessera::TriangleRange range = i % 3 == 0 ? tessera::TriangleRange{triangles / 4, triangles / 2} : tessera::TriangleRange{};
-        const double exact = d.distance(p, range), bound = d.near_bound(p, r, range);
+        tessera::SurfaceDistance::Hint found;
+        const double exact = d.distance(p, range), bound = d.near_bound(p, r, range, hints, &found);
+        if (i % 7 == 0) hints[2] = {std::uint32_t(10 * triangles)};  // no such triangle
+        if (found.primitive != UINT32_MAX) hints[i % 2] = found;
         if (exact <= r - 1e-12) {
             EXPECT_GE(bound, exact - 1e-12) << "point " << i;
             EXPECT_LE(bound, r) << "point " << i;
+            EXPECT_NE(found.primitive, UINT32_MAX) << "point " << i;
             ++within;
         } else if (exact > r + 1e-12) {
             EXPECT_EQ(bound, INFINITY) << "point " << i;
@@ -174,6 +179,62 @@ TEST(SurfaceDistance, LatticeMaxDistanceIsTheLargestOfItsPoints) {
     const auto wavy_points = tessera::lattice_points(wavy.positions, wavy.indices, fine_area, 800000);
     EXPECT_EQ(tessera::lattice_max_distance(wavy.positions, wavy.indices, fine_area, 800000, to_coarse),
               brute(wavy_points, to_coarse, {}));
+}
+
+// The triangles tried first are those that answered neighbouring points: a wrong one would skip a
+// point that raises the maximum. Two sheets 0.3 apart, each wavy (the reference) over flat (the
+// measured surface), their triangles interleaved so that consecutive triangles lie on different
+// sheets; ranges that take all of one sheet and part of the other, so that a triangle that
+// answered one point lies outside the range of a later call. Points in random order for
+// max_distance. Every answer is the brute-force one, exactly.
+TEST(SurfaceDistance, TrianglesTriedFirstChangeNoMaximum) {
+    auto sheet = [](double z, double phase) {
+        return grid(40, [=](double u, double v) { return std::array<double, 3>{u, v, z + 0.03 * std::sin(13 * u + phase) * std::cos(9 * v)}; });
+    };
+    auto interleave = [](const Soup& a, const Soup& b) {
+        Soup s = a;
+        const auto base = std::uint32_t(a.positions.size() / 3);
+        s.positions.insert(s.positions.end(), b.positions.begin(), b.positions.end());
+        s.indices.clear();
+        for (std::size_t t = 0; t < std::max(a.indices.size(), b.indices.size()); t += 3) {
+            if (t < a.indices.size()) s.indices.insert(s.indices.end(), a.indices.begin() + std::ptrdiff_t(t), a.indices.begin() + std::ptrdiff_t(t + 3));
+            if (t < b.indices.size())
+                for (int k = 0; k < 3; ++k) s.indices.push_back(base + b.indices[t + std::size_t(k)]);
+        }
+        return s;
+    };
+    const Soup wavy = interleave(sheet(0, 0), sheet(0.3, 1));  // triangles 2k on z ≈ 0, 2k + 1 on z ≈ 0.3
+    const Soup flat = interleave(grid(6, [](double u, double v) { return std::array<double, 3>{u, v, 0.0}; }),
+                                 grid(6, [](double u, double v) { return std::array<double, 3>{u, v, 0.31}; }));
+    const tessera::SurfaceDistance to_wavy(wavy.positions, wavy.indices), to_flat(flat.positions, flat.indices);
+    const auto triangles = std::uint32_t(wavy.indices.size() / 3);
+    const double fine_area = 1.0 / (2 * 40 * 40);
+    auto brute = [](const std::vector<Eigen::Vector3d>& points, const tessera::SurfaceDistance& to, tessera::TriangleRange range) {
+        double worst = 0;
+        for (const auto& p : points) worst = std::max(worst, to.distance(p, range));
+        return worst;
+    };
+    const auto points = tessera::lattice_points(flat.positions, flat.indices, fine_area, 800000);
+    for (const tessera::TriangleRange range : {tessera::TriangleRange{}, tessera::TriangleRange{0, triangles / 3},
+                                               tessera::TriangleRange{triangles / 3, triangles}, tessera::TriangleRange{triangles / 2, triangles / 2 + 400}}) {
+        SCOPED_TRACE(testing::Message() << "range " << range.first << "–" << range.last);
+        const double expected = brute(points, to_wavy, range);
+        EXPECT_EQ(tessera::lattice_max_distance(flat.positions, flat.indices, fine_area, 800000, to_wavy, range), expected);
+        EXPECT_EQ(tessera::max_distance(points, to_wavy, range), expected) << "lattice order";
+        std::vector<Eigen::Vector3d> shuffled = points;
+        std::shuffle(shuffled.begin(), shuffled.end(), std::mt19937(7));
+        EXPECT_EQ(tessera::max_distance(shuffled, to_wavy, range), expected) << "random order";
+    }
+    // The other way round: the wavy sheets' vertices in index order (alternating sheets) and shuffled.
+    std::vector<Eigen::Vector3d> vertices;
+    for (std::uint32_t v : wavy.indices) vertices.emplace_back(wavy.positions[3 * v], wavy.positions[3 * v + 1], wavy.positions[3 * v + 2]);
+    const auto flat_triangles = std::uint32_t(flat.indices.size() / 3);
+    for (const tessera::TriangleRange range : {tessera::TriangleRange{}, tessera::TriangleRange{0, flat_triangles / 2 + 1}}) {
+        const double expected = brute(vertices, to_flat, range);
+        EXPECT_EQ(tessera::max_distance(vertices, to_flat, range), expected);
+        std::shuffle(vertices.begin(), vertices.end(), std::mt19937(8));
+        EXPECT_EQ(tessera::max_distance(vertices, to_flat, range), expected) << "random order";
+    }
 }
 
 TEST(SurfaceDistance, PlaneToShiftedPlaneIsTheShift) {

@@ -1,6 +1,7 @@
 #include "tessera/surface_distance.hpp"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cfloat>
 #include <cmath>
@@ -146,14 +147,21 @@ bool SurfaceDistance::within(const Eigen::Vector3d& point, double radius, Triang
     return near_bound(point, radius, range) <= radius;
 }
 
-double SurfaceDistance::near_bound(const Eigen::Vector3d& point, double radius, TriangleRange range) const {
+double SurfaceDistance::near_bound(const Eigen::Vector3d& point, double radius, TriangleRange range,
+                                   std::span<const Hint> hints, Hint* found) const {
     if (empty() || !(radius >= 0)) return INFINITY;
-    // Queries come in runs of nearby points: the triangle that answered this thread's last query
-    // on this surface is tried first (the answer is the same; only the search is saved).
-    thread_local std::pair<const Impl*, std::uint32_t> last{nullptr, 0};
-    if (last.first == impl_.get() && last.second < impl_->count && range.contains(impl_->input_triangle[last.second])) {
-        const double d2 = squared_distance(impl_->vertices, impl_->triangles, last.second, point);
-        if (d2 <= radius * radius) return std::sqrt(d2);
+    const double radius_squared = radius * radius;
+    for (std::size_t k = 0; k < hints.size(); ++k) {
+        const Hint& h = hints[k];
+        // Each once (neighbouring points' hints are often the same), and only those of the range.
+        if (h.primitive >= impl_->count || !range.contains(impl_->input_triangle[h.primitive]) ||
+            std::find(hints.begin(), hints.begin() + k, h) != hints.begin() + k)
+            continue;
+        const double d2 = squared_distance(impl_->vertices, impl_->triangles, h.primitive, point);
+        if (d2 <= radius_squared) {
+            if (found) *found = h;
+            return std::sqrt(d2);
+        }
     }
     struct Within {
         const Impl* impl;
@@ -162,7 +170,7 @@ double SurfaceDistance::near_bound(const Eigen::Vector3d& point, double radius, 
         double radius_squared;
         double found_squared = INFINITY;
         std::uint32_t primitive = 0;
-    } state{impl_.get(), &point, range, radius * radius};
+    } state{impl_.get(), &point, range, radius_squared};
     auto callback = [](RTCPointQueryFunctionArguments* args) -> bool {
         auto& s = *static_cast<Within*>(args->userPtr);
         if (s.found_squared < INFINITY || !s.range.contains(s.impl->input_triangle[args->primID])) return false;
@@ -182,7 +190,7 @@ double SurfaceDistance::near_bound(const Eigen::Vector3d& point, double radius, 
     rtcInitPointQueryContext(&context);
     rtcPointQuery(impl_->scene, &query, &context, callback, &state);
     if (state.found_squared == INFINITY) return INFINITY;
-    last = {impl_.get(), state.primitive};
+    if (found) *found = {state.primitive};
     return std::sqrt(state.found_squared);
 }
 
@@ -376,6 +384,8 @@ double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDista
         // it needs no query (on the 1 M cave 1.7 % of the samples, since the bound is loose).
         Eigen::Vector3d anchor = Eigen::Vector3d::Zero();
         double anchor_bound = INFINITY;
+        // The triangles that answered the last queries, the latest first, are tried first.
+        std::array<SurfaceDistance::Hint, 4> recent{};
         for (std::size_t i = r.begin(); i != r.end(); ++i) {
             if (i % stride == 0) continue;
             const double known = worst.load(std::memory_order_relaxed);
@@ -383,7 +393,13 @@ double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDista
             const double slack = known - anchor_bound;
             const double way = (samples[i] - anchor).squaredNorm();
             if (slack >= 0 && way <= slack * slack) continue;
-            double bound = to.near_bound(samples[i], known, range);
+            SurfaceDistance::Hint found;
+            double bound = to.near_bound(samples[i], known, range, recent, &found);
+            if (found.primitive != UINT32_MAX) {  // to the front, the last one out if it was not there
+                const auto was = std::find(recent.begin(), recent.end() - 1, found);
+                std::copy_backward(recent.begin(), was, was + 1);
+                recent[0] = found;
+            }
             if (bound > known) {
                 bound = to.distance(samples[i], range);
                 raise(bound);
@@ -469,17 +485,27 @@ double lattice_max_distance(std::span<const float> positions, std::span<const st
         // its query found) plus the way to it.
         Eigen::Vector3d anchor = Eigen::Vector3d::Zero();
         double anchor_bound = INFINITY;
+        // Point (i, j)'s neighbours (i, j − 1), (i − 1, j) and (i − 1, j + 1) were measured before
+        // it: the triangles that answered them are tried first.
+        std::array<std::vector<SurfaceDistance::Hint>, 2> rows;
+        SurfaceDistance::Hint last;
         for (std::size_t t = r.begin(); t != r.end(); ++t) {
             const Eigen::Vector3d a = at(indices[3 * t]), b = at(indices[3 * t + 1]), c = at(indices[3 * t + 2]);
             const int n = order[t];
+            for (auto& row : rows) row.assign(std::size_t(n) + 2, SurfaceDistance::Hint{});
             for (int i = 0; i <= n; ++i)
                 for (int j = 0; i + j <= n; ++j) {
+                    std::vector<SurfaceDistance::Hint>& above = rows[(i + 1) % 2];
+                    SurfaceDistance::Hint& here = rows[i % 2][std::size_t(j)];
+                    here = last;  // for a point that needs no query, its neighbour's
                     const Eigen::Vector3d p = lattice_point(a, b, c, n, i, j);
                     const double known = worst.load(std::memory_order_relaxed);
                     if (std::min({(p - a).norm(), (p - b).norm(), (p - c).norm()}) + corners_off <= known) continue;
                     const double slack = known - anchor_bound;
                     if (slack >= 0 && (p - anchor).squaredNorm() <= slack * slack) continue;
-                    double bound = to.near_bound(p, known, range);
+                    const SurfaceDistance::Hint hints[3] = {last, above[std::size_t(j)], above[std::size_t(j) + 1]};
+                    double bound = to.near_bound(p, known, range, hints, &here);
+                    last = here;
                     if (bound > known) {
                         bound = to.distance(p, range);
                         raise(bound);

@@ -33,9 +33,19 @@ public:
     // Whether some triangle (of `range`) lies within `radius` of the point: the search stops at the
     // first one found, so it costs far less than the distance when the answer is yes.
     bool within(const Eigen::Vector3d& point, double radius, TriangleRange range = {}) const;
+    // A triangle near_bound() found, to be tried first for a neighbouring point (consecutive points
+    // of a lattice, or a mesh's vertices in index order, are neighbours on the surface, so the
+    // triangle that answered one very often answers the next).
+    struct Hint {
+        std::uint32_t primitive = UINT32_MAX;  // the structure's own numbering; UINT32_MAX: none
+        bool operator==(const Hint&) const = default;
+    };
     // The same search, handing back the distance to the triangle it found (an upper bound of the
-    // point's distance, at most `radius`), or INFINITY when none lies within `radius`.
-    double near_bound(const Eigen::Vector3d& point, double radius, TriangleRange range = {}) const;
+    // point's distance, at most `radius`), or INFINITY when none lies within `radius`. The
+    // `hints` (those of `range`) are tried first, with the same exact distance; `found`, when
+    // given, is set to the triangle that answered (left as it is when none did).
+    double near_bound(const Eigen::Vector3d& point, double radius, TriangleRange range = {},
+                      std::span<const Hint> hints = {}, Hint* found = nullptr) const;
 
     // The closest point itself: its triangle (index into the constructor's triangles) and the
     // barycentrics of corners 1 and 2; distance INFINITY when the surface is empty.
