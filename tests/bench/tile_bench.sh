@@ -8,9 +8,12 @@
 # (user + system of all its threads: what a shared, loaded machine changes least), then the mean
 # ratio tessera-serve / nginx.
 #   tests/bench/tile_bench.sh                 ROUNDS (3) rounds of DURATION (10 s) per server
-#   PIN=1 tests/bench/tile_bench.sh           an extra view, not the benchmark's setting: each server
-#                                             on CPU 0 (one nginx worker, one tessera-serve I/O
-#                                             thread), wrk on CPU 1, so that they do not share cores
+#   PIN=1 THREADS=1 tests/bench/tile_bench.sh each server on CPU 0 (one nginx worker, one
+#                                             tessera-serve I/O thread), wrk on CPU 1: the client on
+#                                             a core of its own, as on a separate machine; where the
+#                                             latency target is read on a 2-core machine (unpinned,
+#                                             wrk's threads and the servers' wait for each other's
+#                                             time slices and the p99 measures that)
 # Installs nginx and wrk with apt-get when they are missing (not part of CI; the Debian nginx
 # package may start its own service on port 80). Environment: BUILD_DIR (build), BENCH_DIR
 # (build/bench-work), CONNECTIONS (64), THREADS (wrk threads, 2), SERVE_ARGS (extra tessera-serve options).
