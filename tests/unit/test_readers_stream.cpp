@@ -88,6 +88,49 @@ void expect_chunks_are_whole(const tessera::Mesh& whole, std::size_t max_triangl
     for (std::size_t m = 0; m < materials.size(); ++m) EXPECT_EQ(materials[m].texture_file, whole.materials[m].texture_file);
 }
 
+// Resident memory of this process (VmRSS), bytes.
+std::size_t resident_bytes() {
+    std::ifstream status("/proc/self/status");
+    for (std::string line; std::getline(status, line);)
+        if (line.rfind("VmRSS:", 0) == 0) return std::stoull(line.substr(6)) * 1024;
+    return 0;
+}
+
+TEST(ReadObjChunks, StreamedReadDoesNotHoldTheFile) {
+    // A streamed OBJ is read for its v/f line counts before it is parsed: that pass must give the
+    // pages it counted back, or the whole file is resident before the first chunk (a 100 M cave's
+    // read peaked at 7.56 GB so). A grid with a long comment after every vertex: about 100 MB of
+    // file for a few MB of mesh.
+    const fs::path dir = tessera::test::fresh_dir("readers-stream", "resident");
+    const int columns = 500, rows = 300;
+    {
+        std::ofstream out(dir / "padded.obj");
+        const std::string comment = "# " + std::string(600, 'x') + "\n";
+        for (int r = 0; r < rows; ++r) {
+            for (int c = 0; c < columns; ++c) out << "v " << c << ' ' << r << " 0\n" << comment;
+            if (r == 0) continue;
+            for (int c = 1; c < columns; ++c) {
+                const int a = (r - 1) * columns + c, b = a + 1, d = a + columns, e = d + 1;
+                out << "f " << a << ' ' << b << ' ' << e << "\nf " << a << ' ' << e << ' ' << d << '\n';
+            }
+        }
+    }
+    const std::size_t file_bytes = fs::file_size(dir / "padded.obj");
+    ASSERT_GT(file_bytes, std::size_t(90) << 20);
+    // Pieces in flight take room too: two threads' worth whatever the machine (10–29 MB here).
+    const tbb::global_control threads(tbb::global_control::max_allowed_parallelism, 2);
+    const std::size_t before = resident_bytes();
+    std::size_t at_first_chunk = 0, triangles = 0;
+    tessera::read_obj_chunks(dir / "padded.obj", 2000, [&](tessera::Mesh& chunk) {
+        if (at_first_chunk == 0) at_first_chunk = resident_bytes();
+        triangles += chunk.triangle_count();
+    });
+    EXPECT_EQ(triangles, std::size_t(2) * (columns - 1) * (rows - 1));
+    const std::size_t grown = at_first_chunk > before ? at_first_chunk - before : 0;
+    EXPECT_LT(grown, file_bytes / 2) << "resident before the first chunk: " << (grown >> 20) << " MB of a " << (file_bytes >> 20) << " MB file";
+    fs::remove_all(dir.parent_path());
+}
+
 TEST(ReadObjChunks, ChunksTogetherAreTheWholeFile) {
     const fs::path dir = generated_cave("obj", 20000, 3, 64);
     const tessera::Mesh whole = tessera::read_obj(dir / "cave.obj");
