@@ -89,10 +89,11 @@ std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::
 std::vector<std::uint32_t> simplify_within_budget(const LocalMesh& input, std::size_t target_triangles, std::size_t budget) {
     std::size_t target = std::max<std::size_t>(1, std::min(target_triangles, budget));
     std::vector<std::uint32_t> out;
+    const std::vector<std::uint32_t> weld = weld_by_position(input.positions);
     // The skirt grows with the border, which shrinks as the surface does: two rounds settle it.
     for (int round = 0; round < 4; ++round) {
         out = simplify_to_local(input, target, Borders::simplify);
-        const std::size_t skirt = 2 * border_edges(input.positions, out).size();
+        const std::size_t skirt = 2 * border_edges_welded(weld, out).size();
         if (out.size() / 3 + skirt <= budget || target == 1) break;
         const std::size_t over = out.size() / 3 + skirt - budget;
         target = target > over + 1 ? target - over : 1;

@@ -86,7 +86,10 @@ struct EdgeBuckets {
 }  // namespace
 
 std::vector<BorderEdge> border_edges(std::span<const float> positions, std::span<const std::uint32_t> indices) {
-    const std::vector<std::uint32_t> weld = weld_by_position(positions);
+    return border_edges_welded(weld_by_position(positions), indices);
+}
+
+std::vector<BorderEdge> border_edges_welded(std::span<const std::uint32_t> weld, std::span<const std::uint32_t> indices) {
     const EdgeBuckets edges(weld, indices.first(indices.size() / 3 * 3), true);
     std::vector<BorderEdge> out;
     edges.for_each_single([&](std::uint32_t, std::size_t i) {
@@ -118,7 +121,8 @@ std::size_t add_skirts(TileContent& content, std::span<const std::uint32_t> sour
     const std::size_t nv = content.positions.size() / 3;
     if (source_vertex.size() != nv) throw std::invalid_argument("add_skirts: source_vertex does not match the content");
     if (content.indices.empty()) return 0;
-    std::vector<BorderEdge> border = border_edges(content.positions, content.indices);
+    const std::vector<std::uint32_t> weld = weld_by_position(content.positions);
+    std::vector<BorderEdge> border = border_edges_welded(weld, content.indices);
     if (!open_boundary.empty())
         std::erase_if(border, [&](const BorderEdge& e) {
             return open_boundary[source_vertex[e.a]] && open_boundary[source_vertex[e.b]];
@@ -131,7 +135,6 @@ std::size_t add_skirts(TileContent& content, std::span<const std::uint32_t> sour
     double border_length = 0;
     for (const BorderEdge& e : border) border_length += (at(e.b) - at(e.a)).norm();
     const double length = std::max(3 * tile_error, border_length / double(border.size()));
-    const std::vector<std::uint32_t> weld = weld_by_position(content.positions);
     // Front-face normals (area-weighted) and outward directions, accumulated on welded vertices.
     std::unordered_map<std::uint32_t, std::pair<Eigen::Vector3d, Eigen::Vector3d>> frame;  // welded → (normal, outward)
     for (const BorderEdge& e : border) {

@@ -17,6 +17,8 @@ struct BorderEdge {
     std::uint32_t a, b, c;
 };
 std::vector<BorderEdge> border_edges(std::span<const float> positions, std::span<const std::uint32_t> indices);
+// The same from the vertices' weld (weld_by_position of the positions), for a caller that has it.
+std::vector<BorderEdge> border_edges_welded(std::span<const std::uint32_t> weld, std::span<const std::uint32_t> indices);
 
 // Per source vertex: 1 when it lies on the open boundary of the whole model (an edge used by one
 // triangle of the input, vertices welded by position). Skirts are not hung there: no neighbour
