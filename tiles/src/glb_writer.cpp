@@ -86,10 +86,8 @@ json accessor(int component_type, std::size_t count, const char* type) {
     return {{"componentType", component_type}, {"count", count}, {"type", type}};
 }
 
-// Number of quantisation bits so that draco's step (max axis range / (2^bits - 1)) ≤ step.
-int position_bits(const float mn[3], const float mx[3], double step) {
-    double range = 0.0;
-    for (int a = 0; a < 3; ++a) range = std::max(range, double(mx[a]) - double(mn[a]));
+// Number of quantisation bits so that `range` (the largest axis range) over 2^bits − 1 steps is ≤ step.
+int position_bits(double range, double step) {
     if (!(step > 0.0)) return 30;
     const double levels = range / step + 1.0;
     const int bits = static_cast<int>(std::ceil(std::log2(levels)));
@@ -224,10 +222,10 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
         // The grid is the step asked for, not Draco's own (the largest axis range over 2^bits − 1
         // intervals, up to 2× finer as the bits round up): the finer steps cost bytes that the
         // declared error, which counts the step asked for, does not need.
-        PositionGrid grid;
-        grid.bits = position_bits(mn, mx, o.position_step);
         double range = 0.0;
         for (int a = 0; a < 3; ++a) range = std::max(range, double(mx[a]) - double(mn[a]));
+        PositionGrid grid;
+        grid.bits = position_bits(range, o.position_step);
         if (o.position_step > 0 && n > 0) {
             std::copy_n(mn, 3, grid.origin);
             // In float, as Draco keeps it: not above the step asked for, and all of the extent.
