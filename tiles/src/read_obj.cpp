@@ -212,13 +212,6 @@ LineCounts count_lines(std::string_view text, bool release) {
     LineCounts c = tbb::parallel_reduce(
         tbb::blocked_range<std::size_t>(0, text.size() - 2, std::size_t(1) << 20), LineCounts{},
         [t, release, page](const tbb::blocked_range<std::size_t>& r, LineCounts c) {
-            // Whole pages inside the range only (a neighbour may still read the bytes around it;
-            // a page given back reads the same again, from the page cache).
-            auto give_back = [&](std::size_t from, std::size_t to) {
-                const std::uintptr_t a = (reinterpret_cast<std::uintptr_t>(t + from) + page - 1) & ~(page - 1);
-                const std::uintptr_t b = reinterpret_cast<std::uintptr_t>(t + to) & ~(page - 1);
-                if (release && b > a) ::madvise(reinterpret_cast<void*>(a), b - a, MADV_DONTNEED);
-            };
             for (std::size_t b = r.begin(); b < r.end(); b += 255) {
                 const std::size_t e = std::min(b + 255, r.end());
                 std::uint8_t v = 0, f = 0;
@@ -230,7 +223,13 @@ LineCounts count_lines(std::string_view text, bool release) {
                 c.vertices += v;
                 c.faces += f;
             }
-            give_back(r.begin(), r.end());  // at most the grain, 1 MB
+            if (release) {
+                // The range's whole pages only, at most the grain, 1 MB (a neighbour may still read
+                // the bytes around it; a page given back reads the same again, from the page cache).
+                const std::uintptr_t a = (reinterpret_cast<std::uintptr_t>(t + r.begin()) + page - 1) & ~(page - 1);
+                const std::uintptr_t b = reinterpret_cast<std::uintptr_t>(t + r.end()) & ~(page - 1);
+                if (b > a) ::madvise(reinterpret_cast<void*>(a), b - a, MADV_DONTNEED);
+            }
             return c;
         },
         [](LineCounts a, const LineCounts& b) {
