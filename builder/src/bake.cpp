@@ -20,17 +20,114 @@ namespace {
 using Vec3 = Eigen::Vector3d;
 
 struct ChartLayout {
-    Vec3 normal, t1, t2;
+    Vec3 normal = Vec3::UnitZ(), t1 = Vec3::UnitX(), t2 = Vec3::UnitY();
     double min1 = INFINITY, min2 = INFINITY, max1 = -INFINITY, max2 = -INFINITY;
     int w = 0, h = 0, ax = 0, ay = 0;
     std::vector<std::uint32_t> faces;
 };
 
+// Region growing leaves two kinds of charts that cost more atlas than they hold: tiny ones (a
+// fold of the simplified surface, a face or two turned away from everything around them) and
+// thin ones (strips a few texels wide along a crease), each with its own gutter and seams; an
+// inner atlas was a mosaic of them (on the 1 M demo cave 450–780 charts per level-1 tile, 90 %
+// of them single faces, 75–180° off every neighbour). Smallest first, each joins the neighbour
+// it shares the most border with: a tiny chart (under `tiny` m²: a few texels) whatever its
+// normal (folded back, it takes the texels of the surface beside it, a texel or two away), a
+// thin one (twice its area over its perimeter, a strip's width, under `thin` m) if every face
+// of it lies within `merge_degrees` of that neighbour's normal. The neighbour's normal stays
+// the projection's, so its own faces keep their cone. A chart that took others in moves with them.
+template <class EdgeFaces, class Key>
+void merge_small_charts(std::span<const float> positions, std::span<const std::uint32_t> indices,
+                        const std::vector<Vec3>& normal, const std::vector<double>& area, const EdgeFaces& edge_faces,
+                        const Key& key, double merge_degrees, double thin, double tiny, std::vector<ChartLayout>& charts,
+                        std::vector<std::uint32_t>& face_chart) {
+    constexpr std::uint32_t none = ~0u;
+    const std::size_t nc = charts.size();
+    auto at = [&](std::uint32_t v) { return Vec3(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
+    std::vector<double> chart_area(nc, 0), perimeter(nc, 0);
+    for (std::size_t c = 0; c < nc; ++c)
+        for (std::uint32_t f : charts[c].faces) chart_area[c] += area[f];
+    // Shared border length per pair of charts, and each chart's perimeter (open edges included).
+    std::vector<std::vector<std::pair<std::uint32_t, double>>> shared(nc);
+    for (const auto& [k, pair] : edge_faces) {
+        const std::uint32_t f = pair[0], g = pair[1];
+        const std::uint32_t cf = face_chart[f], cg = g == none ? none : face_chart[g];
+        if (cf == cg) continue;
+        // The edge's length: find its corners in face f.
+        double length = 0;
+        for (int e = 0; e < 3; ++e) {
+            const std::uint32_t a = indices[3 * f + e], b = indices[3 * f + (e + 1) % 3];
+            if (key(a, b) == k) { length = (at(a) - at(b)).norm(); break; }
+        }
+        perimeter[cf] += length;
+        if (cg == none) continue;
+        perimeter[cg] += length;
+        shared[cf].push_back({cg, length});
+        shared[cg].push_back({cf, length});
+    }
+    std::vector<std::uint32_t> parent(nc);
+    std::iota(parent.begin(), parent.end(), 0u);
+    auto find = [&](std::uint32_t c) {
+        while (parent[c] != c) c = parent[c] = parent[parent[c]];
+        return c;
+    };
+    std::vector<std::vector<std::uint32_t>> members(nc);
+    for (std::uint32_t c = 0; c < nc; ++c) members[c].assign(1, c);
+    std::vector<std::uint32_t> order(nc);
+    std::iota(order.begin(), order.end(), 0u);
+    std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) { return chart_area[a] < chart_area[b]; });
+    const double min_dot = std::cos(merge_degrees * M_PI / 180);
+    std::unordered_map<std::uint32_t, double> border;
+    std::vector<std::pair<double, std::uint32_t>> candidates;
+    for (std::uint32_t s : order) {
+        if (find(s) != s) continue;
+        const bool is_tiny = chart_area[s] < tiny;
+        if (!is_tiny && !(2 * chart_area[s] < thin * perimeter[s])) continue;
+        border.clear();
+        for (std::uint32_t m : members[s])
+            for (const auto& [n, length] : shared[m]) {
+                const std::uint32_t r = find(n);
+                if (r != s) border[r] += length;
+            }
+        candidates.clear();
+        for (const auto& [r, length] : border) candidates.push_back({length, r});
+        std::sort(candidates.begin(), candidates.end(), [](const auto& a, const auto& b) { return a.first > b.first || (a.first == b.first && a.second < b.second); });
+        for (const auto& [length, t] : candidates) {
+            const Vec3& axis = charts[t].normal;
+            bool fits = true;
+            for (std::uint32_t m : members[s]) {
+                if (is_tiny) break;
+                for (std::uint32_t f : charts[m].faces)
+                    if (area[f] > 0 && normal[f].dot(axis) < min_dot) { fits = false; break; }
+                if (!fits) break;
+            }
+            if (!fits) continue;
+            parent[s] = t;
+            members[t].insert(members[t].end(), members[s].begin(), members[s].end());
+            members[s].clear();
+            chart_area[t] += chart_area[s];
+            perimeter[t] += perimeter[s] - 2 * length;
+            break;
+        }
+    }
+    std::vector<ChartLayout> merged;
+    for (std::uint32_t c = 0; c < nc; ++c) {
+        if (find(c) != c) continue;
+        ChartLayout out;
+        out.normal = charts[c].normal;
+        for (std::uint32_t m : members[c]) out.faces.insert(out.faces.end(), charts[m].faces.begin(), charts[m].faces.end());
+        for (std::uint32_t f : out.faces) face_chart[f] = std::uint32_t(merged.size());
+        merged.push_back(std::move(out));
+    }
+    charts = std::move(merged);
+}
+
 // Region growing over edge-adjacent faces (positions welded): a face joins the chart when its
-// normal is within the cone of the chart's area-weighted normal so far.
+// normal is within the cone of the chart's area-weighted normal so far; then tiny and thin
+// charts are merged into their neighbours (merge_small_charts; merge_degrees 0: not).
 std::vector<ChartLayout> grow_charts(std::span<const float> positions, std::span<const std::uint32_t> indices,
-                                     std::span<const std::uint32_t> weld, double cone_degrees,
-                                     std::vector<std::uint32_t>& face_chart) {
+                                     std::span<const std::uint32_t> weld, double cone_degrees, double merge_degrees,
+                                     double thin, double tiny, std::vector<std::uint32_t>& face_chart) {
     const std::size_t nf = indices.size() / 3;
     auto at = [&](std::uint32_t v) { return Vec3(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
     std::vector<Vec3> normal(nf);
@@ -82,6 +179,9 @@ std::vector<ChartLayout> grow_charts(std::span<const float> positions, std::span
         }
         ChartLayout& c = charts[id];
         c.normal = sum.squaredNorm() > 0 ? Vec3(sum.normalized()) : Vec3::UnitZ();
+    }
+    if (merge_degrees > 0) merge_small_charts(positions, indices, normal, area, edge_faces, key, merge_degrees, thin, tiny, charts, face_chart);
+    for (auto& c : charts) {
         c.t1 = c.normal.unitOrthogonal();
         c.t2 = c.normal.cross(c.t1);
     }
@@ -175,7 +275,9 @@ BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint3
 
     const std::vector<std::uint32_t> weld = weld_by_position(positions);
     std::vector<std::uint32_t> face_chart;
-    std::vector<ChartLayout> charts = grow_charts(positions, indices, weld, options.cone_degrees, face_chart);
+    std::vector<ChartLayout> charts = grow_charts(positions, indices, weld, options.cone_degrees, options.merge_degrees,
+                                                    options.merge_width * options.texel_size,
+                                                    options.merge_area * options.texel_size * options.texel_size, face_chart);
 
     // Interpolated normals: area-weighted over welded vertices.
     std::vector<Vec3> vertex_normal(nv, Vec3::Zero());

@@ -190,6 +190,87 @@ TEST(BakedColour, CoarseLevelsOfA400kCaveInSmallTiles) {
     EXPECT_EQ(levels.size(), 2u);
 }
 
+// A flat 1 m square of n × n quads (texels of 1 cm), its texture a smooth gradient with a dark
+// grid line every 0.1 m; `lift` raises grid vertices (i, j) by dz, `bend_columns` folds the last
+// columns of quads down by `bend_degrees` about the line x = 1 − their width.
+struct TestSheet {
+    std::vector<float> positions, uvs;
+    std::vector<std::uint32_t> indices, triangle_texture;
+    tessera::RgbImage texture;
+};
+TestSheet make_sheet(int n, const std::vector<std::array<double, 3>>& lift, int bend_columns, double bend_degrees) {
+    TestSheet s;
+    const double step = 1.0 / n, hinge = 1.0 - bend_columns * step, a = bend_degrees * M_PI / 180;
+    for (int j = 0; j <= n; ++j)
+        for (int i = 0; i <= n; ++i) {
+            double x = i * step, y = j * step, z = 0;
+            if (x > hinge + 1e-9) z = -(x - hinge) * std::sin(a), x = hinge + (x - hinge) * std::cos(a);
+            for (const auto& l : lift)
+                if (int(l[0]) == i && int(l[1]) == j) z += l[2];
+            s.positions.insert(s.positions.end(), {float(x), float(y), float(z)});
+            s.uvs.insert(s.uvs.end(), {float(i * step), float(j * step)});
+        }
+    for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i) {
+            const std::uint32_t v = std::uint32_t(j * (n + 1) + i);
+            s.indices.insert(s.indices.end(), {v, v + 1, v + std::uint32_t(n) + 2, v, v + std::uint32_t(n) + 2, v + std::uint32_t(n) + 1});
+        }
+    s.triangle_texture.assign(s.indices.size() / 3, 0);
+    const int size = 256;
+    s.texture = {size, size, std::vector<std::uint8_t>(std::size_t(size) * size * 3)};
+    for (int y = 0; y < size; ++y)
+        for (int x = 0; x < size; ++x) {
+            const bool line = x % 26 == 0 || y % 26 == 0;
+            std::uint8_t* p = &s.texture.pixels[(std::size_t(y) * size + x) * 3];
+            p[0] = line ? 40 : std::uint8_t(120 + x / 4), p[1] = line ? 40 : std::uint8_t(90 + y / 4), p[2] = line ? 40 : 110;
+        }
+    return s;
+}
+
+struct SheetBake {
+    tessera::BakeStats stats;
+    double delta_e;
+    std::size_t vertices;
+};
+SheetBake bake_sheet(const TestSheet& s, const tessera::BakeOptions& options) {
+    tessera::SourceSurface source{s.positions, s.uvs, s.indices, s.triangle_texture, {&s.texture}, {}};
+    SheetBake out;
+    const tessera::BakedTile baked = tessera::bake_tile(s.positions, s.indices, source, options, &out.stats);
+    out.delta_e = mean_delta_e(baked, source, 20000);
+    out.vertices = baked.content.positions.size() / 3;
+    return out;
+}
+
+// Small charts join their neighbours: the faces around a spike (63–70° off the sheet, a few
+// texels each) are tiny charts, a strip of quads folded down 65° along an edge (2 texels wide) is
+// a thin one; both end in the sheet's chart, with fewer split vertices, and the colours match the
+// source as well (this texture's 1-texel lines under 1 cm texels: ΔE 2.9–3.5 either way). A fold as wide as 10 texels stays a
+// chart of its own, and nothing merges at merge_degrees 0.
+TEST(BakeCharts, TinyAndThinChartsJoinTheirNeighbours) {
+    tessera::BakeOptions options;
+    options.texel_size = 0.01;
+    options.max_distance = 0.02;
+    options.gutter = 2;
+    const TestSheet spikes = make_sheet(40, {{{10, 10, 0.05}}, {{28, 12, -0.05}}, {{16, 30, 0.05}}}, 0, 0);
+    const TestSheet strip = make_sheet(50, {}, 1, 65);
+    const TestSheet flap = make_sheet(20, {}, 2, 65);
+    tessera::BakeOptions separate = options;
+    separate.merge_degrees = 0;
+    for (const auto* sheet : {&spikes, &strip}) {
+        const SheetBake merged = bake_sheet(*sheet, options), apart = bake_sheet(*sheet, separate);
+        std::printf("[ charts   ] %zu faces: %zu charts, %dx%d atlas, %zu vertices, mean ΔE %.2f (unmerged: %zu charts, %dx%d, %zu vertices, ΔE %.2f)\n",
+                    sheet->indices.size() / 3, merged.stats.charts, merged.stats.width, merged.stats.height, merged.vertices,
+                    merged.delta_e, apart.stats.charts, apart.stats.width, apart.stats.height, apart.vertices, apart.delta_e);
+        EXPECT_EQ(merged.stats.charts, 1u);
+        EXPECT_GE(apart.stats.charts, sheet == &spikes ? 4u : 2u);
+        EXPECT_LT(merged.vertices, apart.vertices);
+        EXPECT_LE(merged.delta_e, 4.0);
+        EXPECT_LE(merged.delta_e, apart.delta_e + 0.3);
+    }
+    const SheetBake wide = bake_sheet(flap, options);
+    EXPECT_EQ(wide.stats.charts, 2u) << "a fold 10 texels wide is not thin";
+}
+
 TEST_F(Bake, DeltaEOfKnownColours) {
     EXPECT_NEAR(tessera::delta_e76({255, 255, 255}, {0, 0, 0}), 100.0, 0.05);
     EXPECT_NEAR(tessera::delta_e76({120, 80, 40}, {120, 80, 40}), 0.0, 1e-12);

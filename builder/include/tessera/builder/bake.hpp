@@ -41,6 +41,13 @@ struct BakeOptions {
     int max_size = 4096;        // largest atlas side; texels grow until the charts fit
     int gutter = 2;             // baked texels around every chart (no bleeding under bilinear filtering)
     double cone_degrees = 55;   // charts grow while faces stay within this angle of the chart's normal
+    // Then small charts join the neighbour they share the most border with: a tiny one (under
+    // merge_area texels) whatever its normal, a thin one (a strip narrower than merge_width texels:
+    // twice its area over its perimeter) if all its faces lie within merge_degrees of that
+    // neighbour's normal. merge_degrees 0: no merging.
+    double merge_degrees = 75;
+    double merge_width = 4;
+    double merge_area = 64;
 };
 
 struct BakeStats {
@@ -53,7 +60,7 @@ struct BakeStats {
 };
 
 // Bakes a texture for the tile (positions + indices, e.g. a LocalMesh): segments it into charts
-// by region growing under a normal cone, projects each chart onto its plane, packs the charts
+// by region growing under a normal cone (small charts merged into neighbours), projects each chart onto its plane, packs the charts
 // (stb_rect_pack), and gives every texel the source colour found from its surface point along
 // ± the interpolated normal (the nearer hit within max_distance; the first hit is never occluded),
 // else at the nearest source point, so that no texel is left unfilled. A texel coarser than the
