@@ -17,35 +17,67 @@ namespace tessera {
 namespace {
 
 // Closest point of triangle abc to p, by the Voronoi regions of its vertices, edges and face.
+// `edges`, when given, is set to the edges (bit k: from corner k to corner k + 1) of the region
+// the closest point lies on: the way out of the triangle towards p (none for the face).
 Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
-                                          const Eigen::Vector3d& c) {
+                                          const Eigen::Vector3d& c, int* edges = nullptr) {
+    int ignored;
+    int& out = edges ? *edges : ignored;
     const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
     const double d1 = ab.dot(ap), d2 = ac.dot(ap);
-    if (d1 <= 0 && d2 <= 0) return a;
+    if (d1 <= 0 && d2 <= 0) return out = 0b101, a;
     const Eigen::Vector3d bp = p - b;
     const double d3 = ab.dot(bp), d4 = ac.dot(bp);
-    if (d3 >= 0 && d4 <= d3) return b;
+    if (d3 >= 0 && d4 <= d3) return out = 0b011, b;
     const double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + ab * (d1 / (d1 - d3));
+    if (vc <= 0 && d1 >= 0 && d3 <= 0) return out = 0b001, a + ab * (d1 / (d1 - d3));
     const Eigen::Vector3d cp = p - c;
     const double d5 = ab.dot(cp), d6 = ac.dot(cp);
-    if (d6 >= 0 && d5 <= d6) return c;
+    if (d6 >= 0 && d5 <= d6) return out = 0b110, c;
     const double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + ac * (d2 / (d2 - d6));
+    if (vb <= 0 && d2 >= 0 && d6 <= 0) return out = 0b100, a + ac * (d2 / (d2 - d6));
     const double va = d3 * d6 - d5 * d4;
-    if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    if (va <= 0 && d4 - d3 >= 0 && d5 - d6 >= 0) return out = 0b010, b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
     const double denom = 1.0 / (va + vb + vc);
-    return a + ab * (vb * denom) + ac * (vc * denom);
+    return out = 0, a + ab * (vb * denom) + ac * (vc * denom);
 }
 
-// Squared distance from p to triangle `t` of an Embree geometry's buffers.
-double squared_distance(const float* vertices, const std::uint32_t* triangles, std::uint32_t t, const Eigen::Vector3d& p) {
+// Squared distance from p to triangle `t` of an Embree geometry's buffers (`edges`: as above).
+double squared_distance(const float* vertices, const std::uint32_t* triangles, std::uint32_t t, const Eigen::Vector3d& p,
+                        int* edges = nullptr) {
     auto at = [&](std::uint32_t i) {
         const float* v = vertices + 3 * std::size_t(i);
         return Eigen::Vector3d(v[0], v[1], v[2]);
     };
     const std::uint32_t* tri = triangles + 3 * std::size_t(t);
-    return (closest_point_on_triangle(p, at(tri[0]), at(tri[1]), at(tri[2])) - p).squaredNorm();
+    return (closest_point_on_triangle(p, at(tri[0]), at(tri[1]), at(tri[2]), edges) - p).squaredNorm();
+}
+
+// Per primitive and edge k (corner k to k + 1), the primitive across it: the other of exactly two
+// sharing its two vertices, UINT32_MAX for a border or a non-manifold edge. Edges are grouped by
+// their lower vertex in a counting sort, linear in the triangles.
+std::vector<std::uint32_t> edge_neighbours(const std::uint32_t* triangles, std::size_t count, std::size_t vertices) {
+    std::vector<std::uint32_t> first(vertices + 1, 0);
+    const auto ends = [&](std::size_t e) {
+        const std::uint32_t a = triangles[e], b = triangles[e % 3 == 2 ? e - 2 : e + 1];
+        return std::pair(std::min(a, b), std::max(a, b));
+    };
+    for (std::size_t e = 0; e < 3 * count; ++e) ++first[ends(e).first];
+    for (std::size_t v = 1; v <= vertices; ++v) first[v] += first[v - 1];
+    std::vector<std::uint32_t> edge(3 * count);
+    for (std::size_t e = 3 * count; e-- > 0;) edge[--first[ends(e).first]] = std::uint32_t(e);
+    std::vector<std::uint32_t> across(3 * count, UINT32_MAX);
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, vertices, 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t v = r.begin(); v != r.end(); ++v)
+            for (std::uint32_t i = first[v]; i < first[v + 1]; ++i) {
+                const std::uint32_t hi = ends(edge[i]).second;
+                std::uint32_t other = UINT32_MAX, sharing = 0;
+                for (std::uint32_t j = first[v]; j < first[v + 1]; ++j)
+                    if (j != i && ends(edge[j]).second == hi) other = edge[j], ++sharing;
+                if (sharing == 1) across[edge[i]] = other / 3;
+            }
+    });
+    return across;
 }
 
 // One Embree device for the process: creating one per query structure costs milliseconds.
@@ -142,6 +174,7 @@ struct SurfaceDistance::Impl {
     const std::uint32_t* triangles = nullptr;
     std::size_t count = 0;
     std::vector<std::uint32_t> input_triangle;  // Embree primitive → input triangle (degenerate ones are dropped)
+    std::vector<std::uint32_t> across;          // per primitive and edge, its neighbour (edge_neighbours)
     ~Impl() {
         if (scene) rtcReleaseScene(scene);
     }
@@ -162,6 +195,7 @@ SurfaceDistance::SurfaceDistance(std::span<const float> positions, std::span<con
     impl_->scene = built.scene;
     impl_->vertices = built.vertices;
     impl_->triangles = built.triangles;
+    impl_->across = edge_neighbours(built.triangles, impl_->count, positions.size() / 3);
 }
 
 SurfaceDistance::~SurfaceDistance() = default;
@@ -180,17 +214,44 @@ double SurfaceDistance::near_bound(const Eigen::Vector3d& point, double radius, 
                                    std::span<const Hint> hints, Hint* found) const {
     if (empty() || !(radius >= 0)) return INFINITY;
     const double radius_squared = radius * radius;
+    std::uint32_t walk = UINT32_MAX;
+    double walk_squared = INFINITY;
+    int walk_edges = 0;
     for (std::size_t k = 0; k < hints.size(); ++k) {
         const Hint& h = hints[k];
         // Each once (neighbouring points' hints are often the same), and only those of the range.
         if (h.primitive >= impl_->count || !range.contains(impl_->input_triangle[h.primitive]) ||
             std::find(hints.begin(), hints.begin() + k, h) != hints.begin() + k)
             continue;
-        const double d2 = squared_distance(impl_->vertices, impl_->triangles, h.primitive, point);
+        int edges;
+        const double d2 = squared_distance(impl_->vertices, impl_->triangles, h.primitive, point, &edges);
         if (d2 <= radius_squared) {
             if (found) *found = h;
             return std::sqrt(d2);
         }
+        if (d2 < walk_squared) walk = h.primitive, walk_squared = d2, walk_edges = edges;
+    }
+    // A walk from the nearest hint across the edges towards the point, while it gets nearer: a
+    // lattice point that left its neighbours' triangles is most often on the next one, one check
+    // where Embree's search from its root costs about six.
+    for (int step = 0; step < 4 && walk_edges != 0; ++step) {
+        std::uint32_t next = UINT32_MAX;
+        double next_squared = walk_squared;
+        int next_edges = 0;
+        for (int k = 0; k < 3; ++k) {
+            if (!(walk_edges & (1 << k))) continue;
+            const std::uint32_t t = impl_->across[3 * std::size_t(walk) + std::size_t(k)];
+            if (t == UINT32_MAX || !range.contains(impl_->input_triangle[t])) continue;
+            int edges;
+            const double d2 = squared_distance(impl_->vertices, impl_->triangles, t, point, &edges);
+            if (d2 <= radius_squared) {
+                if (found) *found = {t};
+                return std::sqrt(d2);
+            }
+            if (d2 < next_squared) next = t, next_squared = d2, next_edges = edges;
+        }
+        if (next == UINT32_MAX) break;
+        walk = next, walk_squared = next_squared, walk_edges = next_edges;
     }
     struct Within {
         const Impl* impl;
