@@ -1,4 +1,5 @@
 #include "tessera/builder/pipeline.hpp"
+#include "tessera/large_buffer.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -172,7 +173,7 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
     std::unique_ptr<ReferenceSurface> reference;
     if (nodes.size() > 1) {
         std::vector<std::uint32_t> ordered;
-        ordered.reserve(source.mesh.indices.size());
+        reserve_huge(ordered, source.mesh.indices.size());
         std::function<void(int)> order = [&](int id) {
             TileNode& n = nodes[std::size_t(id)];
             range[std::size_t(id)].first = std::uint32_t(ordered.size() / 3);

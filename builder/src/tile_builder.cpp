@@ -162,9 +162,11 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         }
         seen[w] = 0;
     }
-    const double measured = max_distance(reference_vertices, tile_surface, {},
-                                         lattice_max_distance(local.positions, local.indices, input.reference_triangle_area,
-                                                              4 * options.error_samples, reference.distance, input.range));
+    // The reference's vertices first: their maximum, often the larger, lets most lattice points go
+    // with a hinted triangle's check.
+    const double measured = lattice_max_distance(local.positions, local.indices, input.reference_triangle_area,
+                                                 4 * options.error_samples, reference.distance, input.range,
+                                                 max_distance(reference_vertices, tile_surface));
     r.measured_error = measured;
     r.times.measure_s = seconds_since(clock);
 

@@ -1,10 +1,12 @@
 #include "tessera/surface_distance.hpp"
+#include "tessera/large_buffer.hpp"
 
 #include <algorithm>
 #include <array>
 #include <atomic>
 #include <cfloat>
 #include <cmath>
+#include <cstdlib>
 #include <stdexcept>
 
 #include <Eigen/Geometry>
@@ -57,16 +59,20 @@ double squared_distance(const float* vertices, const std::uint32_t* triangles, s
 // sharing its two vertices, UINT32_MAX for a border or a non-manifold edge. Edges are grouped by
 // their lower vertex in a counting sort, linear in the triangles.
 std::vector<std::uint32_t> edge_neighbours(const std::uint32_t* triangles, std::size_t count, std::size_t vertices) {
-    std::vector<std::uint32_t> first(vertices + 1, 0);
+    std::vector<std::uint32_t> first, edge, across;
+    reserve_huge(first, vertices + 1);
+    first.assign(vertices + 1, 0);
     const auto ends = [&](std::size_t e) {
         const std::uint32_t a = triangles[e], b = triangles[e % 3 == 2 ? e - 2 : e + 1];
         return std::pair(std::min(a, b), std::max(a, b));
     };
     for (std::size_t e = 0; e < 3 * count; ++e) ++first[ends(e).first];
     for (std::size_t v = 1; v <= vertices; ++v) first[v] += first[v - 1];
-    std::vector<std::uint32_t> edge(3 * count);
+    reserve_huge(edge, 3 * count);
+    edge.resize(3 * count);
     for (std::size_t e = 3 * count; e-- > 0;) edge[--first[ends(e).first]] = std::uint32_t(e);
-    std::vector<std::uint32_t> across(3 * count, UINT32_MAX);
+    reserve_huge(across, 3 * count);
+    across.assign(3 * count, UINT32_MAX);
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, vertices, 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
         for (std::size_t v = r.begin(); v != r.end(); ++v)
             for (std::uint32_t i = first[v]; i < first[v + 1]; ++i) {
@@ -102,7 +108,9 @@ std::vector<std::uint32_t> kept_triangles(std::size_t triangles, Keep keep) {
         for (std::size_t t = b * block; t < std::min(triangles, (b + 1) * block); ++t) start[b + 1] += keep(t);
     });
     for (std::size_t b = 0; b < blocks; ++b) start[b + 1] += start[b];
-    std::vector<std::uint32_t> kept(start[blocks]);
+    std::vector<std::uint32_t> kept;
+    reserve_huge(kept, start[blocks]);
+    kept.resize(start[blocks]);
     tbb::parallel_for(std::size_t(0), blocks, [&](std::size_t b) {
         std::size_t at = start[b];
         for (std::size_t t = b * block; t < std::min(triangles, (b + 1) * block); ++t)
@@ -539,16 +547,17 @@ std::vector<Eigen::Vector3d> lattice_points(std::span<const float> positions, st
 }
 
 double lattice_max_distance(std::span<const float> positions, std::span<const std::uint32_t> indices,
-                            double reference_triangle_area, std::size_t limit, const SurfaceDistance& to, TriangleRange range) {
+                            double reference_triangle_area, std::size_t limit, const SurfaceDistance& to, TriangleRange range,
+                            double at_least) {
     auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
     std::vector<char> used(positions.size() / 3, 0);
     std::vector<Eigen::Vector3d> corners;
     for (std::uint32_t v : indices)
         if (!used[v]) used[v] = 1, corners.emplace_back(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]);
     const double corners_off = max_distance(corners, to, range);
-    if (indices.size() < 3 || !std::isfinite(corners_off)) return corners_off;
+    if (indices.size() < 3 || !std::isfinite(corners_off)) return std::max(corners_off, at_least);
     const std::vector<int> order = lattice_orders(positions, indices, reference_triangle_area, limit);
-    std::atomic<double> worst{corners_off};
+    std::atomic<double> worst{std::max(corners_off, at_least)};
     auto raise = [&](double d) {
         double known = worst.load(std::memory_order_relaxed);
         while (d > known && !worst.compare_exchange_weak(known, d, std::memory_order_relaxed)) {

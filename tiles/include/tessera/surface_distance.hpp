@@ -110,10 +110,12 @@ double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDista
 // sampled along their length too), coarsened until at most `limit` points in all. The result is
 // the largest distance of any point of lattice_points(); most points need no distance, only a
 // triangle of `to` within the largest so far (the distance is 1-Lipschitz: a point near a corner
-// or near the last point queried needs not even that).
+// or near the last point queried needs not even that). A known lower bound `at_least` of the
+// result (another direction's maximum, measured first) lets more points go without a distance:
+// the result is then the larger of the two.
 double lattice_max_distance(std::span<const float> positions, std::span<const std::uint32_t> indices,
                             double reference_triangle_area, std::size_t limit, const SurfaceDistance& to,
-                            TriangleRange range = {});
+                            TriangleRange range = {}, double at_least = 0);
 
 // The points lattice_max_distance() measures, corners included (shared corners once per triangle).
 std::vector<Eigen::Vector3d> lattice_points(std::span<const float> positions, std::span<const std::uint32_t> indices,
