@@ -20,6 +20,7 @@
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_for_each.h>
 #include <tbb/parallel_invoke.h>
+#include <tbb/task_group.h>
 
 #include "tessera/builder/colour_balance.hpp"
 #include "tessera/builder/partition.hpp"
@@ -167,12 +168,14 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
     for (const TileNode& node : nodes) fs::create_directories((partial / tile_name(node.path, node.depth)).parent_path());
 
     // The full resolution with the leaves in depth-first order, so that every node's is one run of
-    // it; its Embree scenes are built once, before the parallel loop, so that Embree's build has
-    // every thread (none is left waiting inside a task).
+    // it; its Embree scenes are built once, beside the leaves (which do not need them): the
+    // build's serial parts then leave no core idle. Embree's own parallel build runs in the same
+    // TBB arena, so the leaves' threads join it as they finish.
     std::vector<TriangleRange> range(nodes.size());
     std::unique_ptr<ReferenceSurface> reference;
+    std::vector<std::uint32_t> ordered;
+    tbb::task_group building;
     if (nodes.size() > 1) {
-        std::vector<std::uint32_t> ordered;
         reserve_huge(ordered, source.mesh.indices.size());
         std::function<void(int)> order = [&](int id) {
             TileNode& n = nodes[std::size_t(id)];
@@ -182,10 +185,11 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
             range[std::size_t(id)].last = std::uint32_t(ordered.size() / 3);
         };
         order(0);
-        reference = std::make_unique<ReferenceSurface>(source, std::move(ordered));
+        building.run([&reference, &source, &ordered] { reference = std::make_unique<ReferenceSurface>(source, std::move(ordered)); });
     }
     const std::uint64_t inner_weight = inner_tile_work(tile_options, textured(source.mesh));
     for (const auto& level : by_height) {
+        if (&level == &by_height[std::min<std::size_t>(1, by_height.size() - 1)]) building.wait();  // before the inner tiles
         StageTimer level_timer("level");
         std::vector<TileTimes> times(level.size());
         tbb::parallel_for(std::size_t(0), level.size(), [&](std::size_t k) {
