@@ -26,6 +26,31 @@ struct ChartLayout {
     std::vector<std::uint32_t> faces;
 };
 
+// Convex hull of 2D points (Andrew's monotone chain), counter-clockwise, no repeated point.
+void convex_hull(std::vector<Eigen::Vector2d>& points, std::vector<Eigen::Vector2d>& hull) {
+    std::sort(points.begin(), points.end(), [](const auto& a, const auto& b) { return a.x() < b.x() || (a.x() == b.x() && a.y() < b.y()); });
+    points.erase(std::unique(points.begin(), points.end()), points.end());
+    hull.clear();
+    if (points.size() < 3) {
+        hull = points;
+        return;
+    }
+    auto cross = [](const Eigen::Vector2d& o, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+        return (a.x() - o.x()) * (b.y() - o.y()) - (a.y() - o.y()) * (b.x() - o.x());
+    };
+    hull.resize(2 * points.size());
+    std::size_t k = 0;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+        while (k >= 2 && cross(hull[k - 2], hull[k - 1], points[i]) <= 0) --k;
+        hull[k++] = points[i];
+    }
+    for (std::size_t i = points.size() - 1, lower = k + 1; i-- > 0;) {
+        while (k >= lower && cross(hull[k - 2], hull[k - 1], points[i]) <= 0) --k;
+        hull[k++] = points[i];
+    }
+    hull.resize(k - 1);
+}
+
 // Region growing leaves two kinds of charts that cost more atlas than they hold: tiny ones (a
 // fold of the simplified surface, a face or two turned away from everything around them) and
 // thin ones (strips a few texels wide along a crease), each with its own gutter and seams; an
@@ -287,20 +312,28 @@ BakedTile bake_tile(std::span<const float> positions, std::span<const std::uint3
     }
     for (auto& n : vertex_normal) n = n.squaredNorm() > 0 ? Vec3(n.normalized()) : Vec3::Zero();
 
-    // Each chart's axes along its principal directions (tighter rectangles), then its extents on
-    // its plane and texel rectangles; the texel grows until the atlas fits.
+    // Each chart's axes along the side of its smallest bounding rectangle (with the gutter and
+    // the texel it adds), which lies along an edge of its convex hull on the chart's plane; then
+    // its extents on its plane and texel rectangles; the texel grows until the atlas fits.
+    // (Principal axes were arbitrary on round charts: a merged 1 m square took a 147² atlas.)
+    std::vector<Eigen::Vector2d> points, hull;
     for (auto& c : charts) {
-        Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
-        Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+        points.clear();
         for (std::uint32_t f : c.faces)
-            for (int k = 0; k < 3; ++k) mean += Eigen::Vector2d(at(indices[3 * f + k]).dot(c.t1), at(indices[3 * f + k]).dot(c.t2));
-        mean /= double(3 * c.faces.size());
-        for (std::uint32_t f : c.faces)
-            for (int k = 0; k < 3; ++k) {
-                const Eigen::Vector2d d = Eigen::Vector2d(at(indices[3 * f + k]).dot(c.t1), at(indices[3 * f + k]).dot(c.t2)) - mean;
-                cov += d * d.transpose();
-            }
-        const double angle = 0.5 * std::atan2(2 * cov(0, 1), cov(0, 0) - cov(1, 1));
+            for (int k = 0; k < 3; ++k) points.emplace_back(at(indices[3 * f + k]).dot(c.t1), at(indices[3 * f + k]).dot(c.t2));
+        convex_hull(points, hull);
+        const double pad = (1 + 2 * options.gutter) * options.texel_size;
+        double best = INFINITY, angle = 0;
+        for (std::size_t i = 0; i < hull.size(); ++i) {
+            const Eigen::Vector2d e = hull[(i + 1) % hull.size()] - hull[i];
+            if (e.squaredNorm() == 0) continue;
+            const Eigen::Vector2d d = e.normalized(), o(-d.y(), d.x());
+            double lo1 = INFINITY, hi1 = -INFINITY, lo2 = INFINITY, hi2 = -INFINITY;
+            for (const auto& q : hull)
+                lo1 = std::min(lo1, q.dot(d)), hi1 = std::max(hi1, q.dot(d)), lo2 = std::min(lo2, q.dot(o)), hi2 = std::max(hi2, q.dot(o));
+            const double rect = (hi1 - lo1 + pad) * (hi2 - lo2 + pad);
+            if (rect < best * (1 - 1e-9)) best = rect, angle = std::atan2(d.y(), d.x());
+        }
         const Vec3 t1 = std::cos(angle) * c.t1 + std::sin(angle) * c.t2;
         c.t2 = c.normal.cross(t1);
         c.t1 = t1;

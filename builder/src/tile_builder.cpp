@@ -188,14 +188,15 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         const double source_texel = input.texels.texel_size();
         BakeOptions bake;
         bake.texel_size = std::max({r.geometric_error, source_texel, 1e-4});
-        // Charts use about three quarters of an atlas (0.83 of the budget since the bake merges
-        // small charts: the children's atlases came 9–11 % smaller for the same texels, and the
-        // parents keep the texel sizes they had). Within the budget (e.g. a quarter of the
-        // children's texels) textures stay a bounded share of the tileset and of a viewer's GPU
-        // memory; but half a texel is declared as error, and it may not outgrow the geometry's
-        // error by more than 1.75×.
+        // Charts use about three quarters of a leaf's atlas; baked atlases pack tighter (small
+        // charts merged, rectangles of least area: 13 % fewer texels for the same on the 10 M
+        // bench cave), so above baked children 0.9 of the budget keeps the parents' texels as
+        // they were (or finer). Within the budget (e.g. a quarter of the children's texels) textures stay
+        // a bounded share of the tileset and of a viewer's GPU memory; but half a texel is
+        // declared as error, and it may not outgrow the geometry's error by more than 1.75×.
+        const double packing = input.height > 1 ? 0.9 : 0.75;
         if (input.texel_budget > 0)
-            bake.texel_size = std::max(bake.texel_size, std::min(std::sqrt(surface_area(local.positions, local.indices) / (0.83 * input.texel_budget)),
+            bake.texel_size = std::max(bake.texel_size, std::min(std::sqrt(surface_area(local.positions, local.indices) / (packing * input.texel_budget)),
                                                                  3.5 * measured));
         bake.max_distance = 2 * measured + 2 * source_texel + 1e-3;
         bake.max_size = options.max_texture_size;

@@ -243,8 +243,8 @@ SheetBake bake_sheet(const TestSheet& s, const tessera::BakeOptions& options) {
 
 // Small charts join their neighbours: the faces around a spike (63–70° off the sheet, a few
 // texels each) are tiny charts, a strip of quads folded down 65° along an edge (2 texels wide) is
-// a thin one; both end in the sheet's chart, with fewer split vertices, and the colours match the
-// source as well (this texture's 1-texel lines under 1 cm texels: ΔE 2.9–3.5 either way). A fold as wide as 10 texels stays a
+// a thin one; both end in the sheet's chart, with fewer split vertices, in an atlas of about the
+// sheet's texels, and the colours match the source as well (this texture's 1-texel lines under 1 cm texels: ΔE 2.9–3.5 either way). A fold as wide as 10 texels stays a
 // chart of its own, and nothing merges at merge_degrees 0.
 TEST(BakeCharts, TinyAndThinChartsJoinTheirNeighbours) {
     tessera::BakeOptions options;
@@ -264,6 +264,9 @@ TEST(BakeCharts, TinyAndThinChartsJoinTheirNeighbours) {
         EXPECT_EQ(merged.stats.charts, 1u);
         EXPECT_GE(apart.stats.charts, sheet == &spikes ? 4u : 2u);
         EXPECT_LT(merged.vertices, apart.vertices);
+        // A 1 m square chart in 1 cm texels lies along its rectangle of least area, not turned
+        // on its principal axes (arbitrary on a square: 147² before).
+        EXPECT_LE(merged.stats.width * merged.stats.height, 110 * 110);
         EXPECT_LE(merged.delta_e, 4.0);
         EXPECT_LE(merged.delta_e, apart.delta_e + 0.3);
     }
