@@ -8,7 +8,9 @@
 #   tests/bench/build_bench.sh [TRIANGLES...]        default: 10000000 30000000 100000000
 # Environment: BUILD_DIR (build), BENCH_DIR (build/bench-work), EXTRA (extra tessera-build options),
 # SPEEDUP (1: also time -j 1 on the smallest cave), CC_TILES (N: caves written and built as a
-# ContextCapture production of N tile files, as large sites come, instead of one OBJ).
+# ContextCapture production of N tile files, as large sites come, instead of one OBJ), UNTEXTURED
+# (1: each cave built without its texture coordinates and materials — the `vt`, `usemtl` and
+# `mtllib` lines and the faces' `/vt` parts removed — for the untextured throughput target).
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 BUILD_DIR=${BUILD_DIR:-build}
@@ -20,6 +22,7 @@ mkdir -p "$BENCH_DIR"
 echo "machine: $(nproc) cores, $(free -g | awk '/Mem:/{print $2}') GB, load $(cut -d' ' -f1-3 /proc/loadavg)"
 printf "%-12s %10s %12s %14s %12s %12s %9s %8s %8s %10s\n" triangles build_s tri_per_s peak_rss_mb output_mb leaves_mb overhead buckets temp_mb status
 first=""
+kind=ok; [ "${UNTEXTURED:-0}" = 1 ] && kind=untextured
 for n in "${sizes[@]}"; do
   src="$BENCH_DIR/cave-$n"
   input="$src/cave.obj"
@@ -29,6 +32,11 @@ for n in "${sizes[@]}"; do
     [ -f "$src/metadata.xml" ] || "$BUILD" sample --triangles "$n" --texture-size 4096 --context-capture "$CC_TILES" -o "$src" >/dev/null || { echo "$n: generator failed"; continue; }
   fi
   [ -f "$src/cave.obj" ] || "$BUILD" sample --triangles "$n" --texture-size 4096 -o "$src" >/dev/null || { echo "$n: generator failed"; continue; }
+  if [ "${UNTEXTURED:-0}" = 1 ]; then
+    input="$BENCH_DIR/cave-$n-untextured.obj"
+    [ -f "$input" ] || { grep -v '^vt \|^usemtl\|^mtllib' "$src/cave.obj" | sed -E '/^f /s#/[0-9]+##g' > "$input.tmp" && mv "$input.tmp" "$input"; } ||
+      { echo "$n: untextured copy failed"; continue; }
+  fi
   [ -n "$first" ] || { first=$n; first_obj="$src/cave.obj"; first_input="$input"; }
   rm -rf "$BENCH_DIR/tiles-$n"
   start=$(date +%s.%N)
@@ -46,7 +54,7 @@ r = json.load(open('$BENCH_DIR/tiles-$n/build-report.json'))
 b = [s['buckets']['count'] for s in r['stages'] if 'buckets' in s]
 leaves = sum(t['bytes'] for t in r['tiles'] if t['geometric_error'] == 0)  # leaves may sit at several depths
 print(round(leaves / 2**20, 1), round(r['bytes_output'] / leaves, 2), b[0] if b else 1, round(r.get('temp_disk_peak_mb', 0)))")
-    printf "%-12s %10.1f %12.0f %14s %12s %12s %9s %8s %8s %10s\n" "$n" "$secs" "$(awk "BEGIN{print $n / $secs}")" "$rss_mb" "$out_mb" "$leaves_mb" "$overhead" "$buckets" "$temp_mb" ok
+    printf "%-12s %10.1f %12.0f %14s %12s %12s %9s %8s %8s %10s\n" "$n" "$secs" "$(awk "BEGIN{print $n / $secs}")" "$rss_mb" "$out_mb" "$leaves_mb" "$overhead" "$buckets" "$temp_mb" "$kind"
     [ "$n" = "$first" ] && tessera_s=$secs
   else
     printf "%-12s %10.1f %12s %14s %12s %12s %9s %8s %8s %10s\n" "$n" "$secs" - "$rss_mb" - - - - - "failed($rc)"
