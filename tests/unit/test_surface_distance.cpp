@@ -124,6 +124,47 @@ TEST(SurfaceDistance, NearBoundBoundsTheDistance) {
     EXPECT_GT(beyond, 300);
 }
 
+// From a hint far from the point, near_bound walks across edges towards it (before it searches):
+// on a grid with a fin on one of its edges (three triangles there, so no neighbour across it), a
+// degenerate triangle and a range that cuts the grid in two, the bound keeps its meaning whatever
+// the hint.
+TEST(SurfaceDistance, NearBoundWalksTowardsThePoint) {
+    Soup s = plane(20, 0.0f);
+    const auto nv = std::uint32_t(s.positions.size() / 3);
+    s.positions.insert(s.positions.end(), {1.0f, 1.5f, 0.4f, 1.0f, 1.5f, 0.0f});  // a fin on the grid's edge (10,10)-(11,10)
+    const std::uint32_t a = 10 * 21 + 10, b = 10 * 21 + 11;
+    s.indices.insert(s.indices.end(), {a, b, nv});
+    s.indices.insert(s.indices.end(), {a, a, nv + 1});  // degenerate: dropped
+    const tessera::SurfaceDistance d(s.positions, s.indices);
+    const auto triangles = std::uint32_t(s.indices.size() / 3);
+    std::mt19937 random(11);
+    std::uniform_real_distribution<double> x(-0.1, 2.1), y(-0.1, 3.1), z(-0.3, 0.5), radius(0.0, 0.4);
+    std::uniform_int_distribution<std::uint32_t> any(0, triangles - 1);
+    int within = 0;
+    for (int i = 0; i < 4000; ++i) {
+        const Eigen::Vector3d p(x(random), y(random), z(random));
+        const double r = radius(random);
+        const tessera::TriangleRange range = i % 2 ? tessera::TriangleRange{0, triangles / 2} : tessera::TriangleRange{};
+        const std::array<tessera::SurfaceDistance::Hint, 1> hint{{{any(random)}}};
+        tessera::SurfaceDistance::Hint found;
+        const double exact = d.distance(p, range), bound = d.near_bound(p, r, range, hint, &found);
+        if (exact <= r - 1e-9) {
+            EXPECT_GE(bound, exact - 1e-9) << "point " << i;
+            EXPECT_LE(bound, r) << "point " << i;
+            EXPECT_NE(found.primitive, UINT32_MAX) << "point " << i;
+            ++within;
+        } else if (exact > r + 1e-9) {
+            EXPECT_EQ(bound, INFINITY) << "point " << i;
+        }
+    }
+    EXPECT_GT(within, 1000);
+    // A point just above the grid, from a hint at its other end.
+    tessera::SurfaceDistance::Hint found;
+    const std::array<tessera::SurfaceDistance::Hint, 1> far{{{2 * (2 * 20 + 3)}}};
+    EXPECT_NEAR(d.near_bound(Eigen::Vector3d(0.55, 0.76, 0.01), 0.02, {}, far, &found), 0.01, 1e-6);
+    EXPECT_NE(found.primitive, UINT32_MAX);
+}
+
 // max_distance skips samples by early-out queries and by their bounds, and still returns the
 // largest distance of all, whatever the order the samples come in.
 TEST(SurfaceDistance, MaxDistanceIsTheLargestOfAllSamples) {
