@@ -453,9 +453,10 @@ std::vector<fs::path> expand_inputs(const std::vector<fs::path>& inputs) {
 }
 
 std::uint64_t bucket_capacity(std::uint64_t memory_limit) {
-    // The in-memory build peaks at about 240 bytes per input triangle (mesh, partition, the
-    // full-resolution BVH, decoded textures, tiles in flight): 300 leaves a margin.
-    return std::max<std::uint64_t>(memory_limit / 300, 4096);
+    // The in-memory build peaks at about 310 bytes per input triangle (mesh, partition, the
+    // full-resolution BVHs and edge neighbours, decoded textures, tiles in flight: 3.09 GB for the
+    // textured 10 M bench cave, 1.9 GB untextured): 400 leaves a margin.
+    return std::max<std::uint64_t>(memory_limit / 400, 4096);
 }
 
 fs::path default_work_folder(const BuildOptions& options) {
