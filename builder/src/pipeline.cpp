@@ -455,8 +455,9 @@ std::vector<fs::path> expand_inputs(const std::vector<fs::path>& inputs) {
 std::uint64_t bucket_capacity(std::uint64_t memory_limit) {
     // The in-memory build peaks at about 310 bytes per input triangle (mesh, partition, the
     // full-resolution BVHs and edge neighbours, decoded textures, tiles in flight: 3.09 GB for the
-    // textured 10 M bench cave, 1.9 GB untextured): 400 leaves a margin.
-    return std::max<std::uint64_t>(memory_limit / 400, 4096);
+    // textured 10 M bench cave, 1.9 GB untextured): 350 leaves a margin, and the 10 M cave's OBJ
+    // (estimated from its size at 11.9 M triangles) still goes in memory, as 400 did not.
+    return std::max<std::uint64_t>(memory_limit / 350, 4096);
 }
 
 fs::path default_work_folder(const BuildOptions& options) {

@@ -77,7 +77,7 @@ TEST_F(OutOfCore, BucketsOnDiskGiveTheSameTreeAsOneBucket) {
     EXPECT_FALSE(single["out_of_core"].get<bool>());
 
     tessera::BuildOptions b = options(root / "buckets");
-    b.memory_limit = 4'000'000;  // 10 thousand triangles a bucket: the 60 thousand need several
+    b.memory_limit = 4'000'000;  // 11 thousand triangles a bucket: the 60 thousand need several
     b.temp_dir = root / "temp";
     const json split = tessera::build_tileset(b);
     ASSERT_TRUE(split["out_of_core"].get<bool>());

@@ -400,7 +400,7 @@ void expect_same_out_of_core_build(const fs::path& dir, const std::string& first
         b.quiet = true;
         b.jobs = 2;
         b.error_samples = 10000;
-        b.memory_limit = 2'400'000;  // 6,000 triangles a bucket: several buckets, several chunks
+        b.memory_limit = 2'400'000;  // 6,857 triangles a bucket: several buckets, several chunks
         b.temp_dir = dir / "temp";
         const nlohmann::json report = tessera::build_tileset(b);
         ASSERT_TRUE(report["out_of_core"].get<bool>());
