@@ -21,7 +21,7 @@ namespace {
 // Closest point of triangle abc to p, by the Voronoi regions of its vertices, edges and face.
 // `edges`, when given, is set to the edges (bit k: from corner k to corner k + 1) of the region
 // the closest point lies on: the way out of the triangle towards p (none for the face).
-Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+[[gnu::always_inline]] inline Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
                                           const Eigen::Vector3d& c, int* edges = nullptr) {
     int ignored;
     int& out = edges ? *edges : ignored;
@@ -45,7 +45,7 @@ Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen:
 }
 
 // Squared distance from p to triangle `t` of an Embree geometry's buffers (`edges`: as above).
-double squared_distance(const float* vertices, const std::uint32_t* triangles, std::uint32_t t, const Eigen::Vector3d& p,
+[[gnu::always_inline]] inline double squared_distance(const float* vertices, const std::uint32_t* triangles, std::uint32_t t, const Eigen::Vector3d& p,
                         int* edges = nullptr) {
     auto at = [&](std::uint32_t i) {
         const float* v = vertices + 3 * std::size_t(i);
