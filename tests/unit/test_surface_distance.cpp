@@ -91,6 +91,23 @@ TEST(SurfaceDistance, QueriesWithinATriangleRangeSeeOnlyThoseTriangles) {
     EXPECT_EQ(d.near_bound(p, -1.0), INFINITY);
 }
 
+// What near_bound's answer means against the exact distance: within the radius, a triangle's
+// distance (at least the distance, at most the radius) and a triangle found; beyond, infinity.
+// Returns -1, 0 or 1: the point was within, too close to the radius to tell, or beyond.
+int expect_bound_meaning(double exact, double bound, double r, const tessera::SurfaceDistance::Hint& found, int i, double tolerance) {
+    if (exact <= r - tolerance) {
+        EXPECT_GE(bound, exact - tolerance) << "point " << i;
+        EXPECT_LE(bound, r) << "point " << i;
+        EXPECT_NE(found.primitive, UINT32_MAX) << "point " << i;
+        return -1;
+    }
+    if (exact > r + tolerance) {
+        EXPECT_EQ(bound, INFINITY) << "point " << i;
+        return 1;
+    }
+    return 0;
+}
+
 // near_bound agrees with distance, whatever triangles it is given to try first (those earlier
 // queries found, inside a range or not, and hints of no triangle): within the radius it is a
 // triangle's distance, so at least the distance and at most the radius; beyond, infinity.
@@ -110,15 +127,8 @@ TEST(SurfaceDistance, NearBoundBoundsTheDistance) {
         const double exact = d.distance(p, range), bound = d.near_bound(p, r, range, hints, &found);
         if (i % 7 == 0) hints[2] = {std::uint32_t(10 * triangles)};  // no such triangle
         if (found.primitive != UINT32_MAX) hints[i % 2] = found;
-        if (exact <= r - 1e-12) {
-            EXPECT_GE(bound, exact - 1e-12) << "point " << i;
-            EXPECT_LE(bound, r) << "point " << i;
-            EXPECT_NE(found.primitive, UINT32_MAX) << "point " << i;
-            ++within;
-        } else if (exact > r + 1e-12) {
-            EXPECT_EQ(bound, INFINITY) << "point " << i;
-            ++beyond;
-        }
+        const int side = expect_bound_meaning(exact, bound, r, found, i, 1e-12);
+        within += side < 0, beyond += side > 0;
     }
     EXPECT_GT(within, 300);
     EXPECT_GT(beyond, 300);
@@ -148,14 +158,7 @@ TEST(SurfaceDistance, NearBoundWalksTowardsThePoint) {
         const std::array<tessera::SurfaceDistance::Hint, 1> hint{{{any(random)}}};
         tessera::SurfaceDistance::Hint found;
         const double exact = d.distance(p, range), bound = d.near_bound(p, r, range, hint, &found);
-        if (exact <= r - 1e-9) {
-            EXPECT_GE(bound, exact - 1e-9) << "point " << i;
-            EXPECT_LE(bound, r) << "point " << i;
-            EXPECT_NE(found.primitive, UINT32_MAX) << "point " << i;
-            ++within;
-        } else if (exact > r + 1e-9) {
-            EXPECT_EQ(bound, INFINITY) << "point " << i;
-        }
+        within += expect_bound_meaning(exact, bound, r, found, i, 1e-9) < 0;
     }
     EXPECT_GT(within, 1000);
     // A point just above the grid, from a hint at its other end.
