@@ -189,7 +189,7 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
     }
     const std::uint64_t inner_weight = inner_tile_work(tile_options, textured(source.mesh));
     for (const auto& level : by_height) {
-        if (&level == &by_height[std::min<std::size_t>(1, by_height.size() - 1)]) building.wait();  // before the inner tiles
+        if (&level - by_height.data() == 1) building.wait();  // before the inner tiles
         StageTimer level_timer("level");
         std::vector<TileTimes> times(level.size());
         tbb::parallel_for(std::size_t(0), level.size(), [&](std::size_t k) {

@@ -1,5 +1,6 @@
 #include "tessera/builder/skirt.hpp"
 #include "tessera/builder/simplify.hpp"
+#include "tessera/edge_buckets.hpp"
 #include "tessera/large_buffer.hpp"
 
 #include <algorithm>
@@ -14,83 +15,12 @@
 
 namespace tessera {
 
-namespace {
-
-// The undirected edges of triangles whose vertices are welded (`weld`), grouped by their lower
-// end: a counting sort, linear where sorting 64-bit edge keys cost n log n. Entry i of the bucket
-// of vertex u is a half-edge (u, other[i]) or (other[i], u), `corner[i]` the corner it leaves
-// (3 t + k: triangle t, from corner k to corner k + 1). Half-edges between welded-equal ends are
-// left out.
-struct EdgeBuckets {
-    std::vector<std::uint32_t> first;  // per vertex, and one past the last: where its bucket starts
-    std::vector<std::uint32_t> other;  // the edge's higher end
-    std::vector<std::uint32_t> corner;
-
-    EdgeBuckets(std::span<const std::uint32_t> weld, std::span<const std::uint32_t> indices, bool corners) {
-        if (indices.size() > std::numeric_limits<std::uint32_t>::max())
-            throw std::length_error("border edges: more than 4 billion corners");
-        const std::size_t triangles = indices.size() / 3;
-        const auto ends = [&](std::size_t t, int k) {
-            const std::uint32_t a = weld[indices[3 * t + k]], b = weld[indices[3 * t + (k + 1) % 3]];
-            return std::pair(std::min(a, b), std::max(a, b));
-        };
-        // Counts, summed into where each bucket ends; then filled from its end back to its start.
-        reserve_huge(first, weld.size() + 1);
-        first.assign(weld.size() + 1, 0);
-        for (std::size_t t = 0; t < triangles; ++t)
-            for (int k = 0; k < 3; ++k)
-                if (const auto [lo, hi] = ends(t, k); lo != hi) ++first[lo];
-        for (std::size_t v = 1; v < first.size(); ++v) first[v] += first[v - 1];
-        reserve_huge(other, first.back());
-        other.resize(first.back());
-        if (corners) {
-            reserve_huge(corner, first.back());
-            corner.resize(first.back());
-        }
-        for (std::size_t t = 0; t < triangles; ++t)
-            for (int k = 0; k < 3; ++k)
-                if (const auto [lo, hi] = ends(t, k); lo != hi) {
-                    const std::uint32_t at = --first[lo];
-                    other[at] = hi;
-                    if (corners) corner[at] = std::uint32_t(3 * t + std::size_t(k));
-                }
-    }
-
-    // Calls fn(lower end, entry) for every edge used by one half-edge only.
-    template <class Fn>
-    void for_each_single(Fn&& fn) const {
-        std::vector<std::pair<std::uint32_t, std::size_t>> large;  // a bucket too long to compare pairwise
-        for (std::size_t u = 0; u + 1 < first.size(); ++u) {
-            const std::size_t b = first[u], e = first[u + 1];
-            if (e - b <= 16) {
-                for (std::size_t i = b; i < e; ++i) {
-                    bool single = true;
-                    for (std::size_t j = b; j < e && single; ++j) single = j == i || other[j] != other[i];
-                    if (single) fn(std::uint32_t(u), i);
-                }
-                continue;
-            }
-            large.clear();
-            for (std::size_t i = b; i < e; ++i) large.emplace_back(other[i], i);
-            std::sort(large.begin(), large.end());
-            for (std::size_t i = 0; i < large.size();) {
-                std::size_t j = i + 1;
-                while (j < large.size() && large[j].first == large[i].first) ++j;
-                if (j - i == 1) fn(std::uint32_t(u), large[i].second);
-                i = j;
-            }
-        }
-    }
-};
-
-}  // namespace
-
 std::vector<BorderEdge> border_edges(std::span<const float> positions, std::span<const std::uint32_t> indices) {
     return border_edges_welded(weld_by_position(positions), indices);
 }
 
 std::vector<BorderEdge> border_edges_welded(std::span<const std::uint32_t> weld, std::span<const std::uint32_t> indices) {
-    const EdgeBuckets edges(weld, indices.first(indices.size() / 3 * 3), true);
+    const EdgeBuckets edges(weld.size(), indices.first(indices.size() / 3 * 3), true, weld);
     std::vector<BorderEdge> out;
     edges.for_each_single([&](std::uint32_t, std::size_t i) {
         const std::size_t t = edges.corner[i] / 3, k = edges.corner[i] % 3;
@@ -105,7 +35,7 @@ std::vector<BorderEdge> border_edges_welded(std::span<const std::uint32_t> weld,
 
 std::vector<std::uint8_t> open_boundary_vertices(const Mesh& mesh) {
     const std::vector<std::uint32_t> weld = weld_by_position(mesh.positions);
-    const EdgeBuckets edges(weld, std::span(mesh.indices).first(mesh.indices.size() / 3 * 3), false);
+    const EdgeBuckets edges(weld.size(), std::span(mesh.indices).first(mesh.indices.size() / 3 * 3), false, weld);
     std::vector<std::uint8_t> open_welded;
     reserve_huge(open_welded, mesh.vertex_count());
     open_welded.assign(mesh.vertex_count(), 0);

@@ -1,4 +1,5 @@
 #include "tessera/surface_distance.hpp"
+#include "tessera/edge_buckets.hpp"
 #include "tessera/large_buffer.hpp"
 
 #include <algorithm>
@@ -6,7 +7,6 @@
 #include <atomic>
 #include <cfloat>
 #include <cmath>
-#include <cstdlib>
 #include <stdexcept>
 
 #include <Eigen/Geometry>
@@ -56,32 +56,16 @@ namespace {
 }
 
 // Per primitive and edge k (corner k to k + 1), the primitive across it: the other of exactly two
-// sharing its two vertices, UINT32_MAX for a border or a non-manifold edge. Edges are grouped by
-// their lower vertex in a counting sort, linear in the triangles.
-std::vector<std::uint32_t> edge_neighbours(const std::uint32_t* triangles, std::size_t count, std::size_t vertices) {
-    std::vector<std::uint32_t> first, edge, across;
-    reserve_huge(first, vertices + 1);
-    first.assign(vertices + 1, 0);
-    const auto ends = [&](std::size_t e) {
-        const std::uint32_t a = triangles[e], b = triangles[e % 3 == 2 ? e - 2 : e + 1];
-        return std::pair(std::min(a, b), std::max(a, b));
-    };
-    for (std::size_t e = 0; e < 3 * count; ++e) ++first[ends(e).first];
-    for (std::size_t v = 1; v <= vertices; ++v) first[v] += first[v - 1];
-    reserve_huge(edge, 3 * count);
-    edge.resize(3 * count);
-    for (std::size_t e = 3 * count; e-- > 0;) edge[--first[ends(e).first]] = std::uint32_t(e);
-    reserve_huge(across, 3 * count);
-    across.assign(3 * count, UINT32_MAX);
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, vertices, 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t v = r.begin(); v != r.end(); ++v)
-            for (std::uint32_t i = first[v]; i < first[v + 1]; ++i) {
-                const std::uint32_t hi = ends(edge[i]).second;
-                std::uint32_t other = UINT32_MAX, sharing = 0;
-                for (std::uint32_t j = first[v]; j < first[v + 1]; ++j)
-                    if (j != i && ends(edge[j]).second == hi) other = edge[j], ++sharing;
-                if (sharing == 1) across[edge[i]] = other / 3;
-            }
+// sharing its two vertices, UINT32_MAX for a border or a non-manifold edge.
+std::vector<std::uint32_t> edge_neighbours(std::span<const std::uint32_t> triangles, std::size_t vertices) {
+    const EdgeBuckets edges(vertices, triangles, true);
+    std::vector<std::uint32_t> across;
+    reserve_huge(across, triangles.size());
+    across.assign(triangles.size(), UINT32_MAX);
+    edges.for_each_edge([&](std::uint32_t, std::size_t i, std::size_t j, std::size_t count) {
+        if (count != 2) return;
+        across[edges.corner[i]] = edges.corner[j] / 3;
+        across[edges.corner[j]] = edges.corner[i] / 3;
     });
     return across;
 }
@@ -203,7 +187,7 @@ SurfaceDistance::SurfaceDistance(std::span<const float> positions, std::span<con
     impl_->scene = built.scene;
     impl_->vertices = built.vertices;
     impl_->triangles = built.triangles;
-    impl_->across = edge_neighbours(built.triangles, impl_->count, positions.size() / 3);
+    impl_->across = edge_neighbours(std::span(built.triangles, 3 * impl_->count), positions.size() / 3);
 }
 
 SurfaceDistance::~SurfaceDistance() = default;
