@@ -9,7 +9,7 @@ target_link_libraries(tessera_builder
   PRIVATE tessera_warnings meshoptimizer::meshoptimizer embree CGAL::CGAL PkgConfig::OIIO PkgConfig::STB TBB::tbb
           Threads::Threads)
 
-add_executable(tessera-build src/main.cpp)
+add_executable(tessera-build src/main.cpp src/large_allocations.cpp)
 target_link_libraries(tessera-build PRIVATE tessera_builder tessera_warnings Boost::program_options)
 if(MPI_C_FOUND)
   target_sources(tessera-build PRIVATE src/mpi.cpp)

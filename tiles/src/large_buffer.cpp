@@ -6,7 +6,7 @@
 
 namespace tessera {
 
-void advise_huge_pages(const void* data, std::size_t bytes) {
+void advise_huge_pages(void* data, std::size_t bytes) {
     constexpr std::uintptr_t huge = std::uintptr_t(2) << 20;
     if (bytes < 2 * huge) return;
     const auto begin = (reinterpret_cast<std::uintptr_t>(data) + huge - 1) & ~(huge - 1);

@@ -13,7 +13,7 @@ namespace tessera {
 // Marks the whole 2 MB pages within [data, data + bytes) for transparent huge pages
 // (madvise MADV_HUGEPAGE); pages already touched stay as they are. Does nothing for less than
 // 4 MB or where the kernel refuses.
-void advise_huge_pages(const void* data, std::size_t bytes);
+void advise_huge_pages(void* data, std::size_t bytes);
 
 // v.reserve(n) into a buffer advised before anything is written to it.
 template <class T>
