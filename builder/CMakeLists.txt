@@ -6,8 +6,17 @@ add_library(tessera_builder STATIC ${BUILDER_SOURCES})
 target_include_directories(tessera_builder PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(tessera_builder
   PUBLIC tessera_tiles
-  PRIVATE tessera_warnings meshoptimizer::meshoptimizer embree CGAL::CGAL PkgConfig::OIIO PkgConfig::STB TBB::tbb
-          Threads::Threads)
+  PRIVATE tessera_warnings meshoptimizer::meshoptimizer embree CGAL::CGAL PkgConfig::STB TBB::tbb
+          Threads::Threads ${CMAKE_DL_LIBS})
+
+# Image files through OpenImageIO, in a module loaded on first use (image_codec.hpp): linked in,
+# OpenImageIO's ~270 libraries cost every start of tessera-build 0.3 s. Built beside tessera-build.
+add_library(tessera_image_codec MODULE codec/image_codec_oiio.cpp)
+target_include_directories(tessera_image_codec PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(tessera_image_codec PRIVATE tessera_warnings PkgConfig::OIIO)
+set_target_properties(tessera_image_codec PROPERTIES PREFIX "lib" LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+add_dependencies(tessera_builder tessera_image_codec)
+target_compile_definitions(tessera_builder PRIVATE TESSERA_IMAGE_CODEC_PATH="$<TARGET_FILE:tessera_image_codec>")
 
 add_executable(tessera-build src/main.cpp src/large_allocations.cpp)
 target_link_libraries(tessera-build PRIVATE tessera_builder tessera_warnings Boost::program_options)

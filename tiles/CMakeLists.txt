@@ -6,4 +6,4 @@ target_include_directories(tessera_tiles PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/incl
 target_link_libraries(tessera_tiles
   PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE tessera_warnings meshoptimizer::meshoptimizer draco::draco TinyGLTF::TinyGLTF
-          embree PROJ::proj PkgConfig::OIIO TBB::tbb Threads::Threads)
+          embree PROJ::proj TBB::tbb Threads::Threads)

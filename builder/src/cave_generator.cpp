@@ -7,9 +7,9 @@
 // rim. Vertex positions are pure functions of the grid indices, so they are computed while
 // writing and only a per-sector texture-coordinate index map is kept in memory.
 #include "tessera/builder/cave_generator.hpp"
+#include "tessera/builder/image_codec.hpp"
 #include "tessera/readers.hpp"
 
-#include <OpenImageIO/imageio.h>
 
 #include <nlohmann/json.hpp>
 
@@ -456,16 +456,7 @@ void write_atlas(const std::filesystem::path& file, const Grid& g, const Sector&
                 out[ch] = static_cast<unsigned char>(std::clamp(rgb[ch], 0.0, 1.0) * 255.0 + 0.5);
         }
     }
-    auto tmp = file;
-    tmp += ".tmp.jpg";
-    auto img = OIIO::ImageOutput::create(tmp.string());
-    if (!img) throw std::runtime_error("generate_cave: no JPEG writer for " + tmp.string());
-    OIIO::ImageSpec spec(size, size, 3, OIIO::TypeDesc::UINT8);
-    spec.attribute("Compression", "jpeg:90");
-    if (!img->open(tmp.string(), spec) || !img->write_image(OIIO::TypeDesc::UINT8, pixels.data()) ||
-        !img->close())
-        throw std::runtime_error("generate_cave: cannot write " + tmp.string() + ": " + img->geterror());
-    std::filesystem::rename(tmp, file);
+    write_image_file(file.string(), size, size, pixels.data(), "jpeg:90");
 }
 
 // ---- OBJ output -------------------------------------------------------------------------------
@@ -546,20 +537,9 @@ void write_text_file(const std::filesystem::path& file, const std::string& conte
 // `from` (an atlas) with every sRGB value scaled by `gain`, losslessly (PNG), so that the gain is
 // the only difference between the tiles' copies.
 void write_scaled_copy(const std::filesystem::path& from, const std::filesystem::path& to, double gain) {
-    auto in = OIIO::ImageInput::open(from.string());
-    if (!in) throw std::runtime_error("generate_cave: cannot read " + from.string() + ": " + OIIO::geterror());
-    const int w = in->spec().width, h = in->spec().height;
-    std::vector<unsigned char> pixels(std::size_t(w) * std::size_t(h) * 3);
-    if (!in->read_image(0, 0, 0, 3, OIIO::TypeDesc::UINT8, pixels.data()))
-        throw std::runtime_error("generate_cave: cannot read " + from.string() + ": " + in->geterror());
-    for (auto& p : pixels) p = static_cast<unsigned char>(std::clamp(p * gain + 0.5, 0.0, 255.0));
-    auto tmp = to;
-    tmp += ".tmp.png";
-    auto out = OIIO::ImageOutput::create(tmp.string());
-    OIIO::ImageSpec spec(w, h, 3, OIIO::TypeDesc::UINT8);
-    if (!out || !out->open(tmp.string(), spec) || !out->write_image(OIIO::TypeDesc::UINT8, pixels.data()) || !out->close())
-        throw std::runtime_error("generate_cave: cannot write " + tmp.string());
-    std::filesystem::rename(tmp, to);
+    DecodedImage image = read_rgb_file(from.string());
+    for (auto& p : image.pixels) p = static_cast<unsigned char>(std::clamp(p * gain + 0.5, 0.0, 255.0));
+    write_image_file(to.string(), image.width, image.height, image.pixels.data(), "zip:6");
 }
 
 // DIR/cave.obj cut into `tiles` slabs along x (by triangle centroid), written as ContextCapture

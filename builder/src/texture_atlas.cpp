@@ -1,4 +1,5 @@
 #include "tessera/builder/texture_atlas.hpp"
+#include "tessera/builder/image_codec.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -6,8 +7,6 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
-#include <OpenImageIO/filesystem.h>
-#include <OpenImageIO/imageio.h>
 #include <stb/stb_image_resize.h>
 #include <stb/stb_rect_pack.h>
 
@@ -112,28 +111,20 @@ bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, st
 }
 
 RgbImage decode_texture(const Material& material) {
-    std::unique_ptr<OIIO::ImageInput> in;
-    std::unique_ptr<OIIO::Filesystem::IOMemReader> reader;
-    if (!material.texture_bytes.empty()) {
-        const auto& b = material.texture_bytes;
-        bool png = b.size() >= 4 && b[0] == 0x89 && b[1] == 'P' && b[2] == 'N' && b[3] == 'G';
-        reader = std::make_unique<OIIO::Filesystem::IOMemReader>(b.data(), b.size());
-        in = OIIO::ImageInput::open(png ? "embedded.png" : "embedded.jpg", nullptr, reader.get());
-    } else {
-        in = OIIO::ImageInput::open(material.texture_file.string());
+    DecodedImage raw;
+    std::string error;
+    const auto& b = material.texture_bytes;
+    const bool png = b.size() >= 4 && b[0] == 0x89 && b[1] == 'P' && b[2] == 'N' && b[3] == 'G';
+    switch (image_codec().decode(material.texture_file.string(), b, png ? "embedded.png" : "embedded.jpg", 65536, raw, error)) {
+        case ImageCodec::Status::ok: break;
+        case ImageCodec::Status::unreadable: throw InputError(texture_name(material) + ": cannot read texture: " + error);
+        case ImageCodec::Status::bad_size: throw InputError(texture_name(material) + ": texture has unusable size " + error);
+        case ImageCodec::Status::corrupt: throw InputError(texture_name(material) + ": texture is corrupt or truncated: " + error);
     }
-    if (!in) throw InputError(texture_name(material) + ": cannot read texture: " + OIIO::geterror());
-    const OIIO::ImageSpec& spec = in->spec();
-    if (spec.width <= 0 || spec.height <= 0 || spec.nchannels <= 0 || spec.width > 65536 || spec.height > 65536)
-        throw InputError(texture_name(material) + ": texture has unusable size " + std::to_string(spec.width) + "x" +
-                         std::to_string(spec.height));
-    std::vector<std::uint8_t> raw(std::size_t(spec.width) * spec.height * spec.nchannels);
-    if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::UINT8, raw.data()))
-        throw InputError(texture_name(material) + ": texture is corrupt or truncated: " + in->geterror());
-    RgbImage img{spec.width, spec.height, std::vector<std::uint8_t>(std::size_t(spec.width) * spec.height * 3)};
-    const int nc = spec.nchannels;
-    for (std::size_t i = 0, n = std::size_t(spec.width) * spec.height; i < n; ++i)
-        for (int c = 0; c < 3; ++c) img.pixels[3 * i + c] = raw[i * nc + (nc >= 3 ? c : 0)];
+    RgbImage img{raw.width, raw.height, std::vector<std::uint8_t>(std::size_t(raw.width) * raw.height * 3)};
+    const int nc = raw.channels;
+    for (std::size_t i = 0, n = std::size_t(raw.width) * raw.height; i < n; ++i)
+        for (int c = 0; c < 3; ++c) img.pixels[3 * i + c] = raw.pixels[i * nc + (nc >= 3 ? c : 0)];
     return img;
 }
 
@@ -161,16 +152,10 @@ std::size_t TextureCache::bytes_decoded() const {
 namespace {
 
 std::vector<std::uint8_t> encode_image(const RgbImage& image, const char* name, const std::string& compression, bool progressive = false) {
-    std::vector<unsigned char> bytes;
-    OIIO::Filesystem::IOVecOutput out_proxy(bytes);
-    auto out = OIIO::ImageOutput::create(name);
-    if (!out) throw std::runtime_error(std::string("OpenImageIO has no writer for ") + name + ": " + OIIO::geterror());
-    OIIO::ImageSpec spec(image.width, image.height, 3, OIIO::TypeDesc::UINT8);
-    spec.attribute("Compression", compression);
-    if (progressive) spec.attribute("jpeg:progressive", 1);
-    out->set_ioproxy(&out_proxy);
-    if (!out->open(name, spec) || !out->write_image(OIIO::TypeDesc::UINT8, image.pixels.data()) || !out->close())
-        throw std::runtime_error(std::string("encoding ") + name + " failed: " + out->geterror());
+    std::vector<std::uint8_t> bytes;
+    std::string error;
+    if (!image_codec().encode(name, image.width, image.height, image.pixels.data(), compression, progressive, bytes, error))
+        throw std::runtime_error(error);
     return bytes;
 }
 

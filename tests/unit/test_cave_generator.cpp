@@ -1,11 +1,11 @@
 // generate_cave: triangle budget, files, determinism, niches, and a structural parse of the OBJ.
+#include "tessera/builder/image_codec.hpp"
 #include "tessera/builder/cave_generator.hpp"
 #include "tessera/glb_writer.hpp"
 #include "tessera/readers.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
-#include <OpenImageIO/imageio.h>
 
 #include <chrono>
 #include <cmath>
@@ -130,11 +130,11 @@ TEST(CaveGenerator, WritesFilesAndMaterialsReferenceAllAtlases) {
         EXPECT_NE(mtl.find("newmtl " + name + "\n"), std::string::npos) << name;
         EXPECT_NE(mtl.find("map_Kd " + name + ".jpg\n"), std::string::npos) << name;
         EXPECT_TRUE(s.materials_used.count(name)) << name;
-        auto in = OIIO::ImageInput::open((dir / (name + ".jpg")).string());
-        ASSERT_TRUE(in) << name;
-        EXPECT_EQ(in->spec().width, 128);
-        EXPECT_EQ(in->spec().height, 128);
-        EXPECT_EQ(std::string(in->format_name()), "jpeg");
+        const tessera::DecodedImage image = tessera::read_rgb_file((dir / (name + ".jpg")).string());
+        EXPECT_EQ(image.width, 128);
+        EXPECT_EQ(image.height, 128);
+        const std::string bytes = read_all(dir / (name + ".jpg"));
+        EXPECT_EQ(bytes.substr(0, 3), "\xFF\xD8\xFF") << name << " is not a JPEG";
     }
     for (const auto& e : fs::directory_iterator(dir))
         EXPECT_EQ(e.path().string().find(".tmp"), std::string::npos) << "left over " << e.path();

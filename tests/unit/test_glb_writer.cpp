@@ -1,11 +1,10 @@
 // write_glb: container layout, JSON, Draco round trip, validation, and the Khronos validator.
+#include "tessera/builder/image_codec.hpp"
 #include "tessera/glb_writer.hpp"
 
 #include <draco/compression/decode.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
-#include <OpenImageIO/filesystem.h>
-#include <OpenImageIO/imageio.h>
 
 #include <cmath>
 #include <cstdlib>
@@ -32,17 +31,10 @@ std::vector<std::uint8_t> make_jpeg(int w, int h) {
             p[1] = static_cast<unsigned char>(y * 255 / h);
             p[2] = ((x / 8 + y / 8) % 2) ? 200 : 40;
         }
-    std::vector<unsigned char> bytes;
-    OIIO::Filesystem::IOVecOutput proxy(bytes);
-    auto out = OIIO::ImageOutput::create("tile.jpg");
-    EXPECT_TRUE(out);
-    OIIO::ImageSpec spec(w, h, 3, OIIO::TypeDesc::UINT8);
-    spec.attribute("Compression", "jpeg:90");
-    out->set_ioproxy(&proxy);
-    EXPECT_TRUE(out->open("tile.jpg", spec)) << out->geterror();
-    EXPECT_TRUE(out->write_image(OIIO::TypeDesc::UINT8, pixels.data()));
-    out->close();
-    return {bytes.begin(), bytes.end()};
+    std::vector<std::uint8_t> bytes;
+    std::string error;
+    EXPECT_TRUE(tessera::image_codec().encode("tile.jpg", w, h, pixels.data(), "jpeg:90", false, bytes, error)) << error;
+    return bytes;
 }
 
 // A wavy z-up grid patch of nx × ny quads over a size_x × size_y metre rectangle, with uvs.

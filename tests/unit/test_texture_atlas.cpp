@@ -1,11 +1,10 @@
 // make_tile_content, TextureCache and encode_jpeg: atlas colours match the source at the remapped
 // uvs, texel density, solid patches, vertex colours, bad textures.
+#include "tessera/builder/image_codec.hpp"
 #include "tessera/builder/simplify.hpp"
 #include "tessera/builder/texture_atlas.hpp"
 
 #include <gtest/gtest.h>
-#include <OpenImageIO/filesystem.h>
-#include <OpenImageIO/imageio.h>
 
 #include <algorithm>
 #include <cmath>
@@ -26,25 +25,16 @@ fs::path work_dir(const std::string& name) {
 }
 
 void write_image(const fs::path& file, const RgbImage& img) {
-    auto out = OIIO::ImageOutput::create(file.string());
-    ASSERT_TRUE(out);
-    OIIO::ImageSpec spec(img.width, img.height, 3, OIIO::TypeDesc::UINT8);
-    spec.attribute("Compression", "jpeg:100");
-    ASSERT_TRUE(out->open(file.string(), spec));
-    ASSERT_TRUE(out->write_image(OIIO::TypeDesc::UINT8, img.pixels.data()));
-    ASSERT_TRUE(out->close());
+    tessera::write_image_file(file.string(), img.width, img.height, img.pixels.data(), "jpeg:100");
 }
 
 RgbImage decode(const std::vector<std::uint8_t>& bytes) {
-    OIIO::Filesystem::IOMemReader reader(bytes.data(), bytes.size());
-    auto in = OIIO::ImageInput::open("atlas.jpg", nullptr, &reader);
-    EXPECT_TRUE(in) << OIIO::geterror();
-    if (!in) return {};
-    RgbImage img{in->spec().width, in->spec().height, {}};
-    EXPECT_EQ(in->spec().nchannels, 3);
-    img.pixels.resize(std::size_t(img.width) * img.height * 3);
-    EXPECT_TRUE(in->read_image(0, 0, 0, 3, OIIO::TypeDesc::UINT8, img.pixels.data()));
-    return img;
+    tessera::DecodedImage raw;
+    std::string error;
+    EXPECT_EQ(tessera::image_codec().decode("", bytes, "atlas.jpg", 65536, raw, error), tessera::ImageCodec::Status::ok) << error;
+    EXPECT_EQ(raw.channels, 3);
+    if (raw.channels != 3) return {};
+    return RgbImage{raw.width, raw.height, std::move(raw.pixels)};
 }
 
 std::array<int, 3> sample(const RgbImage& img, double u, double v) {
