@@ -5,6 +5,10 @@
 #include <iostream>
 #include <optional>
 #include <sstream>
+#include <string>
+#include <string_view>
+
+#include <unistd.h>
 
 #include <boost/program_options.hpp>
 #include <nlohmann/json.hpp>
@@ -23,6 +27,26 @@ namespace po = boost::program_options;
 namespace fs = std::filesystem;
 
 namespace {
+
+// Transparent huge pages for all of malloc's large blocks, its threads' arenas included (glibc's
+// tunable glibc.malloc.hugetlb=1), on top of large_allocations.cpp's operator new. glibc reads
+// the tunable only at start-up, so the program runs itself again once with it set (the start
+// costs 0.02 s). In a VM a fresh 4 KB page costs about 10 µs to fault in.
+void run_again_with_huge_pages(char** argv) {
+#ifdef __GLIBC__
+    const char* tunables = std::getenv("GLIBC_TUNABLES");
+    if (tunables && std::string_view(tunables).find("glibc.malloc.hugetlb") != std::string_view::npos) return;
+    const std::string before = tunables ? tunables : "";
+    const std::string with = before.empty() ? "glibc.malloc.hugetlb=1" : before + ":glibc.malloc.hugetlb=1";
+    if (::setenv("GLIBC_TUNABLES", with.c_str(), 1) != 0) return;
+    ::execv("/proc/self/exe", argv);
+    // Not run again (no /proc): on as it was.
+    if (tunables) ::setenv("GLIBC_TUNABLES", before.c_str(), 1);
+    else ::unsetenv("GLIBC_TUNABLES");
+#else
+    (void)argv;
+#endif
+}
 
 const char* usage =
     "Usage:\n"
@@ -338,6 +362,7 @@ int run_build(int argc, char** argv, const std::string& command) {
 }  // namespace
 
 int main(int argc, char** argv) {
+    run_again_with_huge_pages(argv);
     try {
         if (argc >= 2 && std::string(argv[1]) == "sample") return run_sample(argc - 1, argv + 1);
         if (argc >= 2 && std::string(argv[1]) == "check") return run_check(argc - 1, argv + 1);
