@@ -5,6 +5,8 @@
 #include <chrono>
 #include <cmath>
 
+#include <tbb/parallel_invoke.h>
+
 #include "tessera/builder/bake.hpp"
 #include "tessera/builder/simplify.hpp"
 #include "tessera/builder/skirt.hpp"
@@ -123,10 +125,13 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     // resolution. Each level thus simplifies about four tiles' worth of triangles, whatever the
     // depth (simplifying every level from the full resolution costs the whole input per level).
     const LocalMesh merged = simplification_input(mesh, input.merged, Seams::ignore);
-    r.indices = simplify_within_budget(merged, input.target_triangles, options.tile_triangles);
-    // Its locked border takes about a triangle per border edge: the interior keeps the tile's density.
-    const std::size_t border = border_edges(merged.positions, merged.indices).size();
-    r.lod_input = simplify_tile(merged, input.target_triangles + border, Borders::lock);
+    // The two side by side: the last levels have fewer tiles than cores.
+    tbb::parallel_invoke([&] { r.indices = simplify_within_budget(merged, input.target_triangles, options.tile_triangles); },
+                         [&] {
+                             // Its locked border takes about a triangle per border edge: the interior keeps the tile's density.
+                             const std::size_t border = border_edges(merged.positions, merged.indices).size();
+                             r.lod_input = simplify_tile(merged, input.target_triangles + border, Borders::lock);
+                         });
     const LocalMesh local = make_local(mesh, r.indices);
     r.times.simplify_s = seconds_since(clock);
 
