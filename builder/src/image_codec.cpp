@@ -2,41 +2,51 @@
 
 #include <dlfcn.h>
 
+#include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
 
 namespace tessera {
 
-namespace {
-
-const ImageCodec* load_codec() {
-    constexpr const char* file = "libtessera_image_codec.so";
-    std::vector<std::string> tried;
-    if (const char* path = std::getenv("TESSERA_IMAGE_CODEC"); path && *path) tried.push_back(path);
-    std::error_code ec;
-    const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
-    if (!ec) tried.push_back((self.parent_path() / file).string());
-#ifdef TESSERA_IMAGE_CODEC_PATH
-    tried.push_back(TESSERA_IMAGE_CODEC_PATH);
-#endif
+const ImageCodec& load_image_codec(std::span<const std::string> paths) {
     std::string errors;
-    for (const std::string& path : tried) {
+    for (const std::string& path : paths) {
         if (void* module = ::dlopen(path.c_str(), RTLD_NOW | RTLD_LOCAL)) {
             using Entry = const ImageCodec* (*)();
-            if (auto entry = reinterpret_cast<Entry>(::dlsym(module, "tessera_image_codec"))) return entry();
+            if (auto entry = reinterpret_cast<Entry>(::dlsym(module, "tessera_image_codec"))) return *entry();
+            errors += "\n  " + path + ": no tessera_image_codec in it";
+            ::dlclose(module);
+            continue;
         }
         const char* why = ::dlerror();
-        errors += "\n  " + path + ": " + (why ? why : "no tessera_image_codec in it");
+        errors += "\n  " + path + ": " + (why ? why : "cannot be loaded");
     }
-    throw std::runtime_error(std::string("cannot load the image codec module ") + file + " (needed for textures):" + errors);
+    throw std::runtime_error("cannot load the image codec module libtessera_image_codec.so (needed to read and write images):" +
+                             (errors.empty() ? std::string(" nowhere to look") : errors));
+}
+
+namespace {
+
+// $TESSERA_IMAGE_CODEC alone when it is set; else beside the running program, then where it was built.
+std::vector<std::string> codec_paths() {
+    if (const char* path = std::getenv("TESSERA_IMAGE_CODEC"); path && *path) return {path};
+    std::vector<std::string> paths;
+    std::error_code ec;
+    const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", ec);
+    if (!ec) paths.push_back((self.parent_path() / "libtessera_image_codec.so").string());
+#ifdef TESSERA_IMAGE_CODEC_PATH
+    if (std::find(paths.begin(), paths.end(), TESSERA_IMAGE_CODEC_PATH) == paths.end()) paths.push_back(TESSERA_IMAGE_CODEC_PATH);
+#endif
+    return paths;
 }
 
 }  // namespace
 
 const ImageCodec& image_codec() {
-    static const ImageCodec* codec = load_codec();
-    return *codec;
+    static const ImageCodec& codec = load_image_codec(codec_paths());
+    return codec;
 }
 
 DecodedImage read_rgb_file(const std::string& path) {

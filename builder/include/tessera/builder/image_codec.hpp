@@ -30,9 +30,12 @@ struct ImageCodec {
                    bool progressive, std::vector<std::uint8_t>& out, std::string& error);
 };
 
-// The module, loaded once (thread-safe). Looked for as $TESSERA_IMAGE_CODEC, then beside the
-// running program, then where it was built. Throws std::runtime_error naming the places tried.
+// The module, loaded once (thread-safe): $TESSERA_IMAGE_CODEC alone when it is set, else beside
+// the running program, then where it was built. Throws std::runtime_error naming each place tried
+// and why it failed.
 const ImageCodec& image_codec();
+// The same from the first of `paths` that loads (image_codec() without the search).
+const ImageCodec& load_image_codec(std::span<const std::string> paths);
 
 // A file's pixels as RGB (a grey image's one channel repeated, alpha dropped); throws
 // std::runtime_error naming the file where it cannot be read.
