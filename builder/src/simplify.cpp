@@ -1,6 +1,7 @@
 #include "tessera/builder/simplify.hpp"
 
 #include <algorithm>
+#include <numeric>
 #include <unordered_map>
 
 #include <meshoptimizer.h>
@@ -52,7 +53,15 @@ LocalMesh simplification_input(const Mesh& mesh, std::span<const std::uint32_t> 
     }
     welded.indices.reserve(local.indices.size());
     for (std::uint32_t v : local.indices) welded.indices.push_back(compact[weld[v]]);
+    welded.one_per_position = true;
     return welded;
+}
+
+std::vector<std::uint32_t> position_weld(const LocalMesh& mesh) {
+    if (!mesh.one_per_position) return weld_by_position(mesh.positions);
+    std::vector<std::uint32_t> identity(mesh.positions.size() / 3);
+    std::iota(identity.begin(), identity.end(), 0u);
+    return identity;
 }
 
 namespace {
@@ -89,7 +98,7 @@ std::vector<std::uint32_t> simplify_tile(const Mesh& mesh, std::span<const std::
 std::vector<std::uint32_t> simplify_within_budget(const LocalMesh& input, std::size_t target_triangles, std::size_t budget) {
     std::size_t target = std::max<std::size_t>(1, std::min(target_triangles, budget));
     std::vector<std::uint32_t> out;
-    const std::vector<std::uint32_t> weld = weld_by_position(input.positions);
+    const std::vector<std::uint32_t> weld = position_weld(input);
     // The skirt grows with the border, which shrinks as the surface does: two rounds settle it.
     for (int round = 0; round < 4; ++round) {
         out = simplify_to_local(input, target, Borders::simplify);

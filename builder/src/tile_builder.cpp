@@ -129,7 +129,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     tbb::parallel_invoke([&] { r.indices = simplify_within_budget(merged, input.target_triangles, options.tile_triangles); },
                          [&] {
                              // Its locked border takes about a triangle per border edge: the interior keeps the tile's density.
-                             const std::size_t border = border_edges(merged.positions, merged.indices).size();
+                             const std::size_t border = border_edges_welded(position_weld(merged), merged.indices).size();
                              r.lod_input = simplify_tile(merged, input.target_triangles + border, Borders::lock);
                          });
     const LocalMesh local = make_local(mesh, r.indices);

@@ -579,7 +579,9 @@ double lattice_max_distance(std::span<const float> positions, std::span<const st
                     here = last;  // for a point that needs no query, its neighbour's
                     const Eigen::Vector3d p = lattice_point(a, b, c, n, i, j);
                     const double known = worst.load(std::memory_order_relaxed);
-                    if (std::min({(p - a).norm(), (p - b).norm(), (p - c).norm()}) + corners_off <= known) continue;
+                    const double reach = known - corners_off;  // squared below: no roots for the points it settles
+                    if (reach >= 0 && std::min({(p - a).squaredNorm(), (p - b).squaredNorm(), (p - c).squaredNorm()}) <= reach * reach)
+                        continue;
                     const double slack = known - anchor_bound;
                     if (slack >= 0 && (p - anchor).squaredNorm() <= slack * slack) continue;
                     const SurfaceDistance::Hint hints[3] = {last, above[std::size_t(j)], above[std::size_t(j) + 1]};

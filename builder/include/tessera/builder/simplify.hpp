@@ -36,6 +36,7 @@ struct LocalMesh {
     std::vector<std::uint32_t> source_vertex;  // local vertex → source vertex
     std::vector<std::uint32_t> indices;        // local indices
     std::vector<float> positions;              // 3 per local vertex
+    bool one_per_position = false;             // no two vertices share a position (simplification_input, Seams::ignore)
 };
 LocalMesh make_local(const Mesh& mesh, std::span<const std::uint32_t> indices);
 
@@ -48,5 +49,8 @@ std::vector<std::uint32_t> weld_by_position(std::span<const float> positions);
 LocalMesh simplification_input(const Mesh& mesh, std::span<const std::uint32_t> indices, Seams seams);
 std::vector<std::uint32_t> simplify_tile(const LocalMesh& input, std::size_t target_triangles, Borders borders);
 std::vector<std::uint32_t> simplify_within_budget(const LocalMesh& input, std::size_t target_triangles, std::size_t budget);
+
+// Vertex → its welded representative: weld_by_position, or the identity where no two share one.
+std::vector<std::uint32_t> position_weld(const LocalMesh& mesh);
 
 }  // namespace tessera
