@@ -1,7 +1,9 @@
 # tessera_builder: the pipeline stages (ingest, partition, simplify, texture, write) as a library,
 # so tests call the stages directly; tessera-build is only the command line around it.
 file(GLOB BUILDER_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
-list(REMOVE_ITEM BUILDER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/main.cpp ${CMAKE_CURRENT_SOURCE_DIR}/src/mpi.cpp)
+# The command line's own: its main, MPI, and its operator new (large_allocations.cpp), not the tests'.
+list(REMOVE_ITEM BUILDER_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/src/main.cpp ${CMAKE_CURRENT_SOURCE_DIR}/src/mpi.cpp
+     ${CMAKE_CURRENT_SOURCE_DIR}/src/large_allocations.cpp)
 add_library(tessera_builder STATIC ${BUILDER_SOURCES})
 target_include_directories(tessera_builder PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(tessera_builder
