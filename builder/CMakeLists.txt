@@ -12,7 +12,7 @@ target_link_libraries(tessera_builder
           Threads::Threads ${CMAKE_DL_LIBS})
 
 # Image files through OpenImageIO, in a module loaded on first use (image_codec.hpp): linked in,
-# OpenImageIO's ~270 libraries cost every start of tessera-build 0.3 s. Built beside tessera-build.
+# OpenImageIO's ~220 libraries cost every start of tessera-build 0.3 s. Built beside tessera-build.
 add_library(tessera_image_codec MODULE codec/image_codec_oiio.cpp)
 target_include_directories(tessera_image_codec PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(tessera_image_codec PRIVATE tessera_warnings PkgConfig::OIIO)

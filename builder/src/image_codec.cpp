@@ -1,11 +1,11 @@
 #include "tessera/builder/image_codec.hpp"
+#include "tessera/tileset.hpp"
 
 #include <dlfcn.h>
 
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <stdexcept>
 
 namespace tessera {
@@ -49,15 +49,20 @@ const ImageCodec& image_codec() {
     return codec;
 }
 
+std::vector<std::uint8_t> rgb_pixels(const DecodedImage& image) {
+    std::vector<std::uint8_t> rgb(std::size_t(image.width) * std::size_t(image.height) * 3);
+    const int nc = image.channels;
+    for (std::size_t i = 0, n = rgb.size() / 3; i < n; ++i)
+        for (int c = 0; c < 3; ++c) rgb[3 * i + std::size_t(c)] = image.pixels[i * std::size_t(nc) + std::size_t(nc >= 3 ? c : 0)];
+    return rgb;
+}
+
 DecodedImage read_rgb_file(const std::string& path) {
     DecodedImage image;
     std::string error;
     if (image_codec().decode(path, {}, path, 65536, image, error) != ImageCodec::Status::ok)
         throw std::runtime_error("cannot read " + path + ": " + error);
-    DecodedImage rgb{image.width, image.height, 3, std::vector<std::uint8_t>(std::size_t(image.width) * image.height * 3)};
-    for (std::size_t i = 0, n = std::size_t(image.width) * image.height; i < n; ++i)
-        for (int c = 0; c < 3; ++c) rgb.pixels[3 * i + c] = image.pixels[i * image.channels + (image.channels >= 3 ? c : 0)];
-    return rgb;
+    return {image.width, image.height, 3, rgb_pixels(image)};
 }
 
 void write_image_file(const std::string& path, int width, int height, const std::uint8_t* rgb, const std::string& compression) {
@@ -65,13 +70,7 @@ void write_image_file(const std::string& path, int width, int height, const std:
     std::string error;
     if (!image_codec().encode(path, width, height, rgb, compression, false, bytes, error))
         throw std::runtime_error("cannot write " + path + ": " + error);
-    const std::string tmp = path + ".tmp";
-    {
-        std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-        out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
-        if (!out.flush()) throw std::runtime_error("cannot write " + tmp);
-    }
-    std::filesystem::rename(tmp, path);
+    write_file_atomic(path, bytes);
 }
 
 }  // namespace tessera

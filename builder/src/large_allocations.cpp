@@ -2,8 +2,9 @@
 // pages before anything touches them. Most of a build's memory is fresh (meshoptimizer's and
 // Draco's working arrays, a tile's buffers), and in a VM a fresh 4 KB page costs about 10 µs to
 // fault in: 0.38 GB/s on first touch against about 17 GB/s in 2 MB pages on this project's build
-// machines. (glibc's tunable glibc.malloc.hugetlb=1 does the same inside malloc, but it is read
-// only when a process starts.)
+// machines. main.cpp also sets glibc's tunable glibc.malloc.hugetlb=1 for malloc's own blocks and
+// arenas; both together measured faster than either alone (untextured 10 M: 11.2 s, against 11.7
+// with the tunable alone and 11.9 with this alone).
 #include <cstdlib>
 #include <new>
 

@@ -34,7 +34,8 @@ namespace {
 //   arenas included. In a VM a fresh 4 KB page costs about 10 µs to fault in.
 // - blocks under 256 MB from the heap, and freed memory kept there (mmap_threshold, top_pad,
 //   trim_threshold): the tiles' working arrays, freed and allocated again thousands of times, are
-//   then faulted in and zeroed by the kernel once, not at every tile. Peak RSS stays the same.
+//   then faulted in and zeroed by the kernel once, not at every tile. Peak RSS: about the same at
+//   10 M triangles (1.8 GB), 1.75 → 1.92 GB at 100 M (out of core).
 // The untextured 10 M cave: 20.0 → 19.7 s user, 1.0–1.6 → 0.7 s system. Left alone where
 // GLIBC_TUNABLES already sets a malloc tunable.
 void run_again_with_tuned_malloc(char** argv) {

@@ -121,11 +121,7 @@ RgbImage decode_texture(const Material& material) {
         case ImageCodec::Status::bad_size: throw InputError(texture_name(material) + ": texture has unusable size " + error);
         case ImageCodec::Status::corrupt: throw InputError(texture_name(material) + ": texture is corrupt or truncated: " + error);
     }
-    RgbImage img{raw.width, raw.height, std::vector<std::uint8_t>(std::size_t(raw.width) * raw.height * 3)};
-    const int nc = raw.channels;
-    for (std::size_t i = 0, n = std::size_t(raw.width) * raw.height; i < n; ++i)
-        for (int c = 0; c < 3; ++c) img.pixels[3 * i + c] = raw.pixels[i * nc + (nc >= 3 ? c : 0)];
-    return img;
+    return RgbImage{raw.width, raw.height, rgb_pixels(raw)};
 }
 
 TextureCache::TextureCache(const Mesh& mesh) : mesh_(mesh) {

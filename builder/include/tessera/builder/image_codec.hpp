@@ -1,6 +1,6 @@
 // Image files (textures in, JPEG/PNG out) through OpenImageIO, in a module loaded on first use
 // (libtessera_image_codec.so, beside tessera-build). OpenImageIO and the libraries it pulls in
-// (OpenCV, FFmpeg, GStreamer, DCMTK and some 270 more) took 0.3 s to load and bind at every start
+// (OpenCV, FFmpeg, GStreamer, DCMTK and some 220 in all) took 0.3 s to load and bind at every start
 // of tessera-build, with textures or without, and of every unit test process.
 #pragma once
 
@@ -37,11 +37,14 @@ const ImageCodec& image_codec();
 // The same from the first of `paths` that loads (image_codec() without the search).
 const ImageCodec& load_image_codec(std::span<const std::string> paths);
 
+// The image's pixels as RGB: a grey image's one channel repeated, alpha and extra channels dropped.
+std::vector<std::uint8_t> rgb_pixels(const DecodedImage& image);
+
 // A file's pixels as RGB (a grey image's one channel repeated, alpha dropped); throws
 // std::runtime_error naming the file where it cannot be read.
 DecodedImage read_rgb_file(const std::string& path);
 
-// Encodes as image_codec().encode does and writes `path` atomically (a temporary name, renamed).
+// Encodes as image_codec().encode does and writes `path` atomically (write_file_atomic).
 void write_image_file(const std::string& path, int width, int height, const std::uint8_t* rgb, const std::string& compression);
 
 }  // namespace tessera
