@@ -18,7 +18,20 @@ target_compile_options(tessera_warnings INTERFACE -Wall -Wextra -Wpedantic -Wno-
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json REQUIRED)
-find_package(meshoptimizer REQUIRED)
+# meshoptimizer 0.22, Debian 13's source package from Debian's archive (checked by its SHA-256),
+# built with the project: Debian 12's 0.18 places a simplified border badly where it meets long
+# thin triangles, so a tile could not be simplified from its locked-border LOD input (tile_builder.cpp).
+# Offline: -DFETCHCONTENT_SOURCE_DIR_MESHOPTIMIZER=<the unpacked tarball>.
+include(FetchContent)
+FetchContent_Declare(meshoptimizer
+  URL http://deb.debian.org/debian/pool/main/m/meshoptimizer/meshoptimizer_0.22+dfsg.orig.tar.xz
+  URL_HASH SHA256=eafe61c2e8840874cb9204f19fc9553d93221f722182ce79c0a1f8d960292470)
+FetchContent_GetProperties(meshoptimizer)
+if(NOT meshoptimizer_POPULATED)
+  FetchContent_Populate(meshoptimizer)
+  add_subdirectory(${meshoptimizer_SOURCE_DIR} ${meshoptimizer_BINARY_DIR} EXCLUDE_FROM_ALL)
+endif()
+add_library(meshoptimizer::meshoptimizer ALIAS meshoptimizer)
 find_package(draco REQUIRED)
 find_package(TinyGLTF REQUIRED)
 find_package(embree 3 REQUIRED)

@@ -11,7 +11,7 @@ DEBIAN_PACKAGES=(
   build-essential cmake ninja-build pkg-config git
   libeigen3-dev libcgal-dev libgmp-dev libmpfr-dev libopenmesh-dev libdraco-dev
   libtinygltf-dev libstb-dev libembree-dev libopenimageio-dev openimageio-tools
-  libboost-dev libboost-program-options-dev libproj-dev proj-data libmeshoptimizer-dev
+  libboost-dev libboost-program-options-dev libproj-dev proj-data
   libsqlite3-dev nlohmann-json3-dev libgtest-dev libtbb-dev zlib1g-dev
   libpq-dev postgresql
   openmpi-bin libopenmpi-dev

@@ -6,6 +6,8 @@
 
 #include <meshoptimizer.h>
 
+static_assert(MESHOPTIMIZER_VERSION >= 220, "meshoptimizer 0.22 or later (CMakeLists.txt fetches it)");
+
 #include "tessera/builder/skirt.hpp"
 
 namespace tessera {

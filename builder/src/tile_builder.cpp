@@ -5,7 +5,6 @@
 #include <chrono>
 #include <cmath>
 
-#include <tbb/parallel_invoke.h>
 
 #include "tessera/builder/bake.hpp"
 #include "tessera/builder/simplify.hpp"
@@ -125,13 +124,15 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     // resolution. Each level thus simplifies about four tiles' worth of triangles, whatever the
     // depth (simplifying every level from the full resolution costs the whole input per level).
     const LocalMesh merged = simplification_input(mesh, input.merged, Seams::ignore);
-    // The two side by side: the last levels have fewer tiles than cores.
-    tbb::parallel_invoke([&] { r.indices = simplify_within_budget(merged, input.target_triangles, options.tile_triangles); },
-                         [&] {
-                             // Its locked border takes about a triangle per border edge: the interior keeps the tile's density.
-                             const std::size_t border = border_edges_welded(position_weld(merged), merged.indices).size();
-                             r.lod_input = simplify_tile(merged, input.target_triangles + border, Borders::lock);
-                         });
+    // The LOD input first, its border locked (about a triangle per border edge: the interior keeps
+    // the tile's density); then the tile from it, its border free, a quarter of the work of a second
+    // call on the merged children. With meshoptimizer 0.22 the tiles' measured errors are no worse
+    // for it (height 1 of the 10 M cave: 0.88× the direct call's, mean); 0.18 placed the border badly
+    // along the LOD input's long thin triangles (1.7×, one tile 6.5×).
+    const std::size_t border = border_edges_welded(position_weld(merged), merged.indices).size();
+    r.lod_input = simplify_tile(merged, input.target_triangles + border, Borders::lock);
+    r.indices = simplify_within_budget(simplification_input(mesh, r.lod_input, Seams::ignore), input.target_triangles,
+                                       options.tile_triangles);
     const LocalMesh local = make_local(mesh, r.indices);
     r.times.simplify_s = seconds_since(clock);
 
@@ -198,11 +199,13 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         // bench cave), so above baked children 0.9 of the budget keeps the parents' texels as
         // they were (or finer). Within the budget (e.g. a quarter of the children's texels) textures stay
         // a bounded share of the tileset and of a viewer's GPU memory; but half a texel is
-        // declared as error, and it may not outgrow the geometry's error by more than 1.75×.
+        // declared as error, and it may not outgrow the geometry's error by more than 1.875× (1.75× kept the
+        // 10 M cave's LOD overhead at 1.431× with meshoptimizer 0.18; its closer tiles since took finer
+        // texels, 1.499×; 1.875×: 1.482×, tiles declaring 0.87–0.95× of their errors then).
         const double packing = input.height > 1 ? 0.9 : 0.75;
         if (input.texel_budget > 0)
             bake.texel_size = std::max(bake.texel_size, std::min(std::sqrt(surface_area(local.positions, local.indices) / (packing * input.texel_budget)),
-                                                                 3.5 * measured));
+                                                                 3.75 * measured));
         bake.max_distance = 2 * measured + 2 * source_texel + 1e-3;
         bake.max_size = options.max_texture_size;
         bake.source_texel = source_texel;
