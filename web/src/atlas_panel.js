@@ -147,12 +147,15 @@ export class AtlasPanel {
     addEventListener('keydown', (event) => {
       if (event.code === 'Escape' && !event.defaultPrevented && !this.drawing.tool && !(event.target instanceof HTMLInputElement)) this.select(null);
     });
-    // "In view" follows the camera: a new query once the view has stood still for a moment.
+    // "In view" follows what the camera sees: a new query once the view box has changed, whether the
+    // camera moved or finer tiles arrived (the box ends at the farthest surface seen, and surfaces
+    // not loaded yet are seen through).
     let lastView = '';
     setInterval(() => {
       if (!this.$('#filter-in-view').checked) { lastView = ''; return; }
-      const view = [...this.navigation.camera.matrixWorld.elements].map((v) => v.toFixed(3)).join();
-      if (view !== lastView && !this.navigation.flight) { lastView = view; this.reload(); }
+      if (this.navigation.flight) return;
+      const view = this.viewBox();
+      if (view !== lastView) { lastView = view; this.reload(); }
     }, 600);
     this.$('#compare').addEventListener('click', () => this.compare());
     this.$('#compare-colour').addEventListener('change', () => this.colourByChange());
