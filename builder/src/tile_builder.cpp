@@ -169,10 +169,11 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         seen[w] = 0;
     }
     // The reference's vertices first: their maximum, often the larger, lets most lattice points go
-    // with a hinted triangle's check.
+    // with a hinted triangle's check. The tile's own vertices are the reference's, in its run
+    // (simplification only removes vertices), so they need no query (−12 % of the measure).
     const double measured = lattice_max_distance(local.positions, local.indices, input.reference_triangle_area,
                                                  4 * options.error_samples, reference.distance, input.range,
-                                                 max_distance(reference_vertices, tile_surface));
+                                                 max_distance(reference_vertices, tile_surface), Corners::on_surface);
     r.measured_error = measured;
     r.times.measure_s = seconds_since(clock);
 

@@ -225,6 +225,29 @@ TEST(SurfaceDistance, LatticeMaxDistanceIsTheLargestOfItsPoints) {
               brute(wavy_points, to_coarse, {}));
 }
 
+// A coarse grid whose vertices are the fine wavy grid's (every sixth): with Corners::on_surface
+// their known 0 stands for their queries, and the answer is still the largest of the lattice's
+// points; a surface whose corners are off the reference still needs them measured.
+TEST(SurfaceDistance, LatticeCornersOnTheSurfaceNeedNoQuery) {
+    auto wave = [](double u, double v) { return std::array<double, 3>{u, v, 0.04 * std::sin(11 * u) * std::cos(8 * v)}; };
+    const Soup wavy = grid(48, wave), coarse = grid(8, wave);
+    const double fine_area = 1.0 / (2 * 48 * 48);
+    const tessera::SurfaceDistance to_wavy(wavy.positions, wavy.indices);
+    double worst = 0;
+    for (std::size_t v = 0; v < coarse.positions.size() / 3; ++v)
+        EXPECT_EQ(to_wavy.distance({coarse.positions[3 * v], coarse.positions[3 * v + 1], coarse.positions[3 * v + 2]}), 0.0);
+    for (const auto& p : tessera::lattice_points(coarse.positions, coarse.indices, fine_area, 800000))
+        worst = std::max(worst, to_wavy.distance(p));
+    ASSERT_GT(worst, 1e-3);
+    EXPECT_EQ(tessera::lattice_max_distance(coarse.positions, coarse.indices, fine_area, 800000, to_wavy, {}, 0,
+                                            tessera::Corners::on_surface), worst);
+    EXPECT_EQ(tessera::lattice_max_distance(coarse.positions, coarse.indices, fine_area, 800000, to_wavy), worst);
+    // Lifted off the surface by 0.5, the corners are the farthest points: measured, they count.
+    Soup lifted = coarse;
+    for (std::size_t v = 0; v < lifted.positions.size() / 3; ++v) lifted.positions[3 * v + 2] += 0.5f;
+    EXPECT_GT(tessera::lattice_max_distance(lifted.positions, lifted.indices, fine_area, 800000, to_wavy), 0.45);
+}
+
 // The triangles tried first are those that answered neighbouring points: a wrong one would skip a
 // point that raises the maximum. Two sheets 0.3 apart, each wavy (the reference) over flat (the
 // measured surface), their triangles interleaved so that consecutive triangles lie on different

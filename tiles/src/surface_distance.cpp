@@ -532,13 +532,18 @@ std::vector<Eigen::Vector3d> lattice_points(std::span<const float> positions, st
 
 double lattice_max_distance(std::span<const float> positions, std::span<const std::uint32_t> indices,
                             double reference_triangle_area, std::size_t limit, const SurfaceDistance& to, TriangleRange range,
-                            double at_least) {
+                            double at_least, Corners corners) {
     auto at = [&](std::uint32_t v) { return Eigen::Vector3d(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]); };
-    std::vector<char> used(positions.size() / 3, 0);
-    std::vector<Eigen::Vector3d> corners;
-    for (std::uint32_t v : indices)
-        if (!used[v]) used[v] = 1, corners.emplace_back(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]);
-    const double corners_off = max_distance(corners, to, range);
+    double corners_off = 0;  // on the surface: a query each (exact, mostly Embree's) for a known 0
+    if (corners == Corners::measure) {
+        std::vector<char> used(positions.size() / 3, 0);
+        std::vector<Eigen::Vector3d> points;
+        for (std::uint32_t v : indices)
+            if (!used[v]) used[v] = 1, points.emplace_back(positions[3 * v], positions[3 * v + 1], positions[3 * v + 2]);
+        corners_off = max_distance(points, to, range);
+    } else if (to.empty() && !indices.empty()) {
+        corners_off = INFINITY;
+    }
     if (indices.size() < 3 || !std::isfinite(corners_off)) return std::max(corners_off, at_least);
     const std::vector<int> order = lattice_orders(positions, indices, reference_triangle_area, limit);
     std::atomic<double> worst{std::max(corners_off, at_least)};

@@ -112,10 +112,13 @@ double max_distance(std::span<const Eigen::Vector3d> samples, const SurfaceDista
 // triangle of `to` within the largest so far (the distance is 1-Lipschitz: a point near a corner
 // or near the last point queried needs not even that). A known lower bound `at_least` of the
 // result (another direction's maximum, measured first) lets more points go without a distance:
-// the result is then the larger of the two.
+// the result is then the larger of the two. `Corners::on_surface` says that every vertex of the
+// surface is a vertex of `to`'s triangles in `range` (a simplification of them, as the builder's
+// tiles are), so their distance, 0, is known without a query.
+enum class Corners { measure, on_surface };
 double lattice_max_distance(std::span<const float> positions, std::span<const std::uint32_t> indices,
                             double reference_triangle_area, std::size_t limit, const SurfaceDistance& to,
-                            TriangleRange range = {}, double at_least = 0);
+                            TriangleRange range = {}, double at_least = 0, Corners corners = Corners::measure);
 
 // The points lattice_max_distance() measures, corners included (shared corners once per triangle).
 std::vector<Eigen::Vector3d> lattice_points(std::span<const float> positions, std::span<const std::uint32_t> indices,
