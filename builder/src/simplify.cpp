@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <numeric>
-#include <unordered_map>
 
 #include <meshoptimizer.h>
 
@@ -14,13 +13,21 @@ namespace tessera {
 
 LocalMesh make_local(const Mesh& mesh, std::span<const std::uint32_t> indices) {
     LocalMesh local;
-    std::unordered_map<std::uint32_t, std::uint32_t> remap;
-    remap.reserve(indices.size() / 2);
+    // Mesh vertex → local vertex in an open-addressed table (linear probing) with a slot per index,
+    // so never full (a closed surface fills a sixth of it): std::unordered_map took a node
+    // allocation per vertex, and malloc and free were 5 % of the untextured build's CPU.
+    std::size_t size = 64;
+    while (size < indices.size()) size *= 2;
+    std::vector<std::uint64_t> slots(size, ~std::uint64_t(0));  // mesh vertex << 32 | local vertex
     local.indices.reserve(indices.size());
     for (std::uint32_t v : indices) {
-        auto [it, inserted] = remap.try_emplace(v, std::uint32_t(local.source_vertex.size()));
-        if (inserted) local.source_vertex.push_back(v);
-        local.indices.push_back(it->second);
+        std::size_t h = (std::size_t(v) * 0x9E3779B1u) & (size - 1);
+        while (slots[h] != ~std::uint64_t(0) && std::uint32_t(slots[h] >> 32) != v) h = (h + 1) & (size - 1);
+        if (slots[h] == ~std::uint64_t(0)) {
+            slots[h] = std::uint64_t(v) << 32 | std::uint32_t(local.source_vertex.size());
+            local.source_vertex.push_back(v);
+        }
+        local.indices.push_back(std::uint32_t(slots[h]));
     }
     local.positions.resize(local.source_vertex.size() * 3);
     for (std::size_t i = 0; i < local.source_vertex.size(); ++i)
