@@ -19,8 +19,8 @@ find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json REQUIRED)
 # meshoptimizer 0.22, Debian 13's source package from Debian's archive (checked by its SHA-256),
-# built with the project: Debian 12's 0.18 places a simplified border badly where it meets long
-# thin triangles, so a tile could not be simplified from its locked-border LOD input (tile_builder.cpp).
+# built with the project: with Debian 12's 0.18, a tile simplified from its locked-border LOD input
+# (tile_builder.cpp) strayed from the surface along its border (errors 1.7×, one tile 6.5×).
 # Offline: -DFETCHCONTENT_SOURCE_DIR_MESHOPTIMIZER=<the unpacked tarball>.
 include(FetchContent)
 FetchContent_Declare(meshoptimizer

@@ -5,9 +5,9 @@
 
 #include <meshoptimizer.h>
 
-static_assert(MESHOPTIMIZER_VERSION >= 220, "meshoptimizer 0.22 or later (CMakeLists.txt fetches it)");
-
 #include "tessera/builder/skirt.hpp"
+
+static_assert(MESHOPTIMIZER_VERSION >= 220, "meshoptimizer 0.22 or later (CMakeLists.txt fetches it)");
 
 namespace tessera {
 

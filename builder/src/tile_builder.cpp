@@ -5,7 +5,6 @@
 #include <chrono>
 #include <cmath>
 
-
 #include "tessera/builder/bake.hpp"
 #include "tessera/builder/simplify.hpp"
 #include "tessera/builder/skirt.hpp"
@@ -127,8 +126,8 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     // The LOD input first, its border locked (about a triangle per border edge: the interior keeps
     // the tile's density); then the tile from it, its border free, a quarter of the work of a second
     // call on the merged children. With meshoptimizer 0.22 the tiles' measured errors are no worse
-    // for it (height 1 of the 10 M cave: 0.88× the direct call's, mean); 0.18 placed the border badly
-    // along the LOD input's long thin triangles (1.7×, one tile 6.5×).
+    // for it (height 1 of the 10 M cave, mean: 0.88× 0.22's direct call's, 0.82× 0.18's); with 0.18
+    // this order made them 1.7× (one tile 6.5×): its simplified borders strayed from the surface.
     const std::size_t border = border_edges_welded(position_weld(merged), merged.indices).size();
     r.lod_input = simplify_tile(merged, input.target_triangles + border, Borders::lock);
     r.indices = simplify_within_budget(simplification_input(mesh, r.lod_input, Seams::ignore), input.target_triangles,
