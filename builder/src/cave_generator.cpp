@@ -10,7 +10,6 @@
 #include "tessera/builder/image_codec.hpp"
 #include "tessera/readers.hpp"
 
-
 #include <nlohmann/json.hpp>
 
 #include <algorithm>

@@ -130,8 +130,10 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     // this order made them 1.7× (one tile 6.5×): its simplified borders strayed from the surface.
     const std::size_t border = border_edges_welded(position_weld(merged), merged.indices).size();
     r.lod_input = simplify_tile(merged, input.target_triangles + border, Borders::lock);
-    r.indices = simplify_within_budget(simplification_input(mesh, r.lod_input, Seams::ignore), input.target_triangles,
-                                       options.tile_triangles);
+    // Its vertices are some of the merged surface's, already one per position: no second weld.
+    LocalMesh coarse = make_local(mesh, r.lod_input);
+    coarse.one_per_position = true;
+    r.indices = simplify_within_budget(coarse, input.target_triangles, options.tile_triangles);
     const LocalMesh local = make_local(mesh, r.indices);
     r.times.simplify_s = seconds_since(clock);
 
