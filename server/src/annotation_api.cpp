@@ -27,6 +27,7 @@ using Req = http::request<http::string_body>;
 
 constexpr std::size_t kDefaultPageSize = 100;
 constexpr std::size_t kMaxPageSize = 1000;
+constexpr int kMaxJsonDepth = 64;
 constexpr const char* kJsonLd = "application/ld+json; profile=\"http://www.w3.org/ns/anno.jsonld\"";
 
 std::string_view field(const Req& req, http::field name) {
@@ -76,6 +77,8 @@ std::string url_decode(std::string_view s, const std::string& name) {
             i += 2;
         } else out += s[i];
     }
+    if (!valid_utf8(out))
+        fail(http::status::bad_request, name == "name" ? "a query parameter name is not valid UTF-8" : "query parameter " + name + ": not valid UTF-8");
     return out;
 }
 
@@ -124,10 +127,18 @@ long long parse_integer(const std::string& text, const std::string& name, long l
 }
 
 json parse_body(const Req& req) {
+    // Bounded at parse time: copying, dumping or merging a deeper document recurses once per level.
+    const auto bounded = [](int depth, json::parse_event_t, json&) {
+        if (depth > kMaxJsonDepth)
+            fail(http::status::bad_request, "request body: JSON nested deeper than " + std::to_string(kMaxJsonDepth) + " levels");
+        return true;
+    };
     try {
-        return json::parse(req.body());
+        return json::parse(req.body(), bounded);
     } catch (const json::parse_error& e) {
         fail(http::status::bad_request, std::string("malformed JSON in request body: ") + e.what());
+    } catch (const json::out_of_range& e) {
+        fail(http::status::bad_request, std::string("request body: ") + e.what());  // 406: a number beyond double's range
     }
 }
 
@@ -197,9 +208,13 @@ struct Forbidden {
     Role needed, role;
 };
 
-std::string base_url(const Req& req) {
+// What ids and Content-Location start with: --public-url, else the Host the client used.
+std::string base_url(const Req& req, const std::string& public_url) {
+    if (!public_url.empty()) return public_url;
     const auto host = field(req, http::field::host);
-    return host.empty() ? std::string() : "http://" + std::string(host);
+    if (host.empty()) return {};
+    if (!valid_host(host)) fail(http::status::bad_request, "Host header: expected host[:port]");
+    return "http://" + std::string(host);
 }
 
 }  // namespace
@@ -208,6 +223,7 @@ AnnotationApi::AnnotationApi(const ServerOptions& options, AnnotationStore& stor
     : vocabulary_(Vocabulary::builtin()),
       tokens_(options.tokens),
       public_read_(options.public_read),
+      public_url_(options.public_url),
       tilesets_root_(std::move(tilesets_root)),
       store_(&store) {
     for (const auto& file : options.vocabulary) {
@@ -299,14 +315,25 @@ const char* AnnotationApi::allow(const std::vector<std::string>& s) {
     return nullptr;
 }
 
+const ApiToken* AnnotationApi::token_of(std::string_view auth) const {
+    if (!auth.starts_with("Bearer ")) return nullptr;
+    // Only digests are kept; comparing digests leaks nothing useful about the token through timing.
+    const auto digest = sha256_hex(auth.substr(7));
+    for (const auto& t : tokens_)
+        if (t.token_sha256 == digest) return &t;
+    return nullptr;
+}
+
+std::optional<std::string> AnnotationApi::user_of(std::string_view authorization) const {
+    const auto* t = token_of(authorization);
+    return t ? std::optional<std::string>(t->user) : std::nullopt;
+}
+
 AnnotationApi::Caller AnnotationApi::authenticate(const Req& req) const {
     const auto auth = field(req, http::field::authorization);
     if (auth.empty()) return {};
     if (!auth.starts_with("Bearer ")) fail(http::status::unauthorized, "Authorization must be \"Bearer <token>\"");
-    // Only digests are kept; comparing digests leaks nothing useful about the token through timing.
-    const auto digest = sha256_hex(auth.substr(7));
-    for (const auto& t : tokens_)
-        if (t.token_sha256 == digest) return {t.user, t.role};
+    if (const auto* t = token_of(auth)) return {t->user, t->role};
     fail(http::status::unauthorized, "unknown or revoked token");
 }
 
@@ -443,7 +470,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     if (!write && !public_read_) require(caller, Role::viewer, "reading (public-read is off)");
     if (write) require(caller, Role::surveyor, "writing");
     const auto query = parse_query(query_text);
-    const auto base = base_url(req);
+    const auto base = base_url(req, public_url_);
     auto json_reply = [](http::status st, const json& j, const char* type = "application/json") {
         return ApiReply{st, j.dump(), type, {}};
     };
@@ -778,7 +805,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     else if (current->creator != caller.user) require(caller, Role::reviewer, "changing another user's annotation");
     if (if_match.empty() && !restore)
         fail(http::status::precondition_required, "If-Match with the annotation's current ETag is required");
-    if (!if_match.empty() && if_match != "*" && !if_none_match_matches(if_match, etag_of(*current))) {
+    if (!if_match.empty() && !if_match_matches(if_match, etag_of(*current))) {
         ApiError e(http::status::precondition_failed, "annotation " + id + " changed since that ETag; current is " + etag_of(*current));
         throw e;
     }

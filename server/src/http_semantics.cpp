@@ -58,6 +58,75 @@ bool if_none_match_matches(std::string_view header, std::string_view etag) {
     return false;
 }
 
+bool if_match_matches(std::string_view header, std::string_view etag) {
+    header = trim(header);
+    if (header == "*") return true;
+    if (etag.starts_with("W/")) return false;
+    while (!header.empty()) {
+        auto comma = header.find(',');
+        auto item = trim(header.substr(0, comma));
+        if (item == etag) return true;
+        if (comma == std::string_view::npos) break;
+        header.remove_prefix(comma + 1);
+    }
+    return false;
+}
+
+bool valid_utf8(std::string_view text) {
+    const auto* s = reinterpret_cast<const unsigned char*>(text.data());
+    const std::size_t n = text.size();
+    for (std::size_t i = 0; i < n;) {
+        const unsigned char c = s[i];
+        if (c < 0x80) {
+            ++i;
+            continue;
+        }
+        std::size_t length = 0;
+        unsigned char lo = 0x80, hi = 0xbf;  // the range of the second byte (RFC 3629 section 4)
+        if (c >= 0xc2 && c <= 0xdf) length = 2;
+        else if (c >= 0xe0 && c <= 0xef) {
+            length = 3;
+            if (c == 0xe0) lo = 0xa0;
+            if (c == 0xed) hi = 0x9f;
+        } else if (c >= 0xf0 && c <= 0xf4) {
+            length = 4;
+            if (c == 0xf0) lo = 0x90;
+            if (c == 0xf4) hi = 0x8f;
+        } else {
+            return false;
+        }
+        if (i + length > n || s[i + 1] < lo || s[i + 1] > hi) return false;
+        for (std::size_t k = 2; k < length; ++k)
+            if (s[i + k] < 0x80 || s[i + k] > 0xbf) return false;
+        i += length;
+    }
+    return true;
+}
+
+bool valid_host(std::string_view host) {
+    if (host.empty()) return false;
+    std::string_view name = host, port;
+    if (host.front() == '[') {
+        const auto close = host.find(']');
+        if (close == std::string_view::npos) return false;
+        const auto literal = host.substr(1, close - 1);
+        if (literal.empty() || literal.find_first_not_of("0123456789abcdefABCDEF:.") != std::string_view::npos) return false;
+        const auto rest = host.substr(close + 1);
+        if (!rest.empty() && rest.front() != ':') return false;
+        port = rest.empty() ? rest : rest.substr(1);
+        name = {};
+    } else if (const auto colon = host.rfind(':'); colon != std::string_view::npos) {
+        name = host.substr(0, colon);
+        port = host.substr(colon + 1);
+        if (name.empty()) return false;
+    }
+    // Letters, digits and "-._~" only: nothing that could leave a URL or a JSON string.
+    for (char c : name)
+        if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-' && c != '.' && c != '_' && c != '~') return false;
+    if (host.back() == ':') return false;
+    return port.size() <= 5 && port.find_first_not_of("0123456789") == std::string_view::npos;
+}
+
 std::string http_date(std::time_t t) {
     std::tm tm{};
     gmtime_r(&t, &tm);

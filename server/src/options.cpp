@@ -1,5 +1,6 @@
 #include "tessera/server/options.hpp"
 #include "tessera/server/sha256.hpp"
+#include "tessera/server/static_files.hpp"
 
 #include <boost/program_options.hpp>
 #include <nlohmann/json.hpp>
@@ -36,8 +37,25 @@ po::options_description make_description() {
         ("rate-read", po::value<double>(), "API reads per second per token (or client address), bursts of as many; 0 = no limit (default)")
         ("rate-write", po::value<double>(), "API writes per second per token (or client address), bursts of as many; 0 = no limit (default)")
         ("request-timeout", po::value<unsigned>(), "seconds to receive one whole request, idle keep-alive time included (default 30)")
-        ("shutdown-timeout", po::value<unsigned>(), "seconds in-flight requests get to finish on SIGTERM/SIGINT (default 10)");
+        ("shutdown-timeout", po::value<unsigned>(), "seconds in-flight requests get to finish on SIGTERM/SIGINT (default 10)")
+        ("public-url", po::value<std::string>(), "http(s)://host[:port][/prefix] that annotation ids and links start with (default: from the Host header)")
+        ("max-connections", po::value<unsigned>(), "open connections at once; more are answered 503 and closed (default 1024)")
+        ("max-body-memory", po::value<unsigned>(), "MiB of request bodies received at once; a request beyond is answered 503 (default 64)")
+        ("work-timeout", po::value<unsigned>(), "seconds one API request may work before it is answered 503 (default 10)");
     return desc;
+}
+
+// Scheme and authority (and a path prefix) without a trailing slash, checked like a Host header.
+std::string checked_public_url(std::string url, const std::string& where) {
+    while (!url.empty() && url.back() == '/') url.pop_back();
+    const auto scheme = url.find("://");
+    const auto authority_end = scheme == std::string::npos ? scheme : url.find('/', scheme + 3);
+    const auto prefix = authority_end == std::string::npos ? std::string() : url.substr(authority_end);
+    const bool ok = (url.starts_with("http://") || url.starts_with("https://")) &&
+                    valid_host(std::string_view(url).substr(scheme + 3, authority_end == std::string::npos ? std::string::npos : authority_end - scheme - 3)) &&
+                    prefix.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-._~/") == std::string::npos;
+    if (!ok) throw std::runtime_error(where + ": expected http://host[:port] or https://host[:port], optionally with a /path prefix");
+    return url;
 }
 
 std::uint16_t checked_port(long long value, const std::string& where) {
@@ -130,6 +148,11 @@ void apply_config(const std::filesystem::path& file, ServerOptions& o, bool& hav
                 o.vocabulary.emplace_back(v.get<std::string>());
             }
         }
+        else if (key == "public-url") { need(value.is_string(), "a string"); o.public_url = checked_public_url(value.get<std::string>(), where); }
+        else if (key == "max-connections" || key == "max-body-memory" || key == "work-timeout") {
+            need(value.is_number_unsigned() && value.get<unsigned>() > 0, "a positive integer");
+            (key == "max-connections" ? o.max_connections : key == "max-body-memory" ? o.max_body_memory : o.work_timeout) = value.get<unsigned>();
+        }
         else if (key == "public-read") { need(value.is_boolean(), "true or false"); o.public_read = value.get<bool>(); }
         else if (key == "zones") { need(value.is_string(), "a file name"); o.zones = value.get<std::string>(); }
         else if (key == "tokens") {
@@ -197,6 +220,14 @@ ParseResult parse_options(const std::vector<std::string>& args) {
                 if (v == 0) throw std::runtime_error(std::string("--") + key + " must be at least 1 second");
                 (std::string(key) == "request-timeout" ? o.request_timeout : o.shutdown_timeout) = v;
             }
+        for (const char* key : {"max-connections", "max-body-memory", "work-timeout"})
+            if (vm.count(key)) {
+                const unsigned v = vm[key].as<unsigned>();
+                if (v == 0) throw std::runtime_error(std::string("--") + key + " must be at least 1");
+                const std::string k = key;
+                (k == "max-connections" ? o.max_connections : k == "max-body-memory" ? o.max_body_memory : o.work_timeout) = v;
+            }
+        if (vm.count("public-url")) o.public_url = checked_public_url(vm["public-url"].as<std::string>(), "--public-url");
         if (vm.count("vocabulary"))
             for (const auto& v : vm["vocabulary"].as<std::vector<std::string>>()) o.vocabulary.emplace_back(v);
         if (vm.count("public-read")) o.public_read = vm["public-read"].as<bool>();

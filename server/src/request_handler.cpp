@@ -259,8 +259,9 @@ std::optional<Response> RequestHandler::rate_limited(const Request& req, const s
     const bool read = req.method() == http::verb::get || req.method() == http::verb::head;
     auto& limit = read ? read_limit_ : write_limit_;
     if (!limit.enabled()) return std::nullopt;
-    const auto auth = field(req, http::field::authorization);
-    const std::string client = auth.starts_with("Bearer ") ? "token " + std::string(auth.substr(7)) : "address " + address;
+    // Only a known token has a bucket of its own: any other string would be new state per request.
+    const auto user = annotations_.user_of(field(req, http::field::authorization));
+    const std::string client = user ? "user " + *user : "address " + address;
     const double wait = limit.take(client);
     if (wait <= 0) return std::nullopt;
     auto res = error(req, http::status::too_many_requests,
@@ -278,6 +279,10 @@ Response RequestHandler::handle(const Request& req) {
     Response res = [&]() -> Response {
         if (target.size() > kTargetLimit) return error(req, http::status::uri_too_long, "request target too long", false);
         if (target.empty() || target.front() != '/') return error(req, http::status::bad_request, "request target must be an absolute path", false);
+        // RFC 9112 3.2: an HTTP/1.1 request has exactly one Host.
+        const auto hosts = req.count(http::field::host);
+        if ((req.version() >= 11 && hosts == 0) || hosts > 1)
+            return error(req, http::status::bad_request, hosts ? "more than one Host header" : "HTTP/1.1 request without a Host header", false);
         const auto path = target.substr(0, target.find('?'));
         const auto query = target.find('?') == std::string_view::npos ? std::string_view() : target.substr(target.find('?') + 1);
         if (starts_with_segment(path, "/api")) return handle_api(req, path, query);
@@ -324,7 +329,7 @@ StringResponse RequestHandler::error(const Request& req, http::status status, co
     if (api) {
         res.set(http::field::content_type, "application/json");
         res.set(http::field::cache_control, "no-store");
-        res.body() = json{{"error", message}, {"status", static_cast<int>(status)}}.dump();
+        res.body() = json{{"error", message}, {"status", static_cast<int>(status)}}.dump(-1, ' ', false, json::error_handler_t::replace);
     } else {
         res.set(http::field::content_type, "text/plain; charset=utf-8");
         res.body() = message + "\n";
@@ -371,7 +376,12 @@ EmptyResponse RequestHandler::options_response(const Request& req, const char* a
 }
 
 Response RequestHandler::handle_api(const Request& req, std::string_view path, std::string_view query) {
-    if (auto segments = decode_path_segments(path); segments && segments->size() >= 2) {
+    // Every /api reply is JSON, which holds only UTF-8: a path that is not is refused before
+    // any part of it can reach a reply.
+    const auto segments = decode_path_segments(path);
+    if (!valid_utf8(path) || (segments && !std::all_of(segments->begin(), segments->end(), [](const auto& s) { return valid_utf8(s); })))
+        return error(req, http::status::bad_request, "request path is not valid UTF-8", true);
+    if (segments && segments->size() >= 2) {
         if (const char* allow = AnnotationApi::allow(*segments)) {
             if (req.method() == http::verb::options) return options_response(req, allow);
             const std::string allowed(allow);
@@ -423,7 +433,8 @@ Response RequestHandler::handle_api(const Request& req, std::string_view path, s
     json list = json::array();
     for (const auto& name : list_tilesets(tilesets_root_))
         list.push_back({{"name", name}, {"url", "/tilesets/" + percent_encode_segment(name) + "/tileset.json"}});
-    return json_response(req, http::status::ok, list.dump());
+    // A folder name need not be UTF-8; its URL is exact, its name shown with U+FFFD.
+    return json_response(req, http::status::ok, list.dump(-1, ' ', false, json::error_handler_t::replace));
 }
 
 Response RequestHandler::handle_static(const Request& req, std::string_view path) {

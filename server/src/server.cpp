@@ -65,6 +65,9 @@ struct ServerContext {
     net::thread_pool& api_workers;
     bool quiet;
     std::chrono::seconds request_timeout;
+    unsigned max_connections;
+    std::atomic<std::int64_t> body_bytes_free;  // of --max-body-memory, for bodies being received
+    std::atomic<unsigned> connections{0};
     std::atomic<bool> stopping{false};
     std::mutex sessions_mutex;
     std::unordered_map<Session*, std::weak_ptr<Session>> sessions;
@@ -76,8 +79,11 @@ public:
         beast::error_code ec;
         const auto remote = stream_.socket().remote_endpoint(ec);
         address_ = ec ? std::string("?") : remote.address().to_string();
+        ++ctx_.connections;
     }
     ~Session() {
+        release_body_bytes();
+        --ctx_.connections;
         std::lock_guard lock(ctx_.sessions_mutex);
         ctx_.sessions.erase(this);
     }
@@ -110,6 +116,7 @@ public:
 private:
     void do_read() {
         if (ctx_.stopping) return do_close();
+        release_body_bytes();
         parser_.emplace();
         parser_->header_limit(kHeaderLimit);
         parser_->body_limit(kBodyLimit);
@@ -117,7 +124,58 @@ private:
         // when it passes, however steadily it sends.
         stream_.expires_after(ctx_.request_timeout);
         reading_ = true;
+        http::async_read_header(stream_, buffer_, *parser_, beast::bind_front_handler(&Session::on_header, shared_from_this()));
+    }
+
+    // Between header and body: the framing is checked, and the body's bytes are taken from the
+    // shared budget before they are read, so that many slow uploads cannot fill the memory.
+    void on_header(beast::error_code ec, std::size_t) {
+        if (ec || shut_) return on_read(ec, 0);
+        const auto& h = parser_->get();
+        // A body framed by anything but chunked or Content-Length cannot be delimited: reading
+        // on would take its bytes for the next request (RFC 9112 6.3).
+        if (h.count(http::field::transfer_encoding) && (!parser_->chunked() || h.count(http::field::content_length)))
+            return refuse(http::status::bad_request, "Transfer-Encoding other than chunked (or with Content-Length) is not supported");
+        const std::uint64_t body = parser_->chunked() ? kBodyLimit : parser_->content_length().value_or(0);
+        if (body > 0) {
+            if (ctx_.body_bytes_free.fetch_sub(static_cast<std::int64_t>(body)) < static_cast<std::int64_t>(body)) {
+                ctx_.body_bytes_free += static_cast<std::int64_t>(body);
+                return refuse(http::status::service_unavailable, "too many request bodies are being received (--max-body-memory); retry shortly");
+            }
+            body_reserved_ = body;
+        }
+        if (parser_->is_done()) return on_read({}, 0);
         http::async_read(stream_, buffer_, *parser_, beast::bind_front_handler(&Session::on_read, shared_from_this()));
+    }
+
+    void release_body_bytes() {
+        ctx_.body_bytes_free += static_cast<std::int64_t>(body_reserved_);
+        body_reserved_ = 0;
+    }
+
+    // An answer to a request that is not read on; the connection closes after it.
+    void refuse(http::status status, const std::string& message) {
+        reading_ = false;
+        method_ = std::string(parser_->get().method_string());
+        target_ = std::string(parser_->get().target());
+        start_ = std::chrono::steady_clock::now();
+        auto res = ctx_.handler.bad_request_response(status, message);
+        if (status == http::status::service_unavailable) res.set(http::field::retry_after, "1");
+        send(std::move(res));
+    }
+
+    // The last resort: an exception out of the handler is a 500 and a log line, never the end of
+    // the process.
+    Response answer(const Request& req) {
+        try {
+            if (auto refused = ctx_.handler.rate_limited(req, address_)) return std::move(*refused);
+            return ctx_.handler.handle(req);
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "tessera-serve: %s %s: uncaught: %s\n", method_.c_str(), target_.c_str(), e.what());
+        } catch (...) {
+            std::fprintf(stderr, "tessera-serve: %s %s: uncaught exception\n", method_.c_str(), target_.c_str());
+        }
+        return ctx_.handler.bad_request_response(http::status::internal_server_error, "internal error (see the server log)");
     }
 
     void on_read(beast::error_code ec, std::size_t) {
@@ -141,11 +199,10 @@ private:
         auto req = std::make_shared<Request>(parser_->release());
         method_ = std::string(req->method_string());
         target_ = std::string(req->target());
-        if (auto refused = ctx_.handler.rate_limited(*req, address_)) return send(std::move(*refused));
-        if (!RequestHandler::is_blocking(*req)) return send(ctx_.handler.handle(*req));
+        if (!RequestHandler::is_blocking(*req)) return send(answer(*req));
         // The work guard keeps the I/O loop running (also through a shutdown) until the answer is sent.
         net::post(ctx_.api_workers, [self = shared_from_this(), req, guard = net::make_work_guard(stream_.get_executor())] {
-            auto res = std::make_shared<Response>(self->ctx_.handler.handle(*req));
+            auto res = std::make_shared<Response>(self->answer(*req));
             net::dispatch(self->stream_.get_executor(), [self, res] { self->send(std::move(*res)); });
         });
     }
@@ -280,6 +337,7 @@ private:
     std::string address_;
     beast::flat_buffer buffer_;
     std::optional<http::request_parser<http::string_body>> parser_;
+    std::uint64_t body_reserved_ = 0;  // bytes of ctx_.body_bytes_free this request's body holds
     bool reading_ = false;
     bool shut_ = false;      // closed by a shutdown while waiting for a request
     bool timed_out_ = false;  // a file reply passed its write deadline
@@ -336,6 +394,14 @@ private:
         if (ec == net::error::operation_aborted || !acceptor_.is_open() || ctx_.stopping) return;
         if (ec) {
             std::fprintf(stderr, "tessera-serve: accept failed: %s\n", ec.message().c_str());
+        } else if (ctx_.connections >= ctx_.max_connections) {
+            // Refused before any of its bytes are read: a few bytes out, no state kept.
+            static constexpr char kBusy[] =
+                "HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain; charset=utf-8\r\nRetry-After: 1\r\n"
+                "Connection: close\r\nContent-Length: 46\r\n\r\ntoo many open connections (--max-connections)\n";
+            ::send(socket.native_handle(), kBusy, sizeof kBusy - 1, MSG_DONTWAIT | MSG_NOSIGNAL);
+            socket.shutdown(tcp::socket::shutdown_both, ec);
+            socket.close(ec);
         } else {
             socket.set_option(tcp::no_delay(true), ec);
             std::make_shared<Session>(std::move(socket), ctx_)->run();
@@ -381,7 +447,8 @@ void run_server(const ServerOptions& options) {
 
     const unsigned threads = options.threads ? options.threads : std::max(1u, std::thread::hardware_concurrency());
     net::thread_pool api_workers(kApiWorkers);
-    ServerContext ctx{handler, api_workers, options.quiet, std::chrono::seconds(options.request_timeout)};
+    ServerContext ctx{handler, api_workers, options.quiet, std::chrono::seconds(options.request_timeout), options.max_connections,
+                      static_cast<std::int64_t>(options.max_body_memory) * 1024 * 1024};
     // Declared after ctx: sessions still queued when a loop is destroyed (after the watchdog) use it.
     std::vector<std::unique_ptr<net::io_context>> contexts;
     std::vector<net::executor_work_guard<Executor>> open_until_stopped;  // a loop with no connection yet keeps running

@@ -927,10 +927,11 @@ TEST_F(Atlas, ListingItemsAreTheAnnotationsAsReadOneByOne) {
     EXPECT_EQ(page["items"][2], get_json(third));
     EXPECT_EQ(page["items"][1]["continues"], "http://127.0.0.1" + first);
     EXPECT_EQ(page["items"][0]["body"][1]["value"], "起甲，\"东壁\" \\ 下部");
-    // The host a client used is the base of every id, also when it needs escaping in JSON.
-    auto odd = get(port(), "/api/tilesets/listing/annotations?limit=1", {{"Host", "a\"b"}});
-    ASSERT_EQ(odd.result_int(), 200) << odd.body();
-    EXPECT_EQ(json::parse(odd.body())["items"][0]["id"], "http://a\"b" + first);
+    // The host a client used is the base of every id; one that is no host[:port] is refused.
+    auto other = get(port(), "/api/tilesets/listing/annotations?limit=1", {{"Host", "atlas.example.org:8080"}});
+    ASSERT_EQ(other.result_int(), 200) << other.body();
+    EXPECT_EQ(json::parse(other.body())["items"][0]["id"], "http://atlas.example.org:8080" + first);
+    EXPECT_EQ(get(port(), "/api/tilesets/listing/annotations?limit=1", {{"Host", "a\"b"}}).result_int(), 400);
 }
 
 TEST_F(Atlas, WebAnnotationProtocolHeadersAndPreferences) {

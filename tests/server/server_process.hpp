@@ -13,6 +13,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -40,7 +41,10 @@ public:
             close(fds[0]);
             close(fds[1]);
             std::vector<char*> argv;
-            std::string exe = TESSERA_SERVE_EXE;
+            // TESSERA_TEST_SERVE_EXE runs the tests against another build (an older one, to see
+            // that a regression test fails there).
+            const char* other = std::getenv("TESSERA_TEST_SERVE_EXE");
+            std::string exe = other && *other ? other : TESSERA_SERVE_EXE;
             argv.push_back(exe.data());
             std::vector<std::string> copy = args;
             for (auto& a : copy) argv.push_back(a.data());

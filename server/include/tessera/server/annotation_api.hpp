@@ -45,6 +45,9 @@ public:
     // The Allow value of an annotation route, or nullptr if `segments` (decoded /api/... path) is none.
     static const char* allow(const std::vector<std::string>& segments);
 
+    // The user of a known bearer token in an Authorization value; nullopt for any other value.
+    std::optional<std::string> user_of(std::string_view authorization) const;
+
     // Handles a request whose route allow() knows and whose method it allows. Throws ApiError.
     ApiReply handle(const boost::beast::http::request<boost::beast::http::string_body>& req,
                     const std::vector<std::string>& segments, std::string_view query);
@@ -54,6 +57,7 @@ private:
         std::string user;
         Role role = Role::none;  // none: no token
     };
+    const ApiToken* token_of(std::string_view authorization) const;
     Caller authenticate(const boost::beast::http::request<boost::beast::http::string_body>& req) const;
     // Throws 401 without a token, 403 (naming the role needed and the caller's) below `needed`.
     void require(const Caller& caller, Role needed, const std::string& action) const;
@@ -85,6 +89,7 @@ private:
     Vocabulary vocabulary_;
     std::vector<ApiToken> tokens_;
     bool public_read_ = true;
+    std::string public_url_;
     std::filesystem::path tilesets_root_;
     AnnotationStore* store_;
     std::map<std::string, std::vector<Zone>> zones_;

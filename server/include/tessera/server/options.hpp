@@ -44,6 +44,10 @@ struct ServerOptions {
     unsigned shutdown_timeout = 10;     // --shutdown-timeout S: on SIGTERM/SIGINT, wait this long for in-flight requests
     bool public_read = true;            // --public-read: reading the annotation API needs no token
     std::filesystem::path zones;        // --zones FILE: named zones per tileset (empty = top-level tiles)
+    std::string public_url;             // --public-url URL: base of ids and Content-Location (empty = from Host)
+    unsigned max_connections = 1024;    // --max-connections N: open connections at once; more are refused
+    unsigned max_body_memory = 64;      // --max-body-memory MIB: request bodies being received at once
+    unsigned work_timeout = 10;         // --work-timeout S: the most one API request may work on a worker
 };
 
 // Result of parsing: either options to run with, or text to print and an exit code

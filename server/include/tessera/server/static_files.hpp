@@ -39,6 +39,14 @@ std::string make_etag(std::uint64_t size, std::int64_t mtime_ns);
 std::string gzip_etag(const std::string& etag);
 // If-None-Match against the current ETag: "*", comma lists and W/ (weak comparison).
 bool if_none_match_matches(std::string_view header, std::string_view etag);
+// If-Match against the current ETag: "*" or a comma list, compared strongly (RFC 9110 13.1.1):
+// a weak tag, in the header or as the current ETag, never matches.
+bool if_match_matches(std::string_view header, std::string_view etag);
+
+// Well-formed UTF-8 (RFC 3629): no overlong forms, surrogates or code points past U+10FFFF.
+bool valid_utf8(std::string_view text);
+// A Host header value (RFC 9110 7.2): a reg-name, IPv4 or [IPv6] literal, and an optional port.
+bool valid_host(std::string_view host);
 
 std::string http_date(std::time_t t);
 std::optional<std::time_t> parse_http_date(std::string_view text);
