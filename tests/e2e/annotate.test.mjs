@@ -71,8 +71,8 @@ describe('annotating in the web viewer', () => {
     const started = Date.now();
     const { page, errors } = await browser.openPage();
     await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
-    const { firstTexturedFrameMs } = await waitForReady(page);
-    t.diagnostic(`first textured frame after ${firstTexturedFrameMs.toFixed(0)} ms`);
+    const { firstFrameMs } = await waitForReady(page);
+    t.diagnostic(`first frame after ${firstFrameMs.toFixed(0)} ms`);
     assert.ok(await page.evaluate(() => window.tessera.atlasReady), 'the annotation panel did not open');
 
     // Without a token: read-only, and the panel says why.

@@ -73,7 +73,7 @@ describe('flying through the demo cave', () => {
     await cdp.send('Performance.enable');
     await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
     const ready = await waitForReady(page);
-    t.diagnostic(`first textured frame ${ready.sinceNavigationMs.toFixed(0)} ms after navigation (script started at ${ready.scriptStartMs.toFixed(0)} ms)`);
+    t.diagnostic(`first frame ${ready.sinceNavigationMs.toFixed(0)} ms after navigation (script started at ${ready.scriptStartMs.toFixed(0)} ms)`);
     if (limitMiB !== 512) await page.selectOption('#cache-limit', String(limitMiB));
     await page.keyboard.press('KeyF');
     assert.equal(await page.evaluate(() => window.tessera.stats().mode), 'walk');

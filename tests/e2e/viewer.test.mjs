@@ -38,11 +38,12 @@ describe('web viewer', () => {
   test('draws textured tiles of the cave, with statistics, and no console errors', async (t) => {
     const { page, errors } = await browser.openPage();
     await page.goto(`${base}/?tileset=/tilesets/cave/tileset.json`);
-    const { sinceNavigationMs, scriptStartMs } = await waitForReady(page);
+    const { sinceNavigationMs, scriptStartMs, textured } = await waitForReady(page);
+    assert.equal(textured, true, 'the first frame drew no textured tile');
     // The target is 2 s on localhost; timings on a shared machine are noisy, so this prints the figure
     // (tests/e2e/flythrough.test.mjs prints it too) and only fails far beyond it.
-    t.diagnostic(`first textured frame drawn ${sinceNavigationMs.toFixed(0)} ms after navigation (the script started at ${scriptStartMs.toFixed(0)} ms)`);
-    assert.ok(sinceNavigationMs < 10000, `first textured frame ${sinceNavigationMs.toFixed(0)} ms after navigation`);
+    t.diagnostic(`first frame drawn ${sinceNavigationMs.toFixed(0)} ms after navigation (the script started at ${scriptStartMs.toFixed(0)} ms)`);
+    assert.ok(sinceNavigationMs < 10000, `first frame ${sinceNavigationMs.toFixed(0)} ms after navigation`);
 
     await waitForIdle(page);
     const stats = await page.evaluate(() => window.tessera.stats());

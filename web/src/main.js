@@ -6,6 +6,8 @@ import { Overlay } from './overlay.js';
 import { tilesetName } from './api.js';
 import { SurfacePicker } from './picking.js';
 import { SurfaceBvh } from './surface_bvh.js';
+import { FirstFrameWatch, undrawableMessage } from './first_frame.js';
+import { unsupportedRequiredExtensions } from './tileset_contents.js';
 
 const startTime = performance.now();   // when this script began (the bundle is loaded and parsed)
 const container = document.getElementById('viewport');
@@ -16,13 +18,16 @@ function showMessage(text) {
   messageBox.hidden = false;
 }
 
-// Settled exactly once: with the time of the first frame that drew a textured tile, or the failure.
+// Settled exactly once: with the time of the first frame that drew tile content, or the failure.
 let settleReady;
 const ready = new Promise((resolve, reject) => { settleReady = { resolve, reject }; });
 ready.catch(() => {});   // failures are shown on the page; tests await it explicitly
 window.tessera = { ready };
 
+let failed = false;
 function fail(text) {
+  if (failed) return;   // the first failure is the cause; later ones follow from it
+  failed = true;
   showMessage(text);
   console.error(`tessera: ${text}`);
   settleReady.reject(new Error(text));
@@ -63,7 +68,7 @@ async function start() {
     return hit && { point: hit.point.toArray(), normal: hit.normal.toArray(), tileError: hit.tileError };
   };
   // The annotation atlas, for tilesets tessera-serve names (/tilesets/{name}/tileset.json), and the
-  // tiles' ray-cast hierarchies, once the first textured frame is drawn (their requests, DOM work and
+  // tiles' ray-cast hierarchies, once the first frame is drawn (their requests, DOM work and
   // worker would delay it), or 3 s after the tileset loaded if none comes. atlasReady resolves with
   // the panel, or null where there is none.
   let settleAtlas;
@@ -85,9 +90,20 @@ async function start() {
   tiles.addEventListener('load-root-tileset', () => performance.mark('tessera:tileset'));
   let firstModel = true;
   tiles.addEventListener('load-model', () => { if (firstModel) performance.mark('tessera:first-tile'); firstModel = false; });
+  const failures = [];   // tiles that failed to load: { url, message }
   tiles.addEventListener('load-error', ({ tile, error, url: failedUrl }) => {
     if (!tile) fail(`Could not load the tileset ${failedUrl}: ${error.message.replace(/^TilesRenderer: /, '')}`);
-    else console.warn(`tessera: tile ${failedUrl} failed: ${error.message}`);
+    else {
+      failures.push({ url: failedUrl, message: error.message });
+      console.warn(`tessera: tile ${failedUrl} failed: ${error.message}`);
+    }
+  });
+  tiles.addEventListener('load-tileset', ({ tileset, url: tilesetUrl }) => {
+    const missing = unsupportedRequiredExtensions(tileset);
+    if (missing.length === 0) return;
+    const message = `it requires ${missing.join(', ')}, which this viewer does not support`;
+    if (tileset === tiles.rootTileset) fail(`Could not show the tileset ${tilesetUrl}: ${message}.`);
+    else failures.push({ url: tilesetUrl, message });
   });
 
   // Textures go to the GPU as their tile arrives (one tile at a time), not all in the frame that first
@@ -104,7 +120,7 @@ async function start() {
   let fps = 0;
   let framesInSecond = 0;
   let secondStart = startTime;
-  let readySettled = false;
+  const firstFrame = new FirstFrameWatch();
 
   const stats = () => {
     const memory = tileMemory(tiles);
@@ -114,6 +130,7 @@ async function start() {
       tilesVisible: tiles.visibleTiles.size,
       tilesEvicted: evicted,
       texturedVisible: [...tiles.visibleTiles].filter((tile) => textured.has(tile)).length,
+      tilesFailed: failures.length,
       triangles,
       bytesDownloaded: bytes.bytes,
       requests: bytes.requests,
@@ -148,7 +165,8 @@ async function start() {
     tiles.update();
     layer?.update(tiles.errorTarget);
     renderer.render(scene, camera);
-    triangles = renderer.info.render.triangles;
+    const { triangles: drawnTriangles, lines, points } = renderer.info.render;
+    triangles = drawnTriangles;
 
     framesInSecond++;
     if (now - secondStart >= 1000) {
@@ -158,13 +176,24 @@ async function start() {
       overlay.budgetTiles(performance.memory?.usedJSHeapSize ?? 0);   // Chromium only; elsewhere the tiles get it all
       overlay.show(stats());
     }
-    if (!readySettled && triangles > 0 && [...tiles.visibleTiles].some((tile) => textured.has(tile))) {
-      readySettled = true;
+    const verdict = !firstFrame.verdict && firstFrame.update({
+      now,
+      rootLoaded: Boolean(tiles.root),
+      loading: tiles.downloadQueue.running || tiles.parseQueue.running || tiles.processNodeQueue.running,
+      drawnPrimitives: drawnTriangles + lines + points,
+      contentVisible: [...tiles.visibleTiles].some((tile) => tile.engineData.scene),
+    });
+    if (verdict === 'drawn') {
       // Once drawn: since navigation started (the page's time origin), and since this script began.
       const drawn = performance.now();
-      performance.mark('tessera:first-textured-frame');
+      performance.mark('tessera:first-frame');
       overlay.show(stats());
-      settleReady.resolve({ firstTexturedFrameMs: drawn - startTime, sinceNavigationMs: drawn, scriptStartMs: startTime });
+      settleReady.resolve({
+        firstFrameMs: drawn - startTime, sinceNavigationMs: drawn, scriptStartMs: startTime,
+        textured: [...tiles.visibleTiles].some((tile) => textured.has(tile)),
+      });
+    } else if (verdict === 'undrawable') {
+      fail(undrawableMessage(url, failures));
     }
   });
 }

@@ -1,7 +1,7 @@
 // Fast ray casts against tile meshes: every mesh of a loaded tile gets a bounding-volume hierarchy
 // (three-mesh-bvh), built in a worker so that loading tiles does not cost frames; until it arrives,
 // or where a geometry cannot go to the worker, a ray tests the mesh's triangles one by one. Nothing
-// is built before start() (the first textured frame): until then the worker would only compete with it.
+// is built before start() (the first frame drawn): until then the worker would only compete with it.
 import { Mesh } from 'three';
 
 let MeshBVH = null;   // three-mesh-bvh, loaded by start() (a chunk of its own)

@@ -2,6 +2,8 @@
 import { Box3, DoubleSide, Matrix4, Sphere, Vector3 } from 'three';
 import { TilesRenderer } from '3d-tiles-renderer';
 import { GLTFExtensionsPlugin } from '3d-tiles-renderer/three/plugins';
+import { ImplicitTilingPlugin } from '3d-tiles-renderer/core/plugins';
+import { MultipleContentsPlugin } from './multiple_contents_plugin.js';
 import { DRACO_GLTF_CONFIG, DRACOLoader } from 'three/examples/jsm/loaders/DRACOLoader.js';
 
 // ?tileset=URL wins; otherwise the first tileset tessera-serve lists.
@@ -48,6 +50,10 @@ export function createTiles(url) {
   draco.setDecoderPath(DRACO_GLTF_CONFIG);   // the glTF-only decoder, bundled as a local asset
   draco.preload();   // fetched and compiled while tileset.json and the root tile download
   tiles.registerPlugin(new GLTFExtensionsPlugin({ dracoLoader: draco }));
+  // 3D Tiles 1.1 beyond Tessera's own explicit trees; multiple contents first, as it hands the implicit
+  // tiling plugin a tile's content template.
+  tiles.registerPlugin(new MultipleContentsPlugin());
+  tiles.registerPlugin(new ImplicitTilingPlugin());
   const bytes = new ByteCounterPlugin();
   tiles.registerPlugin(bytes);
 

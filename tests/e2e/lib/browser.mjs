@@ -219,7 +219,7 @@ export async function startCaveSite({ name, triangles, buildArgs = [], prepare =
 export async function waitForReady(page, timeout = READY_TIMEOUT_MS) {
   return page.evaluate((ms) => Promise.race([
     window.tessera.ready,
-    new Promise((_, reject) => setTimeout(() => reject(new Error(`no textured frame in ${ms} ms`)), ms)),
+    new Promise((_, reject) => setTimeout(() => reject(new Error(`no tile drawn in ${ms} ms`)), ms)),
   ]), timeout);
 }
 
