@@ -203,7 +203,7 @@ async function openAtlas(url, { scene, renderer, ...parts }) {
   const name = tilesetName(url);
   if (!name) return null;
   const [{ AtlasClient }, { AnnotationLayer }, { AtlasPanel }, { Vocabulary }] = await Promise.all([
-    import('./api.js'), import('./annotation_layer.js'), import('./atlas_panel.js'), import('./vocabulary.js')]);
+    import('./api.js'), import('./annotation_layer.js'), import('./atlas/panel.js'), import('./vocabulary.js')]);
   const client = new AtlasClient(name, url);
   let vocabulary;
   try {
