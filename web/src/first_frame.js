@@ -31,5 +31,5 @@ export function undrawableMessage(tilesetUrl, failures) {
   if (failures.length === 0) return `The tileset ${tilesetUrl} loaded, but it has no content this viewer can draw.`;
   const [first] = failures;
   const more = failures.length > 1 ? ` (and ${failures.length - 1} more)` : '';
-  return `The tileset ${tilesetUrl} loaded, but none of its tiles could be drawn: ${first.url}: ${first.message}${more}.`;
+  return `The tileset ${tilesetUrl} loaded, but none of its tiles could be drawn: ${first.url}: ${first.message.replace(/\.$/, '')}${more}.`;
 }
