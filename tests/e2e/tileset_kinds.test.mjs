@@ -273,6 +273,14 @@ describe('viewer on other kinds of tileset', () => {
       const message = page.locator('#message');
       assert.ok(await message.isVisible(), 'no message shown');
       assert.match(await message.textContent(), expected);
+      writeFileSync(join(work, `${name}.png`), await page.screenshot());
+      if (name === 'required-extension') {
+        assert.equal(await page.evaluate(() => window.tessera.tiles.group.visible), false, 'the tileset is drawn regardless');
+      }
+      if (name === 'unknown-content') {
+        // The statistics panel counts the failed tile.
+        await page.waitForFunction(() => document.querySelector('#overlay [data-stat="failed"]').textContent === '1', null, { timeout: 10000 });
+      }
       await page.close();
     });
   }

@@ -94,7 +94,7 @@ async function start() {
   tiles.addEventListener('load-error', ({ tile, error, url: failedUrl }) => {
     if (!tile) fail(`Could not load the tileset ${failedUrl}: ${error.message.replace(/^TilesRenderer: /, '')}`);
     else {
-      failures.push({ url: failedUrl, message: error.message });
+      failures.push({ url: failedUrl, message: error.message.replace(/^TilesRenderer: /, '') });
       console.warn(`tessera: tile ${failedUrl} failed: ${error.message}`);
     }
   });
@@ -102,8 +102,10 @@ async function start() {
     const missing = unsupportedRequiredExtensions(tileset);
     if (missing.length === 0) return;
     const message = `it requires ${missing.join(', ')}, which this viewer does not support`;
-    if (tileset === tiles.rootTileset) fail(`Could not show the tileset ${tilesetUrl}: ${message}.`);
-    else failures.push({ url: tilesetUrl, message });
+    if (tileset === tiles.rootTileset) {
+      tiles.group.visible = false;   // what it draws without the extension may be wrong
+      fail(`Could not show the tileset ${tilesetUrl}: ${message}.`);
+    } else failures.push({ url: tilesetUrl, message });
   });
 
   // Textures go to the GPU as their tile arrives (one tile at a time), not all in the frame that first

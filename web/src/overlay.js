@@ -16,6 +16,7 @@ export class Overlay {
       <dl>
         <dt>tiles loaded</dt><dd data-stat="loaded">0</dd>
         <dt>tiles visible</dt><dd data-stat="visible">0</dd>
+        <dt>tiles failed</dt><dd data-stat="failed">0</dd>
         <dt>triangles drawn</dt><dd data-stat="triangles">0</dd>
         <dt>downloaded</dt><dd data-stat="bytes">0 B</dd>
         <dt>cache</dt><dd data-stat="cached">0 B</dd>
@@ -69,6 +70,7 @@ export class Overlay {
   show(stats) {
     this.cells.loaded.textContent = stats.tilesLoaded;
     this.cells.visible.textContent = stats.tilesVisible;
+    this.cells.failed.textContent = stats.tilesFailed;   // the console says which, and why
     this.cells.triangles.textContent = stats.triangles.toLocaleString('en');
     this.cells.bytes.textContent = formatBytes(stats.bytesDownloaded);
     this.cells.cached.textContent = formatBytes(stats.cachedBytes);
