@@ -798,6 +798,127 @@ TEST_F(ReadTest, ReadGltfBaliMaskScan) {
     for (float uv : m.uvs) ASSERT_TRUE(uv >= -0.01f && uv <= 1.01f);
 }
 
+// Tiny files that claim huge work: each is refused in well under a second, naming what lies.
+double seconds_of(const std::function<void()>& fn) {
+    const auto start = std::chrono::steady_clock::now();
+    fn();
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+TEST_F(ReadTest, ReadPlyCountsAreBoundedByTheFileSize) {
+    const std::string square = ascii_square_ply();
+    std::string junk = square;
+    junk.insert(junk.find("element vertex"), "element junk 18446744073709551615\n");
+    EXPECT_LT(seconds_of([&] { expect_input_error([&] { read_ply(write("junk.ply", junk)); }, {"junk.ply:", "element junk declares 18446744073709551615 records but no properties"}); }), 1.0);
+    // Counts beyond what the bytes after the header can hold, ASCII and binary.
+    std::string faces = square;
+    faces.replace(faces.find("element face 2"), 14, "element face 4000000000");
+    EXPECT_LT(seconds_of([&] { expect_input_error([&] { read_ply(write("faces.ply", faces)); }, {"faces.ply:", "header declares 4000000000 face elements"}); }), 1.0);
+    auto bin = binary_square_ply(false);
+    std::string text(bin.begin(), bin.end());
+    text.replace(text.find("element vertex 4"), 16, "element vertex 4000000000");
+    text.insert(text.find("element vertex"), "element skip 18000000000000000000\nproperty double w\n");
+    EXPECT_LT(seconds_of([&] { expect_input_error([&] { read_ply(write("big.ply", text)); }, {"big.ply:", "header declares 18000000000000000000 skip elements of at least 8 bytes"}); }), 1.0);
+}
+
+TEST_F(ReadTest, ReadGltfNodesMustFormTrees) {
+    // Each node lists the next one twice, 40 levels deep: walked as a tree that is 2^40 visits.
+    GltfQuad q;
+    q.j["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64(q.bin);
+    GltfQuad twice = q;
+    twice.j["nodes"] = nlohmann::json::array();
+    for (int i = 0; i < 40; ++i) twice.j["nodes"].push_back({{"children", {i + 1, i + 1}}});
+    twice.j["nodes"].push_back({{"mesh", 0}});
+    EXPECT_LT(seconds_of([&] { expect_input_error([&] { read_gltf(write("twice.gltf", twice.j.dump())); }, {"twice.gltf", "node 1 is a child of node 0 and again of node 0", "trees"}); }), 1.0);
+    expect_input_error([&] { gltf_triangle_count(write("twice.gltf", twice.j.dump())); }, {"twice.gltf", "node 1"});
+    GltfQuad shared = q;  // a DAG: two parents of one node
+    shared.j["nodes"] = {{{"children", {1, 2}}}, {{"children", {2}}}, {{"mesh", 0}}};
+    expect_input_error([&] { read_gltf(write("dag.gltf", shared.j.dump())); }, {"dag.gltf", "node 2 is a child of node 0 and again of node 1"});
+    GltfQuad cycle = q;  // 1 -> 2 -> 1, reached from the root 0
+    cycle.j["nodes"] = {{{"children", {1}}}, {{"children", {2}}, {"mesh", 0}}, {{"children", {1}}}};
+    expect_input_error([&] { read_gltf(write("cycle.gltf", cycle.j.dump())); }, {"cycle.gltf", "node 1 is a child of node 0 and again of node 2"});
+    GltfQuad self = q;
+    self.j["nodes"] = {{{"children", {0}}, {"mesh", 0}}};
+    expect_input_error([&] { read_gltf(write("self.gltf", self.j.dump())); }, {"self.gltf", "node 0 is a child of node 0"});
+    GltfQuad inner_root = q;  // the scene lists a child as a root: it would be walked twice
+    inner_root.j["scenes"][0]["nodes"] = {0, 1};
+    expect_input_error([&] { read_gltf(write("root.gltf", inner_root.j.dump())); }, {"root.gltf", "scene 0: node 1 is not a root"});
+    GltfQuad listed = q;
+    listed.j["scenes"][0]["nodes"] = {0, 0};
+    expect_input_error([&] { read_gltf(write("listed.gltf", listed.j.dump())); }, {"listed.gltf", "lists node 0 twice"});
+    // Instances are bounded: 2^16 nodes under one root, each instancing a mesh of 2^16 triangles
+    // (one accessor of 3 * 2^16 indices, never read) make 2^32 and more.
+    GltfQuad many = q;
+    many.j["accessors"][3]["count"] = 3 << 16;
+    many.j["nodes"] = {{{"children", nlohmann::json::array()}}};
+    for (int i = 1; i <= (1 << 16) + 1; ++i) {
+        many.j["nodes"][0]["children"].push_back(i);
+        many.j["nodes"].push_back({{"mesh", 0}});
+    }
+    expect_input_error([&] { read_gltf(write("many.gltf", many.j.dump())); }, {"many.gltf", "more than 2^32 triangles"});
+}
+
+TEST_F(ReadTest, ReadTexturesMustBeRegularFiles) {
+    // A device never ends (/dev/zero) or is not an image at all: refused where it is named.
+    write("dev.mtl", "newmtl m\nmap_Kd /dev/zero\n");
+    expect_input_error([&] { read_obj(write("dev.obj", "mtllib dev.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl m\nf 1 2 3\n")); },
+                       {"dev.mtl:2:", "texture '/dev/zero' not a regular file"});
+    write("fifo.mtl", "newmtl m\nmap_Kd /dev/urandom\n");
+    expect_input_error([&] { read_obj(write("fifo.obj", "mtllib fifo.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl m\nf 1 2 3\n")); },
+                       {"fifo.mtl:2:", "/dev/urandom", "not a regular file"});
+    expect_input_error([&] { read_obj(write("lib.obj", "mtllib /dev/zero\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")); },
+                       {"/dev/zero", "not a regular file"});
+    std::string ply = ascii_square_ply();
+    ply.insert(ply.find("element vertex"), "comment TextureFile /dev/zero\n");
+    expect_input_error([&] { read_ply(write("dev.ply", ply)); }, {"dev.ply:", "/dev/zero", "not a regular file"});
+    GltfQuad q;
+    q.j["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64(q.bin);
+    q.add_image({{"uri", "/dev/zero"}});
+    expect_input_error([&] { read_gltf(write("dev.gltf", q.j.dump())); }, {"dev.gltf", "image 0", "not a regular file"});
+    fs::create_directories(dir_ / "folder.jpg");
+    q.j["images"][0]["uri"] = "folder.jpg";
+    expect_input_error([&] { read_gltf(write("dir.gltf", q.j.dump())); }, {"dir.gltf", "folder.jpg", "not a regular file"});
+}
+
+TEST_F(ReadTest, ReadCoordinatesBeyondAnyFrameAreInputErrors) {
+    expect_input_error([&] { read_obj(write("huge.obj", "v 0 0 0\nv 1e300 0 0\nv 0 1 0\nf 1 2 3\n")); },
+                       {"huge.obj:2:", "coordinate 1e+300 is beyond ±1e10"});
+    expect_input_error([&] { read_obj(write("far.obj", "v 0 0 0\nv 1 0 0\nv 0 -2e10 0\nf 1 2 3\n")); }, {"far.obj:3:", "-2e+10"});
+    EXPECT_EQ(read_obj(write("ecef.obj", "v 6378137000 0 0\nv 6378137001 0 0\nv 6378137000 1 0\nf 1 2 3\n")).triangle_count(), 1u);
+    std::string ply = ascii_square_ply();
+    ply.replace(ply.find("12.5"), 4, "3e38");
+    expect_input_error([&] { read_ply(write("huge.ply", ply)); }, {"huge.ply:", "coordinate 3e+38 is beyond"});
+    // glTF: float positions, the node transforms (doubles) take them out of range.
+    GltfQuad q;
+    q.j["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64(q.bin);
+    q.j["nodes"][1]["scale"] = {1e300, 1e300, 1e300};
+    expect_input_error([&] { read_gltf(write("huge.gltf", q.j.dump())); }, {"huge.gltf", "mesh 0 primitive 0: vertex 1", "beyond ±1e10"});
+}
+
+TEST_F(ReadTest, ReadObjWarnsOfUndefinedMaterialsAndLibrariesWithoutMaterials) {
+    std::vector<std::string> warnings;
+    const auto previous = set_warning_sink([&](const std::string& w) { warnings.push_back(w); });
+    write("plain.mtl", "newmtl red\nKd 1 0 0\n");
+    write("notes.txt", "root:x:0:0:root:/root:/bin/bash\n");
+    const Mesh m = read_obj(write("odd.obj", "mtllib plain.mtl\nmtllib notes.txt\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl nosuch\nf 1 2 3\nusemtl nosuch\nf 1 2 3\nusemtl red\nf 1 2 3\n"));
+    set_warning_sink(previous);
+    EXPECT_EQ(m.triangle_count(), 3u);
+    ASSERT_EQ(warnings.size(), 2u) << (warnings.empty() ? "" : warnings[0]);
+    EXPECT_NE(warnings[0].find("notes.txt: no 'newmtl' in it"), std::string::npos) << warnings[0];
+    EXPECT_NE(warnings[1].find("odd.obj:6: usemtl 'nosuch': no such material"), std::string::npos) << warnings[1];
+}
+
+TEST(DropDegenerateTriangles, RemovesFacesWithCoincidentCornersOnly) {
+    Mesh m;
+    m.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 2, 0, 0};  // vertex 3 at vertex 0's position; 4 collinear
+    m.indices = {0, 1, 2, 0, 0, 1, 3, 1, 0, 0, 1, 4, 2, 1, 0};
+    m.triangle_material = {0, 1, 2, 3, 4};
+    m.materials.resize(5);
+    EXPECT_EQ(drop_degenerate_triangles(m), 2u);  // the repeated index and the coincident position
+    EXPECT_EQ(m.indices, (std::vector<std::uint32_t>{0, 1, 2, 0, 1, 4, 2, 1, 0}));  // collinear, area 0, but no corners at one point
+    EXPECT_EQ(m.triangle_material, (std::vector<std::uint32_t>{0, 3, 4}));
+}
+
 TEST_F(ReadTest, ReadTruncatedAtEveryByte) {
     // Binary PLY and glb cut at every length: always an InputError, never a crash or partial mesh.
     const auto ply = binary_square_ply(true);

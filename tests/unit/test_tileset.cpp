@@ -115,6 +115,12 @@ TEST(TilesetBox, CornersAndArrayLayout) {
 
 // ---- check_tileset ----
 
+// A glb of a JSON chunk alone: header, chunk header, "{}" padded to 4 bytes.
+std::string minimal_glb() {
+    const std::uint32_t words[5] = {0x46546C67u, 2, 24, 4, 0x4E4F534Au};
+    return std::string(reinterpret_cast<const char*>(words), sizeof words) + "{}  ";
+}
+
 struct TilesetFixture : ::testing::Test {
     fs::path dir;
     json tileset;
@@ -122,7 +128,7 @@ struct TilesetFixture : ::testing::Test {
     void SetUp() override {
         dir = work_dir(::testing::UnitTest::GetInstance()->current_test_info()->name());
         fs::create_directories(dir / "Data");
-        for (const char* name : {"Data/root.glb", "Data/a.glb", "Data/b.glb"}) std::ofstream(dir / name) << "glTF";
+        for (const char* name : {"Data/root.glb", "Data/a.glb", "Data/b.glb"}) std::ofstream(dir / name, std::ios::binary) << minimal_glb();
         tileset = json::parse(R"({
           "asset": {"version": "1.1"},
           "geometricError": 20,
@@ -238,6 +244,20 @@ TEST_F(TilesetFixture, ContentUriLeavingTheFolder) {
 TEST_F(TilesetFixture, EmptyContentFile) {
     std::ofstream(dir / "Data/a.glb", std::ios::trunc).close();
     expect_problem("empty");
+}
+
+TEST_F(TilesetFixture, TruncatedOrMalformedGlb) {
+    const std::string glb = minimal_glb();
+    std::ofstream(dir / "Data/a.glb", std::ios::binary | std::ios::trunc) << glb.substr(0, 22);
+    expect_problem("its header declares 24 bytes, the file has 22 (truncated?)");
+    std::ofstream(dir / "Data/a.glb", std::ios::binary | std::ios::trunc) << glb.substr(0, 10);
+    expect_problem("truncated (no 12-byte glb header)");
+    std::string chunk = glb;
+    chunk[12] = 9;  // the JSON chunk claims more than the file holds
+    std::ofstream(dir / "Data/a.glb", std::ios::binary | std::ios::trunc) << chunk;
+    expect_problem("chunk 0 declares 9 bytes, 4 remain");
+    std::ofstream(dir / "Data/a.glb", std::ios::binary | std::ios::trunc) << "GLTF" + glb.substr(4);
+    expect_problem("not a glb");
 }
 
 TEST_F(TilesetFixture, MalformedJsonFile) {

@@ -142,7 +142,9 @@ std::array<double, 6> source_bounds(const Mesh& mesh, const Georeference& g) {
     return {box.lo[0], box.lo[1], box.lo[2], box.hi[0], box.hi[1], box.hi[2]};
 }
 
-GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
+namespace {
+
+GeoreferenceResult place_mesh(Mesh& mesh, const Georeference& g) {
     const auto start = std::chrono::steady_clock::now();
     GeoreferenceResult result;
     const auto finish = [&] {
@@ -275,6 +277,17 @@ GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
     }
     mesh.origin = {0, 0, 0};
     return finish();
+}
+
+}  // namespace
+
+GeoreferenceResult georeference_mesh(Mesh& mesh, const Georeference& g) {
+    if (g.srs_from.empty()) return place_mesh(mesh, g);
+    try {
+        return place_mesh(mesh, g);
+    } catch (const InputError& e) {
+        throw InputError(g.srs_from + ": <SRS>: " + e.what());
+    }
 }
 
 }  // namespace tessera

@@ -171,6 +171,15 @@ public:
     // primitive's indices accessor), read from the JSON without decoding any buffer.
     std::uint64_t declared_triangles() {
         load();
+        return scene_triangles();
+    }
+
+private:
+    // Instances multiply a small file's triangles (a mesh under many nodes): past 2^32 the scene
+    // is refused before any is emitted.
+    static constexpr std::uint64_t kMaxSceneTriangles = std::uint64_t(1) << 32;
+
+    std::uint64_t scene_triangles() const {
         std::uint64_t n = 0;
         for (int r : roots())
             visit(r, Eigen::Matrix4d::Identity(), 0, [&](int m, std::size_t p, const json& prim, const Eigen::Matrix4d&) {
@@ -181,11 +190,12 @@ public:
                 if (counted < 0) return;
                 const std::uint64_t corners = uint_of(item("accessors", counted, where + ": accessor"), "count", 0, where);
                 n += uint_of(prim, "mode", kTriangles, where) == kTriangles ? corners / 3 : corners >= 3 ? corners - 2 : 0;
+                if (n > kMaxSceneTriangles)
+                    fail("the default scene instances more than 2^32 triangles (its nodes repeat meshes); refused");
             });
         return n;
     }
 
-private:
     [[noreturn]] void fail(const std::string& what) const { throw InputError(file_.string() + ": " + what); }
 
     // ---- JSON access -----------------------------------------------------------------------
@@ -276,6 +286,29 @@ private:
         if (!version || !version->is_string() || version->get<std::string>().rfind("2.", 0) != 0)
             fail("cannot parse: not glTF 2.0 (asset.version)");
         for (std::size_t b = 0; b < array_size("buffers"); ++b) load_buffer(int(b));
+        load_node_parents();
+    }
+
+    // glTF's nodes form disjoint trees (a node has one parent at most), so that the scene's walk
+    // visits each node once: a node listed twice, by two parents or by itself is refused, not
+    // walked exponentially; a cycle then needs a root with a parent, which roots() refuses.
+    void load_node_parents() {
+        const std::size_t n = array_size("nodes");
+        parent_.assign(n, -1);
+        for (std::size_t i = 0; i < n; ++i) {
+            const std::string where = "node " + std::to_string(i);
+            const json* children = member(item("nodes", int(i), "node"), "children");
+            if (!children) continue;
+            if (!children->is_array()) fail(where + ": 'children' must be an array");
+            for (std::size_t c = 0; c < children->size(); ++c) {
+                const auto child = std::size_t(child_of(*children, c, where));
+                if (child >= n) fail(where + ": child node " + std::to_string(child) + " does not exist");
+                if (parent_[child] >= 0 || child == i)
+                    fail("node " + std::to_string(child) + " is a child of node " + std::to_string(parent_[child] >= 0 ? parent_[child] : int(i)) +
+                         " and again of node " + std::to_string(i) + " (glTF nodes form trees: one parent each, no cycles)");
+                parent_[child] = int(i);
+            }
+        }
     }
 
     void load_buffer(int b) {
@@ -360,15 +393,19 @@ private:
                 if (!nodes->is_array()) fail("scene " + std::to_string(s) + ": 'nodes' must be an array");
                 for (const json& n : *nodes) out.push_back(n.is_number_unsigned() ? int(std::min<std::uint64_t>(n.get<std::uint64_t>(), 1u << 30)) : -1);
             }
+            std::vector<bool> listed(parent_.size(), false);
+            for (int r : out) {
+                if (r < 0 || std::size_t(r) >= parent_.size()) continue;  // visit names it
+                if (parent_[std::size_t(r)] >= 0)
+                    fail("scene " + std::to_string(s) + ": node " + std::to_string(r) + " is not a root (a child of node " +
+                         std::to_string(parent_[std::size_t(r)]) + ")");
+                if (listed[std::size_t(r)]) fail("scene " + std::to_string(s) + " lists node " + std::to_string(r) + " twice");
+                listed[std::size_t(r)] = true;
+            }
             return out;
         }
-        std::vector<bool> child(array_size("nodes"), false);  // no scene: every node that is nobody's child
-        for (std::size_t n = 0; n < child.size(); ++n)
-            if (const json* c = member((*member(doc_, "nodes"))[n], "children"); c && c->is_array())
-                for (const json& i : *c)
-                    if (i.is_number_unsigned() && i.get<std::uint64_t>() < child.size()) child[i.get<std::size_t>()] = true;
-        for (std::size_t i = 0; i < child.size(); ++i)
-            if (!child[i]) out.push_back(int(i));
+        for (std::size_t i = 0; i < parent_.size(); ++i)  // no scene: every node that is nobody's child
+            if (parent_[i] < 0) out.push_back(int(i));
         return out;
     }
 
@@ -461,7 +498,8 @@ private:
                 return;
             }
             m.texture_file = std::filesystem::absolute(file_.parent_path() / percent_decode(u)).lexically_normal();
-            if (!std::filesystem::exists(m.texture_file)) fail(where + ": texture '" + u + "' not found (" + m.texture_file.string() + ")");
+            if (const std::string problem = detail::texture_problem(m.texture_file); !problem.empty())
+                fail(where + ": texture '" + u + "' " + problem + " (" + m.texture_file.string() + ")");
             return;
         }
         const int view = ref_of(image, "bufferView", where);
@@ -566,6 +604,7 @@ private:
         chunk_ = chunk;
         max_triangles_ = max_triangles;
         load();
+        scene_triangles();
         scan_attributes();
         for (int r : roots())
             visit(r, Eigen::Matrix4d::Identity(), 0, [&](int m, std::size_t p, const json& prim, const Eigen::Matrix4d& world) {
@@ -622,6 +661,8 @@ private:
         if (!p.allFinite()) fail(d.where + ": vertex " + std::to_string(i) + " has a non-finite coordinate");
         const Eigen::Vector4d w = world * p;
         const double z_up[3] = {w.x(), -w.z(), w.y()};  // glTF is y-up, Tessera z-up
+        for (double x : z_up)
+            if (!detail::sane_coordinate(x)) fail(d.where + ": vertex " + std::to_string(i) + " (node transforms applied): " + detail::coordinate_problem(x));
         if (!have_origin_) origin_ = detail::choose_origin(z_up[0], z_up[1], z_up[2]), have_origin_ = true;
         for (int k = 0; k < 3; ++k) mesh_.positions.push_back(static_cast<float>(z_up[k] - origin_[std::size_t(k)]));
 
@@ -669,6 +710,7 @@ private:
 
     std::filesystem::path file_;
     std::shared_ptr<const std::string_view> file_map_;
+    std::vector<int> parent_;  // per node: its parent, -1 for a root
     std::vector<std::shared_ptr<const std::string_view>> maps_;  // external buffers
     std::vector<std::vector<unsigned char>> decoded_;             // data-URI buffers
     std::vector<std::span<const std::uint8_t>> buffers_;

@@ -9,7 +9,9 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <cstdio>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -52,6 +54,14 @@ std::array<double, 3> choose_origin(double x, double y, double z) {
     return {std::round(x), std::round(y), std::round(z)};
 }
 
+std::string texture_problem(const std::filesystem::path& file) {
+    std::error_code ec;
+    const auto status = std::filesystem::status(file, ec);
+    if (!std::filesystem::exists(status)) return "not found";
+    if (!std::filesystem::is_regular_file(status)) return "not a regular file";
+    return {};
+}
+
 Mesh take_chunk(Mesh& mesh) {
     Mesh part;
     part.materials = mesh.materials;
@@ -66,6 +76,23 @@ Mesh take_chunk(Mesh& mesh) {
 
 namespace tessera {
 
+namespace {
+std::mutex warning_mutex;
+std::function<void(const std::string&)> warning_sink;
+}  // namespace
+
+void warn(const std::string& message) {
+    std::lock_guard lock(warning_mutex);
+    if (warning_sink) warning_sink(message);
+    else std::fprintf(stderr, "warning: %s\n", message.c_str());
+}
+
+std::function<void(const std::string&)> set_warning_sink(std::function<void(const std::string&)> sink) {
+    std::lock_guard lock(warning_mutex);
+    std::swap(warning_sink, sink);
+    return sink;
+}
+
 Mesh read_mesh(const std::filesystem::path& file) {
     std::string ext = file.extension().string();
     std::transform(ext.begin(), ext.end(), ext.begin(),
@@ -75,6 +102,28 @@ Mesh read_mesh(const std::filesystem::path& file) {
     if (ext == ".gltf" || ext == ".glb") return read_gltf(file);
     throw InputError(file.string() + ": unknown mesh format '" + ext +
                      "' (expected .obj, .ply, .gltf or .glb)");
+}
+
+std::size_t drop_degenerate_triangles(Mesh& mesh) {
+    const auto same = [&](std::uint32_t a, std::uint32_t b) {
+        const float* p = &mesh.positions[3 * std::size_t(a)];
+        const float* q = &mesh.positions[3 * std::size_t(b)];
+        return a == b || (p[0] == q[0] && p[1] == q[1] && p[2] == q[2]);
+    };
+    std::size_t kept = 0;
+    const std::size_t n = mesh.triangle_count();
+    for (std::size_t t = 0; t < n; ++t) {
+        const std::uint32_t* c = &mesh.indices[3 * t];
+        if (same(c[0], c[1]) || same(c[1], c[2]) || same(c[2], c[0])) continue;
+        if (kept != t) {
+            std::memmove(&mesh.indices[3 * kept], c, 3 * sizeof(std::uint32_t));
+            mesh.triangle_material[kept] = mesh.triangle_material[t];
+        }
+        ++kept;
+    }
+    mesh.indices.resize(3 * kept);
+    mesh.triangle_material.resize(kept);
+    return n - kept;
 }
 
 void append_mesh(Mesh& into, Mesh&& part) {

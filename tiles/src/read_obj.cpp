@@ -299,6 +299,8 @@ private:
         int n = 0;
         while (n < 7 && next_number(p, e, v[n])) ++n;
         if (n < 3) fail("vertex needs 3 coordinates, found " + std::to_string(n));
+        for (int i = 0; i < 3; ++i)
+            if (!detail::sane_coordinate(v[i])) fail(detail::coordinate_problem(v[i]));
         piece_.positions.insert(piece_.positions.end(), v, v + 3);
         std::uint8_t c[4] = {255, 255, 255, 255};
         if (n >= 6) {
@@ -666,7 +668,10 @@ private:
         }
         auto lib = library_.find(name_);
         if (lib == library_.end()) {
+            warn(file_.string() + ":" + std::to_string(line_) + ": usemtl '" + name_ +
+                 "': no such material in the material libraries; its faces get the default material");
             material_ = default_material();  // undefined material: keep the faces, default look
+            used_.emplace(name_, material_);  // warned once
             return;
         }
         material_ = static_cast<std::uint32_t>(mesh_.materials.size());
@@ -697,7 +702,7 @@ private:
         const auto text = detail::map_file(mtl);
         const auto dir = mtl.parent_path();
         Material* current = nullptr;
-        bool current_textured = false;
+        bool current_textured = false, any_material = false;
         std::array<float, 3> kd{1, 1, 1};
         auto settle = [&] {  // Kd tints only untextured materials: exporters write 0.8 beside textures
             if (current && !current_textured) std::copy(kd.begin(), kd.end(), current->color.begin());
@@ -728,6 +733,7 @@ private:
             };
             if (iequals(key, "newmtl")) {
                 settle();
+                any_material = true;
                 current = &library_[std::string(rest)];
                 *current = Material{std::string(rest)};
                 current_textured = false;
@@ -763,13 +769,14 @@ private:
                 const std::string_view name = trim(std::string_view(q, std::size_t(qe - q)));
                 if (name.empty()) mtl_fail("map_Kd without a file name");
                 current->texture_file = resolve_texture(name, dir);
-                if (!std::filesystem::exists(current->texture_file))
-                    mtl_fail("texture '" + std::string(name) + "' not found (" + current->texture_file.string() + ")");
+                if (const std::string problem = detail::texture_problem(current->texture_file); !problem.empty())
+                    mtl_fail("texture '" + std::string(name) + "' " + problem + " (" + current->texture_file.string() + ")");
                 current_textured = true;
                 std::fill(current->color.begin(), current->color.begin() + 3, 1.0f);
             }
         });
         settle();
+        if (!any_material) warn(mtl.string() + ": no 'newmtl' in it (is it a material library?); its lines are ignored");
     }
 
     // Room for a chunk's vertices and triangles as the line counts suggest (a vertex per `v`, a

@@ -202,15 +202,35 @@ private:
             }
         }
         if (!have_format) fail("header has no format line");
+        check_counts();
         in_header_ = false;
         ++line_;  // ASCII data starts on the line after end_header
+    }
+
+    // Every record takes some bytes (binary: its scalars and list counts; ASCII: a digit and a
+    // separator per property), so the counts are bounded by what follows the header: a count
+    // that lies is refused before any loop runs over it.
+    void check_counts() const {
+        const std::uint64_t available = std::uint64_t(end_ - p_) + 1;  // the last ASCII value may lack its separator
+        std::uint64_t needed = 0;
+        for (const Element& e : elements_) {
+            std::uint64_t record = 0;
+            for (const Property& prop : e.properties) record += binary_ ? type_size(prop.list ? prop.count_type : prop.type) : 2;
+            if (record == 0 && e.count > 0)
+                fail("element " + e.name + " declares " + std::to_string(e.count) + " records but no properties");
+            if (record > 0 && e.count > (available - needed) / record)
+                fail("unexpected end of file (header declares " + std::to_string(e.count) + " " + e.name + " elements of at least " +
+                     std::to_string(record) + " bytes each; " + std::to_string(available - 1) + " bytes follow the header)");
+            needed += record * e.count;
+        }
     }
 
     void add_texture(std::string_view written) {
         std::string s(written);
         std::replace(s.begin(), s.end(), '\\', '/');
         const auto path = std::filesystem::absolute(file_.parent_path() / s).lexically_normal();
-        if (!std::filesystem::exists(path)) fail("texture '" + s + "' not found (" + path.string() + ")");
+        if (const std::string problem = detail::texture_problem(path); !problem.empty())
+            fail("texture '" + s + "' " + problem + " (" + path.string() + ")");
         Material m{std::filesystem::path(s).stem().string()};
         m.texture_file = path;
         mesh_.materials.push_back(std::move(m));
@@ -369,6 +389,8 @@ private:
             }
             if (!std::isfinite(xyz[0]) || !std::isfinite(xyz[1]) || !std::isfinite(xyz[2]))
                 fail("vertex " + std::to_string(record_) + " has a non-finite coordinate");
+            for (double x : xyz)
+                if (!detail::sane_coordinate(x)) fail("vertex " + std::to_string(record_) + ": " + detail::coordinate_problem(x));
             if (record_ == 0) origin_ = detail::choose_origin(xyz[0], xyz[1], xyz[2]);
             for (int i = 0; i < 3; ++i) pool_positions_.push_back(static_cast<float>(xyz[i] - origin_[i]));
             if (colors)

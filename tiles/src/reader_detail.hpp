@@ -2,11 +2,14 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <filesystem>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <memory>
 #include <span>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -16,6 +19,20 @@ namespace tessera::detail {
 
 // A read-only view of a whole file (memory-mapped); throws InputError naming the file.
 std::shared_ptr<const std::string_view> map_file(const std::filesystem::path& file);
+
+// Why a texture cannot be used ("" when it can): images are decoded only later, so a missing
+// file or a device (/dev/zero, a FIFO) is refused here, where the reader knows the line.
+std::string texture_problem(const std::filesystem::path& file);
+
+// Coordinates past this magnitude are no survey frame's (ECEF in millimetres stays below it);
+// they would overflow the float positions and the writers' quantization.
+constexpr double kMaxCoordinate = 1e10;
+inline bool sane_coordinate(double x) { return std::abs(x) <= kMaxCoordinate; }  // false for NaN too
+inline std::string coordinate_problem(double x) {
+    char text[32];
+    std::snprintf(text, sizeof text, "%g", x);
+    return "coordinate " + std::string(text) + " is beyond ±1e10 (no survey frame reaches that far)";
+}
 
 // The double origin that float positions are made relative to, from a first vertex.
 std::array<double, 3> choose_origin(double x, double y, double z);

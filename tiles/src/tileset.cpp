@@ -1,6 +1,10 @@
 #include "tessera/tileset.hpp"
 
+#include <fcntl.h>
+
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 #include <unistd.h>
@@ -159,6 +163,8 @@ struct Checker {
         auto size = std::filesystem::file_size(folder / uri, ec);
         if (ec) fail(where, "content.uri '" + uri + "' does not resolve to a file");
         else if (size == 0) fail(where, "content '" + uri + "' is empty");
+        else if (uri.ends_with(".glb"))
+            if (const std::string problem = glb_file_problem(folder / uri); !problem.empty()) fail(where, "content '" + uri + "': " + problem);
     }
 
     void check_transform(const nlohmann::json& tile, const std::string& where) {
@@ -231,20 +237,61 @@ std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json
     return checker.problems;
 }
 
+std::string glb_file_problem(const std::filesystem::path& file) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return "cannot be opened";
+    std::error_code ec;
+    const std::uint64_t size = std::filesystem::file_size(file, ec);
+    std::uint32_t header[3] = {};
+    if (ec || !in.read(reinterpret_cast<char*>(header), sizeof header)) return "truncated (no 12-byte glb header)";
+    if (header[0] != 0x46546C67u) return "not a glb (no 'glTF' magic)";
+    if (header[1] != 2) return "glb version " + std::to_string(header[1]) + ", expected 2";
+    if (header[2] != size) return "its header declares " + std::to_string(header[2]) + " bytes, the file has " + std::to_string(size) + " (truncated?)";
+    // The chunks (JSON first) must tile the file exactly.
+    for (std::uint64_t at = 12, chunk = 0; at < size; ++chunk) {
+        std::uint32_t chunk_header[2] = {};
+        in.seekg(std::streamoff(at));
+        if (size - at < 8 || !in.read(reinterpret_cast<char*>(chunk_header), sizeof chunk_header))
+            return "chunk " + std::to_string(chunk) + " header cut at byte " + std::to_string(at);
+        if (chunk == 0 && chunk_header[1] != 0x4E4F534Au) return "first chunk is not JSON";
+        if (chunk_header[0] > size - at - 8)
+            return "chunk " + std::to_string(chunk) + " declares " + std::to_string(chunk_header[0]) + " bytes, " + std::to_string(size - at - 8) + " remain";
+        at += 8 + std::uint64_t(chunk_header[0]);
+    }
+    return {};
+}
+
 void write_file_atomic(const std::filesystem::path& path, std::span<const std::uint8_t> bytes) {
     auto tmp = path;
     tmp += ".tmp-" + std::to_string(::getpid());
-    {
-        std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-        if (!out) throw std::runtime_error("cannot write " + tmp.string());
-        out.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
-        out.flush();
-        if (!out) {
-            std::filesystem::remove(tmp);
-            throw std::runtime_error("write failed for " + tmp.string() + " (disk full?)");
-        }
+    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (fd < 0) throw std::runtime_error("cannot write " + tmp.string() + ": " + std::strerror(errno));
+    const auto fail = [&](const char* what) {
+        const int error = errno;
+        ::close(fd);
+        std::filesystem::remove(tmp);
+        throw std::runtime_error(std::string(what) + " " + tmp.string() + ": " + std::strerror(error));
+    };
+    for (std::size_t done = 0; done < bytes.size();) {
+        const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) fail("write failed for");
+        done += std::size_t(n);
     }
+    // On disk before the name says finished, so that a crash leaves no finished-looking torn file.
+    if (::fsync(fd) != 0) fail("cannot sync");
+    ::close(fd);
     std::filesystem::rename(tmp, path);
+    sync_folder(path.parent_path());
+}
+
+void sync_folder(const std::filesystem::path& folder) {
+    const int fd = ::open(folder.empty() ? "." : folder.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (fd < 0) throw std::runtime_error("cannot open " + folder.string() + " to sync it: " + std::strerror(errno));
+    const int rc = ::fsync(fd);
+    const int error = errno;
+    ::close(fd);
+    if (rc != 0) throw std::runtime_error("cannot sync " + folder.string() + ": " + std::strerror(error));
 }
 
 void write_file_atomic(const std::filesystem::path& path, const std::string& text) {

@@ -85,6 +85,8 @@ struct Georeference {
     // The model's centre in source coordinates (after offset and similarity) when the mesh given
     // to georeference_mesh is one part of a larger model; empty: the centre of the mesh's bounds.
     std::optional<std::array<double, 3>> centre;
+    // The file `srs` was read from (metadata.xml), named in the errors about it; empty when given.
+    std::string srs_from;
 };
 
 // Bounds {min x,y,z, max x,y,z} of the mesh's vertices in source coordinates (after offset and

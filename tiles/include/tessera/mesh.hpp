@@ -4,6 +4,7 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -45,5 +46,12 @@ struct Mesh {
 struct InputError : std::runtime_error {
     using std::runtime_error::runtime_error;
 };
+
+// An oddity of the input that is accepted (an undefined material, a truncated image): one line
+// naming the file and the line or element. It goes to the sink the program installed (the builder
+// prints it and lists it in its report), else to stderr; thread-safe.
+void warn(const std::string& message);
+// Installs `sink` (empty: stderr) and returns the one it replaces.
+std::function<void(const std::string&)> set_warning_sink(std::function<void(const std::string&)> sink);
 
 }  // namespace tessera

@@ -41,6 +41,11 @@ void read_gltf_chunks(const std::filesystem::path& file, std::size_t max_triangl
 // The triangles a glTF/glb declares (its primitives' index counts), from the JSON alone.
 std::uint64_t gltf_triangle_count(const std::filesystem::path& file);
 
+// Removes the triangles two of whose corners are one vertex or lie at one position: they have no
+// surface, and Draco refuses a mesh of nothing else. Returns how many were removed; the vertices
+// stay.
+std::size_t drop_degenerate_triangles(Mesh& mesh);
+
 // Dispatch on the extension (case-insensitive); throws InputError for an unknown one.
 Mesh read_mesh(const std::filesystem::path& file);
 

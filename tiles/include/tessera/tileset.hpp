@@ -50,9 +50,16 @@ nlohmann::json to_json(const Tileset& tileset);
 // well-formed. Returns one message per problem (empty when the tileset passes).
 std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json);
 
-// Write `bytes` to `path` atomically: a temporary file in the same folder, then rename.
+// What is wrong with a glb's framing (header magic and version, declared length against the
+// file's, chunks covering the file), or "" when it holds; reads the headers only.
+std::string glb_file_problem(const std::filesystem::path& file);
+
+// Write `bytes` to `path` atomically: a temporary file in the same folder, synced to disk, then
+// renamed, and the folder synced: once it returns, the file survives a crash whole.
 void write_file_atomic(const std::filesystem::path& path, std::span<const std::uint8_t> bytes);
 void write_file_atomic(const std::filesystem::path& path, const std::string& text);
+// fsync of a folder: the renames and creations in it reach the disk.
+void sync_folder(const std::filesystem::path& folder);
 
 // ENU (east-north-up) frame at a geodetic position (WGS84, degrees and metres above the
 // ellipsoid) to ECEF (EPSG:4978), column-major 4x4. Uses PROJ for the geodetic → ECEF step.
