@@ -11,7 +11,8 @@ namespace {
 using tessera::ImageCodec;
 
 ImageCodec::Status decode(const std::string& path, std::span<const std::uint8_t> bytes, const std::string& name, int max_side,
-                          tessera::DecodedImage& out, std::string& error) {
+                          std::uint64_t max_bytes, tessera::DecodedImage& out, std::string& error) {
+    error.clear();
     std::unique_ptr<OIIO::ImageInput> in;
     std::unique_ptr<OIIO::Filesystem::IOMemReader> reader;
     if (!bytes.empty()) {
@@ -29,12 +30,19 @@ ImageCodec::Status decode(const std::string& path, std::span<const std::uint8_t>
         error = std::to_string(spec.width) + "x" + std::to_string(spec.height);
         return ImageCodec::Status::bad_size;
     }
-    out.width = spec.width, out.height = spec.height, out.channels = spec.nchannels;
-    out.pixels.resize(std::size_t(spec.width) * std::size_t(spec.height) * std::size_t(spec.nchannels));
-    if (!in->read_image(0, 0, 0, spec.nchannels, OIIO::TypeDesc::UINT8, out.pixels.data())) {
+    const int channels = spec.nchannels >= 3 ? 3 : 1;
+    const std::uint64_t decoded = std::uint64_t(spec.width) * std::uint64_t(spec.height) * std::uint64_t(channels);
+    if (decoded > max_bytes) {
+        error = std::to_string(spec.width) + "x" + std::to_string(spec.height) + ": " + std::to_string(decoded >> 20) + " MB decoded";
+        return ImageCodec::Status::too_large;
+    }
+    out.width = spec.width, out.height = spec.height, out.channels = channels;
+    out.pixels.resize(decoded);
+    if (!in->read_image(0, 0, 0, channels, OIIO::TypeDesc::UINT8, out.pixels.data())) {
         error = in->geterror();
         return ImageCodec::Status::corrupt;
     }
+    if (in->has_error()) error = in->geterror();  // read past: libjpeg fills a truncated file's missing rows with grey
     return ImageCodec::Status::ok;
 }
 

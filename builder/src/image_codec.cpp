@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
+#include <limits>
 #include <stdexcept>
 
 namespace tessera {
@@ -60,9 +61,9 @@ std::vector<std::uint8_t> rgb_pixels(const DecodedImage& image) {
 DecodedImage read_rgb_file(const std::string& path) {
     DecodedImage image;
     std::string error;
-    if (image_codec().decode(path, {}, path, 65536, image, error) != ImageCodec::Status::ok)
+    if (image_codec().decode(path, {}, path, 65536, std::numeric_limits<std::uint64_t>::max(), image, error) != ImageCodec::Status::ok)
         throw std::runtime_error("cannot read " + path + ": " + error);
-    return {image.width, image.height, 3, rgb_pixels(image)};
+    return {image.width, image.height, 3, image.channels == 3 ? std::move(image.pixels) : rgb_pixels(image)};
 }
 
 void write_image_file(const std::string& path, int width, int height, const std::uint8_t* rgb, const std::string& compression) {

@@ -110,28 +110,33 @@ bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, st
     return true;
 }
 
-RgbImage decode_texture(const Material& material) {
+RgbImage decode_texture(const Material& material, std::uint64_t max_bytes) {
     DecodedImage raw;
     std::string error;
     const auto& b = material.texture_bytes;
     const bool png = b.size() >= 4 && b[0] == 0x89 && b[1] == 'P' && b[2] == 'N' && b[3] == 'G';
-    switch (image_codec().decode(material.texture_file.string(), b, png ? "embedded.png" : "embedded.jpg", 65536, raw, error)) {
+    switch (image_codec().decode(material.texture_file.string(), b, png ? "embedded.png" : "embedded.jpg", 65536, max_bytes, raw, error)) {
         case ImageCodec::Status::ok: break;
         case ImageCodec::Status::unreadable: throw InputError(texture_name(material) + ": cannot read texture: " + error);
         case ImageCodec::Status::bad_size: throw InputError(texture_name(material) + ": texture has unusable size " + error);
+        case ImageCodec::Status::too_large:
+            throw InputError(texture_name(material) + ": texture too large: " + error + ", over the " + std::to_string(max_bytes >> 20) +
+                             " MB a texture may take (a quarter of --memory-limit); downsample it or raise the limit");
         case ImageCodec::Status::corrupt: throw InputError(texture_name(material) + ": texture is corrupt or truncated: " + error);
     }
+    if (!error.empty()) warn(texture_name(material) + ": texture damaged, read as far as it goes: " + error);
+    if (raw.channels == 3) return RgbImage{raw.width, raw.height, std::move(raw.pixels)};
     return RgbImage{raw.width, raw.height, rgb_pixels(raw)};
 }
 
-TextureCache::TextureCache(const Mesh& mesh) : mesh_(mesh) {
+TextureCache::TextureCache(const Mesh& mesh, std::uint64_t max_texture_bytes) : mesh_(mesh), max_texture_bytes_(max_texture_bytes) {
     for (std::size_t i = 0; i < mesh.materials.size(); ++i) entries_.push_back(std::make_unique<Entry>());
 }
 
 const RgbImage& TextureCache::get(std::uint32_t material, int shift) {
     Entry& e = *entries_.at(material);
     std::lock_guard lock(e.mutex);
-    if (e.levels.empty()) e.levels.push_back(std::make_unique<RgbImage>(decode_texture(mesh_.materials[material])));
+    if (e.levels.empty()) e.levels.push_back(std::make_unique<RgbImage>(decode_texture(mesh_.materials[material], max_texture_bytes_)));
     while (int(e.levels.size()) <= shift) e.levels.push_back(std::make_unique<RgbImage>(halve(*e.levels.back())));
     return *e.levels[std::size_t(shift)];
 }

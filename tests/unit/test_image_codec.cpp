@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
@@ -51,22 +52,55 @@ TEST(ImageCodec, LoadsOnFirstUseAndRoundTripsPixels) {
     ASSERT_GT(png.size(), 8u);
     EXPECT_EQ(png[1], 'P');
     tessera::DecodedImage back;
-    ASSERT_EQ(codec.decode("", png, "x.png", 65536, back, error), tessera::ImageCodec::Status::ok) << error;
+    ASSERT_EQ(codec.decode("", png, "x.png", 65536, UINT64_MAX, back, error), tessera::ImageCodec::Status::ok) << error;
     EXPECT_EQ(back.width, w);
     EXPECT_EQ(back.height, h);
     EXPECT_EQ(back.channels, 3);
     EXPECT_EQ(back.pixels, rgb);  // lossless
     // A side over the limit is refused before any pixel is read.
-    EXPECT_EQ(codec.decode("", png, "x.png", 20, back, error), tessera::ImageCodec::Status::bad_size);
+    EXPECT_EQ(codec.decode("", png, "x.png", 20, UINT64_MAX, back, error), tessera::ImageCodec::Status::bad_size);
     EXPECT_EQ(error, "37x21");
     // Truncated: the header reads, the pixels do not.
     const std::vector<std::uint8_t> cut(png.begin(), png.begin() + std::ptrdiff_t(png.size() / 2));
-    const auto status = codec.decode("", cut, "x.png", 65536, back, error);
+    const auto status = codec.decode("", cut, "x.png", 65536, UINT64_MAX, back, error);
     EXPECT_NE(status, tessera::ImageCodec::Status::ok);
     EXPECT_FALSE(error.empty());
     // Not an image at all.
     const std::vector<std::uint8_t> junk(100, 0x42);
-    EXPECT_EQ(codec.decode("", junk, "x.png", 65536, back, error), tessera::ImageCodec::Status::unreadable);
-    EXPECT_EQ(codec.decode("/nonexistent/texture.jpg", {}, "/nonexistent/texture.jpg", 65536, back, error),
+    EXPECT_EQ(codec.decode("", junk, "x.png", 65536, UINT64_MAX, back, error), tessera::ImageCodec::Status::unreadable);
+    EXPECT_EQ(codec.decode("/nonexistent/texture.jpg", {}, "/nonexistent/texture.jpg", 65536, UINT64_MAX, back, error),
               tessera::ImageCodec::Status::unreadable);
+}
+
+// The header decides: an image whose pixels would not fit the budget is refused before a byte of
+// them is allocated, whatever its file size (a JPEG header may claim 65500² in a few hundred bytes).
+TEST(ImageCodec, TooLargeForTheBudgetIsRefusedFromTheHeader) {
+    const tessera::ImageCodec& codec = tessera::image_codec();
+    std::vector<std::uint8_t> rgb(64 * 48 * 3, 128), jpeg;
+    std::string error;
+    ASSERT_TRUE(codec.encode("x.jpg", 64, 48, rgb.data(), "jpeg:90", false, jpeg, error)) << error;
+    tessera::DecodedImage out;
+    EXPECT_EQ(codec.decode("", jpeg, "x.jpg", 65536, 64 * 48 * 3 - 1, out, error), tessera::ImageCodec::Status::too_large);
+    EXPECT_EQ(error, "64x48: 0 MB decoded");
+    EXPECT_TRUE(out.pixels.empty());
+    ASSERT_EQ(codec.decode("", jpeg, "x.jpg", 65536, 64 * 48 * 3, out, error), tessera::ImageCodec::Status::ok) << error;
+    EXPECT_EQ(out.channels, 3);
+    EXPECT_TRUE(error.empty()) << error;
+    // The frame header (SOF0) made to claim 65500 x 65500: 12 GB of pixels, from a 1 KB file.
+    std::vector<std::uint8_t> claim = jpeg;
+    std::size_t sof = 0;
+    while (sof + 9 < claim.size() && !(claim[sof] == 0xFF && claim[sof + 1] == 0xC0)) ++sof;
+    ASSERT_LT(sof + 9, claim.size());
+    for (std::size_t at : {sof + 5, sof + 7}) claim[at] = 65500 >> 8, claim[at + 1] = 65500 & 0xFF;
+    const auto start = std::chrono::steady_clock::now();
+    EXPECT_EQ(codec.decode("", claim, "x.jpg", 65536, std::uint64_t(1) << 30, out, error), tessera::ImageCodec::Status::too_large);
+    EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 1.0);
+    EXPECT_EQ(error, "65500x65500: 12274 MB decoded");
+    // Cut in half past its header: libjpeg reads what is there and says so; the caller hears of it.
+    std::vector<std::uint8_t> noise(256 * 192 * 3), noisy;
+    for (std::size_t i = 0; i < noise.size(); ++i) noise[i] = std::uint8_t((i * 2654435761u) >> 13);
+    ASSERT_TRUE(codec.encode("n.jpg", 256, 192, noise.data(), "jpeg:90", false, noisy, error)) << error;
+    const std::vector<std::uint8_t> half(noisy.begin(), noisy.begin() + std::ptrdiff_t(noisy.size() / 2));
+    EXPECT_EQ(codec.decode("", half, "x.jpg", 65536, std::uint64_t(1) << 30, out, error), tessera::ImageCodec::Status::ok);
+    EXPECT_FALSE(error.empty());
 }

@@ -31,7 +31,7 @@ void write_image(const fs::path& file, const RgbImage& img) {
 RgbImage decode(const std::vector<std::uint8_t>& bytes) {
     tessera::DecodedImage raw;
     std::string error;
-    EXPECT_EQ(tessera::image_codec().decode("", bytes, "atlas.jpg", 65536, raw, error), tessera::ImageCodec::Status::ok) << error;
+    EXPECT_EQ(tessera::image_codec().decode("", bytes, "atlas.jpg", 65536, UINT64_MAX, raw, error), tessera::ImageCodec::Status::ok) << error;
     EXPECT_EQ(raw.channels, 3);
     if (raw.channels != 3) return {};
     return RgbImage{raw.width, raw.height, std::move(raw.pixels)};
@@ -380,3 +380,24 @@ TEST(TextureAtlas, JpegIsProgressiveSamePixelsFewerBytes) {
 }
 
 }  // namespace
+
+TEST(TextureAtlas, DecodeTextureRefusesPastItsBudgetAndWarnsOfDamage) {
+    RgbImage noise{256, 192, std::vector<std::uint8_t>(256 * 192 * 3)};
+    for (std::size_t i = 0; i < noise.pixels.size(); ++i) noise.pixels[i] = std::uint8_t((i * 2654435761u) >> 13);
+    tessera::Material m{"wall"};
+    m.texture_bytes = tessera::encode_jpeg(noise, 90, false);
+    try {
+        tessera::decode_texture(m, 256 * 192 * 3 - 1);
+        FAIL() << "no InputError";
+    } catch (const tessera::InputError& e) {
+        EXPECT_NE(std::string(e.what()).find("embedded texture of material 'wall': texture too large: 256x192"), std::string::npos) << e.what();
+    }
+    m.texture_bytes.resize(m.texture_bytes.size() / 2);
+    std::vector<std::string> warnings;
+    const auto previous = tessera::set_warning_sink([&](const std::string& w) { warnings.push_back(w); });
+    const RgbImage half = tessera::decode_texture(m, 256 * 192 * 3);
+    tessera::set_warning_sink(previous);
+    EXPECT_EQ(half.width, 256);
+    ASSERT_EQ(warnings.size(), 1u);
+    EXPECT_NE(warnings[0].find("material 'wall': texture damaged, read as far as it goes"), std::string::npos) << warnings[0];
+}

@@ -18,12 +18,14 @@ struct DecodedImage {
 };
 
 struct ImageCodec {
-    enum class Status { ok, unreadable, bad_size, corrupt };
+    enum class Status { ok, unreadable, bad_size, too_large, corrupt };
     // Reads the file `path`, or `bytes` when they are not empty (the extension of `name` tells the
-    // format). A side of 0 or over `max_side` is Status::bad_size, and nothing is read. `error`
-    // says what went wrong.
+    // format), as 3 channels (RGB; alpha and extra channels dropped) or 1 (grey). From the header
+    // alone, before any pixel is read: a side of 0 or over `max_side` is Status::bad_size, pixels
+    // of more than `max_bytes` decoded are Status::too_large. `error` says what went wrong; on ok
+    // it holds what the decoder read past (a truncated JPEG's missing rows), else it is empty.
     Status (*decode)(const std::string& path, std::span<const std::uint8_t> bytes, const std::string& name, int max_side,
-                     DecodedImage& out, std::string& error);
+                     std::uint64_t max_bytes, DecodedImage& out, std::string& error);
     // 3-channel pixels encoded as the extension of `name` says (".jpg", ".png"), with OpenImageIO's
     // "Compression" attribute (e.g. "jpeg:90", "zip:3"). False with `error` set where it fails.
     bool (*encode)(const std::string& name, int width, int height, const std::uint8_t* rgb, const std::string& compression,

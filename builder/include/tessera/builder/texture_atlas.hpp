@@ -4,6 +4,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <span>
@@ -23,7 +24,8 @@ struct RgbImage {
 // Decoded source textures and their downsampled versions, loaded on first use; thread-safe.
 class TextureCache {
 public:
-    explicit TextureCache(const Mesh& mesh);
+    // Every texture's full resolution is refused past `max_texture_bytes` decoded (decode_texture).
+    explicit TextureCache(const Mesh& mesh, std::uint64_t max_texture_bytes = std::numeric_limits<std::uint64_t>::max());
     // Texture of `material` downsampled by 2^shift. Throws InputError when it cannot be decoded.
     const RgbImage& get(std::uint32_t material, int shift);
     std::size_t bytes_decoded() const;
@@ -34,6 +36,7 @@ private:
         std::vector<std::unique_ptr<RgbImage>> levels;
     };
     const Mesh& mesh_;
+    std::uint64_t max_texture_bytes_;
     std::vector<std::unique_ptr<Entry>> entries_;
 };
 
@@ -93,7 +96,9 @@ bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, st
 std::vector<std::uint8_t> encode_jpeg(const RgbImage& image, int quality, bool progressive = true);
 std::vector<std::uint8_t> encode_png(const RgbImage& image);  // lossless
 
-// The material's texture decoded to RGB8. Throws InputError naming the file when it cannot be read.
-RgbImage decode_texture(const Material& material);
+// The material's texture decoded to RGB8. Throws InputError naming the file when it cannot be read
+// or its pixels would take more than `max_bytes` (checked from the header, before decoding); warns
+// when the decoder read past damage (a truncated JPEG).
+RgbImage decode_texture(const Material& material, std::uint64_t max_bytes = std::numeric_limits<std::uint64_t>::max());
 
 }  // namespace tessera
