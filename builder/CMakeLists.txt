@@ -9,7 +9,7 @@ target_include_directories(tessera_builder PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/in
 target_link_libraries(tessera_builder
   PUBLIC tessera_tiles
   PRIVATE tessera_warnings meshoptimizer::meshoptimizer embree CGAL::CGAL PkgConfig::STB TBB::tbb
-          Threads::Threads ${CMAKE_DL_LIBS})
+          Threads::Threads ZLIB::ZLIB ${CMAKE_DL_LIBS})
 
 # Image files through OpenImageIO, in a module loaded on first use (image_codec.hpp): linked in,
 # OpenImageIO's ~220 libraries cost every start of tessera-build 0.3 s. Built beside tessera-build.

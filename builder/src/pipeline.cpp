@@ -2,18 +2,23 @@
 #include "tessera/large_buffer.hpp"
 
 #include <algorithm>
+#include <cerrno>
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <cctype>
 #include <cstdlib>
 #include <fstream>
 #include <functional>
+#include <iterator>
 #include <atomic>
 #include <condition_variable>
 #include <map>
 #include <mutex>
 #include <thread>
+#include <span>
 #include <unistd.h>
+#include <zlib.h>
 
 #include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
@@ -50,6 +55,7 @@ struct NodeResult {
     OrientedBox box;
     std::string uri;
     std::size_t triangles = 0, bytes = 0;  // written: skirts included
+    std::uint32_t crc = 0;                 // of the glb written, for --resume to verify it
     std::size_t skirt_triangles = 0;
     AtlasStats atlas;
     int height = 0;  // 0 for leaves
@@ -62,6 +68,62 @@ std::string tile_name(const std::string& path, int depth) {
     name.append(block).append("/Tile_").append(block).append("_L").append(std::to_string(depth));
     if (path.size() > 1) name.append("_").append(path, 1);
     return name.append(".glb");
+}
+
+std::uint32_t file_crc(std::span<const std::uint8_t> bytes) {
+    uLong crc = crc32(0, nullptr, 0);
+    for (std::size_t at = 0; at < bytes.size(); at += 1u << 30)  // zlib's length is 32-bit
+        crc = crc32(crc, bytes.data() + at, uInt(std::min<std::size_t>(bytes.size() - at, 1u << 30)));
+    return std::uint32_t(crc);
+}
+
+std::vector<std::uint8_t> file_bytes(const fs::path& file) {
+    std::ifstream in(file, std::ios::binary);
+    std::vector<std::uint8_t> bytes;
+    if (in) bytes.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    return bytes;
+}
+
+// A file a bucket finished, as its result records it: its size and CRC-32.
+nlohmann::json finished_file(const std::string& uri, std::size_t bytes, std::uint32_t crc) {
+    return {{"uri", uri}, {"bytes", bytes}, {"crc32", crc}};
+}
+
+// Why a finished file (under `folder`) is not the one recorded, "" when it is; with `crc` false
+// only its size is compared (a stat, not a read).
+std::string finished_file_problem(const fs::path& folder, const nlohmann::json& record, bool crc) {
+    const fs::path file = folder / record.at("uri").get<std::string>();
+    const std::uint64_t expected = record.at("bytes").get<std::uint64_t>();
+    std::error_code ec;
+    const std::uint64_t size = fs::file_size(file, ec);
+    if (ec) return file.string() + " is missing";
+    if (size != expected) return file.string() + " has " + std::to_string(size) + " bytes, " + std::to_string(expected) + " were written";
+    if (crc && file_crc(file_bytes(file)) != record.at("crc32").get<std::uint32_t>())
+        return file.string() + " is not what was written (CRC-32 differs)";
+    return {};
+}
+
+// Folders beside `out` that a killed build left (OUT.partial-PID, OUT.old-PID, OUT.copy-PID,
+// OUT.partial-PID.copy-PID) whose process is gone: removed, so that they do not pile up where the
+// tileset is served. OUT.partial (an out-of-core build's, for --resume) is kept.
+void remove_stale_folders(const fs::path& out) {
+    const fs::path parent = out.parent_path();
+    std::error_code ec;
+    if (!fs::is_directory(parent, ec)) return;
+    const std::string name = out.filename().string();
+    for (const auto& entry : fs::directory_iterator(parent, ec)) {
+        const std::string entry_name = entry.path().filename().string();
+        if (entry_name.rfind(name + ".", 0) != 0) continue;
+        const std::size_t dash = entry_name.rfind('-');
+        if (dash == std::string::npos || dash <= name.size()) continue;
+        const std::string kind = entry_name.substr(name.size() + 1, dash - name.size() - 1);
+        if (kind != "partial" && kind != "old" && kind != "copy" && kind.rfind("partial-", 0) != 0) continue;
+        const std::string pid = entry_name.substr(dash + 1);
+        if (pid.empty() || pid.size() > 9 || pid.find_first_not_of("0123456789") != std::string::npos) continue;
+        if (::kill(pid_t(std::stol(pid)), 0) == 0 || errno != ESRCH) continue;  // alive (or not ours to ask)
+        fs::remove_all(entry.path(), ec);
+        if (!ec) warn("removed " + entry.path().string() + ", left by build process " + pid + " that no longer runs");
+    }
 }
 
 void check_output_folder(const fs::path& out) {
@@ -78,10 +140,12 @@ void commit_output(const fs::path& partial, const fs::path& out) {
         old += ".old-" + std::to_string(::getpid());
         fs::rename(out, old);
         fs::rename(partial, out);
+        sync_folder(out.parent_path());
         fs::remove_all(old);
     } else {
         if (out.has_parent_path()) fs::create_directories(out.parent_path());
         fs::rename(partial, out);
+        sync_folder(out.parent_path());
     }
 }
 
@@ -243,6 +307,7 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
             r.triangles = tile.triangles;
             r.skirt_triangles = tile.skirt_triangles;
             r.bytes = tile.glb.size();
+            r.crc = file_crc(tile.glb);
             times[k] = tile.times;
             progress.advance(node.children.empty() ? leaf_tile_work(r.full_triangles) : inner_weight);
         });
@@ -297,6 +362,7 @@ Georeference decide_georeference(const BuildOptions& options, nlohmann::json& ge
         SrsMetadata meta = read_metadata_xml(*file);
         georeference.srs = meta.srs;
         georeference.offset = meta.origin;
+        georeference.srs_from = file->string();
         geo["metadata"] = file->string();
         geo["srs_origin"] = meta.origin;
     }
@@ -396,6 +462,25 @@ void apply_signature(BuildOptions& options, const nlohmann::json& signature) {
     options.colour_balance = signature.at("colour_balance").get<bool>();
 }
 
+// The input's accepted oddities while it lives: printed as they come, listed for the report; the
+// earlier sink is put back after.
+class WarningList {
+public:
+    WarningList()
+        : previous_(set_warning_sink([this](const std::string& message) {
+              std::fprintf(stderr, "warning: %s\n", message.c_str());
+              list_.push_back(message);
+          })) {}
+    ~WarningList() { set_warning_sink(std::move(previous_)); }
+    WarningList(const WarningList&) = delete;
+    WarningList& operator=(const WarningList&) = delete;
+    const std::vector<std::string>& list() const { return list_; }
+
+private:
+    std::vector<std::string> list_;
+    std::function<void(const std::string&)> previous_;
+};
+
 // Parts of the input as read; kept in memory while they fit one bucket, else spilled to disk.
 struct Ingest {
     std::vector<Mesh> held;
@@ -459,6 +544,9 @@ std::uint64_t bucket_capacity(std::uint64_t memory_limit) {
     // (estimated from its size at 11.9 M triangles) still goes in memory, as 400 did not.
     return std::max<std::uint64_t>(memory_limit / 350, 4096);
 }
+
+// decode_texture's error says "a quarter".
+std::uint64_t texture_budget(std::uint64_t memory_limit) { return memory_limit / 4; }
 
 fs::path default_work_folder(const BuildOptions& options) {
     const fs::path out = fs::absolute(options.output).lexically_normal();
@@ -528,6 +616,8 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
     if (options.jobs > 0) limit.emplace(tbb::global_control::max_allowed_parallelism, std::size_t(options.jobs));
 
     const auto wall_start = std::chrono::steady_clock::now();
+    const WarningList warnings;
+    if (writes_output) remove_stale_folders(out);
     nlohmann::json report;
     report["generator"] = "tessera-build 0.1.0";
     report["stages"] = nlohmann::json::array();
@@ -588,6 +678,14 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     }
                 }
             };
+            const auto note_degenerate = [](const fs::path& file, std::size_t degenerate, std::size_t triangles) {
+                if (degenerate == triangles)
+                    throw InputError(file.string() + ": all " + std::to_string(triangles) +
+                                     " faces are degenerate (two corners at one position): no surface to build");
+                if (degenerate > 0)
+                    warn(file.string() + ": " + std::to_string(degenerate) + " of " + std::to_string(triangles) +
+                         " faces are degenerate (two corners at one position) and were dropped");
+            };
             for (const auto& file : options.inputs) {
                 std::string ext = file.extension().string();
                 for (char& c : ext) c = char(std::tolower(static_cast<unsigned char>(c)));
@@ -607,7 +705,10 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     const auto base = std::uint32_t(ingest.materials.size());
                     std::vector<Material> file_materials;
                     const std::uint64_t triangles_before = ingest.triangles, vertices_before = ingest.vertices;
+                    std::size_t degenerate = 0, file_triangles = 0;
                     const auto stage_chunk = [&](Mesh& chunk) {
+                        file_triangles += chunk.triangle_count();
+                        degenerate += drop_degenerate_triangles(chunk);
                         account(chunk);
                         file_materials = chunk.materials;
                         ingest.stage(chunk, work, base);
@@ -619,6 +720,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                         read_ply_chunks(file, chunk_triangles, stage_chunk);
                     else
                         read_gltf_chunks(file, chunk_triangles, stage_chunk);
+                    note_degenerate(file, degenerate, file_triangles);
                     ingest.materials.insert(ingest.materials.end(), file_materials.begin(), file_materials.end());
                     report["inputs"].push_back({{"file", file.string()}, {"triangles", ingest.triangles - triangles_before},
                                                 {"vertices", ingest.vertices - vertices_before},
@@ -628,6 +730,8 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     continue;
                 }
                 Mesh part = read_mesh(file);
+                const std::size_t file_triangles = part.triangle_count();
+                note_degenerate(file, drop_degenerate_triangles(part), file_triangles);
                 report["inputs"].push_back({{"file", file.string()}, {"triangles", part.triangle_count()},
                                             {"vertices", part.vertex_count()}, {"materials", part.materials.size()}});
                 account(part);
@@ -785,6 +889,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
     }
     if (!resumed && !partition.is_null()) {
         partition["stages"] = report["stages"];  // read and georeference, for the merge's report
+        partition["warnings"] = warnings.list();
         write_file_atomic(partition_file, partition.dump());
     }
     if (stage.kind == BuildStage::partition) return partition;
@@ -817,7 +922,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
 
             // Stage: lod.
             StageTimer lod_timer("lod");
-            TextureCache texture_cache(mesh);
+            TextureCache texture_cache(mesh, texture_budget(options.memory_limit));
             std::vector<std::uint32_t> vertex_material;
             std::vector<std::uint8_t> open_boundary;
             // Side by side on TBB's threads: the open border, the vertex materials, and the source
@@ -852,10 +957,28 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             const std::vector<Material> materials = read_materials(work / "materials.json");
             Mesh materials_only;
             materials_only.materials = materials;
-            TextureCache texture_cache(materials_only);
+            TextureCache texture_cache(materials_only, texture_budget(options.memory_limit));
             const bool textured_input = report["input"].value("uvs", false) &&
                                         std::any_of(materials.begin(), materials.end(), [](const Material& m) { return m.has_texture(); });
             const auto result_file = [&](std::size_t b) { return work / ("bucket-" + std::to_string(b) + ".json"); };
+            // Subtree b's result, or why it cannot be used: unreadable, or a file it finished is not
+            // as written (`crc`: read and checksummed, else its size alone).
+            const auto read_result = [&](std::size_t b, bool crc, std::string& problem) {
+                std::ifstream in(result_file(b));
+                nlohmann::json result = nlohmann::json::parse(in, nullptr, false);
+                if (result.is_discarded() || !result.is_object() || !result.contains("files") || !result.contains("root_file")) {
+                    problem = result_file(b).string() + " is not a subtree result of this tessera-build (damaged?)";
+                    return result;
+                }
+                try {
+                    problem = finished_file_problem(work, result["root_file"], crc);
+                    for (const auto& f : result["files"])
+                        if (problem.empty()) problem = finished_file_problem(partial, f, crc);
+                } catch (const nlohmann::json::exception& e) {
+                    problem = result_file(b).string() + ": " + e.what();
+                }
+                return result;
+            };
             std::atomic<std::size_t> skipped{0}, built{0};
             int concurrent_max = 0;  // subtrees built at once, at most
             // One subtree: built in memory like a small input; what the top levels need of it is
@@ -872,7 +995,10 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     n.depth += bn.depth;
                 }
                 const std::vector<std::uint32_t> vertex_material = vertex_materials(bucket);
-                const TileSource source{bucket, vertex_material, texture_cache};
+                // Its own decoded textures, freed with it: a cache shared by all subtrees kept
+                // every texture of the input in memory by the end, past --memory-limit.
+                TextureCache bucket_textures(bucket, texture_budget(options.memory_limit));
+                const TileSource source{bucket, vertex_material, bucket_textures};
                 std::vector<NodeResult> results = build_tree(source, nodes, tile_options, partial, progress, nullptr);
                 nlohmann::json records = nlohmann::json::array();
                 for (std::size_t i = 0; i < nodes.size(); ++i)
@@ -883,12 +1009,18 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 const fs::path root_file = work / ("bucket-" + std::to_string(b) + ".root");
                 fs::remove(root_file);
                 append_bucket_block(root_file, bucket, lod_input, root_material, bucket.has_uvs(), bucket.has_colors());
+                // What --resume verifies before it reuses the subtree: every file it finished.
+                nlohmann::json files = nlohmann::json::array();
+                for (const NodeResult& r : results) files.push_back(finished_file(r.uri, r.bytes, r.crc));
+                const std::vector<std::uint8_t> root_bytes = file_bytes(root_file);
+                const nlohmann::json root_record = finished_file(root_file.filename().string(), root_bytes.size(), file_crc(root_bytes));
                 const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - bucket_start).count();
                 const nlohmann::json result = {{"tile", tile_to_json(make_tile(nodes, results, 0))}, {"tiles", records},
                                                {"height", results[0].height}, {"error", results[0].geometric_error},
                                                {"leaf", nodes[0].children.empty()}, {"box", results[0].box.to_array()},
                                                {"root_triangles", root_material.size()},
-                                               {"tile_triangles", nodes[0].indices.size() / 3}, {"wall_s", seconds}};
+                                               {"tile_triangles", nodes[0].indices.size() / 3}, {"wall_s", seconds},
+                                               {"files", files}, {"root_file", root_record}};
                 note_temp();
                 write_file_atomic(result_file(b), result.dump());
                 const std::size_t done = ++built;
@@ -931,9 +1063,15 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                                 throw std::runtime_error("subtree " + std::to_string(b) + " is not in the partition");
                             const std::uint64_t n = bucket_triangles[b];
                             if (fs::exists(result_file(b))) {
-                                ++skipped;
-                                progress.advance(estimated_tree_work(n, tile_options, textured_input));
-                                continue;
+                                std::string problem;
+                                read_result(b, true, problem);
+                                if (problem.empty()) {
+                                    ++skipped;
+                                    progress.advance(estimated_tree_work(n, tile_options, textured_input));
+                                    continue;
+                                }
+                                warn("--resume: subtree " + std::to_string(b) + " is built again: " + problem);
+                                fs::remove(result_file(b));
                             }
                             {
                                 std::unique_lock lock(mutex);
@@ -1002,8 +1140,11 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 std::ofstream roots(roots_file, std::ios::binary);
                 for (std::size_t b = 0; b < tree.bucket_nodes.size(); ++b) {
                     if (bucket_triangles[b] == 0) continue;
-                    std::ifstream in(work / ("bucket-" + std::to_string(b) + ".json"));
-                    bucket_result[b] = nlohmann::json::parse(in);
+                    std::string problem;
+                    bucket_result[b] = read_result(b, false, problem);
+                    if (!problem.empty())
+                        throw std::runtime_error("subtree " + std::to_string(b) + ": " + problem + ": build it again (--resume, or `tessera-build subtrees --work " +
+                                                 work.string() + "`)");
                     std::ifstream root(work / ("bucket-" + std::to_string(b) + ".root"), std::ios::binary);
                     roots << root.rdbuf();
                 }
@@ -1172,6 +1313,9 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                              {"position_step", options.glb.position_step}, {"jpeg_quality", options.jpeg_quality},
                              {"max_texture_size", options.max_texture_size}, {"jobs", options.jobs},
                              {"memory_limit", options.memory_limit}, {"colour_balance", options.colour_balance}};
+        // A resumed partition's warnings were given by the process that read the input.
+        report["warnings"] = resumed ? partition.value("warnings", nlohmann::json::array()) : nlohmann::json::array();
+        for (const std::string& w : warnings.list()) report["warnings"].push_back(w);
         report["out_of_core"] = out_of_core;
         report["resumed"] = resumed && reads_input;
         report["stages"].push_back(write_timer.finish());

@@ -156,6 +156,44 @@ test('bad input gives a clear error and leaves no tileset behind', () => {
   }
 });
 
+test('tiny hostile files are input errors (exit 2) naming the file, within a second', () => {
+  const bad = path.join(WORK, 'hostile');
+  fs.mkdirSync(bad, { recursive: true });
+  const quad = 'v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\n';
+  // Each node lists the next twice, 40 levels deep: 2^40 paths to the mesh.
+  const b64 = Buffer.concat([Buffer.from(new Float32Array([0, 0, 0, 1, 0, 0, 0, 1, 0]).buffer), Buffer.from(new Uint16Array([0, 1, 2, 0]).buffer)]).toString('base64');
+  const twice = {
+    asset: { version: '2.0' }, scene: 0, scenes: [{ nodes: [0] }],
+    nodes: [...Array.from({ length: 40 }, (_, i) => ({ children: [i + 1, i + 1] })), { mesh: 0 }],
+    meshes: [{ primitives: [{ attributes: { POSITION: 0 }, indices: 1 }] }],
+    accessors: [{ bufferView: 0, componentType: 5126, count: 3, type: 'VEC3', min: [0, 0, 0], max: [1, 1, 0] },
+      { bufferView: 1, componentType: 5123, count: 3, type: 'SCALAR' }],
+    bufferViews: [{ buffer: 0, byteOffset: 0, byteLength: 36 }, { buffer: 0, byteOffset: 36, byteLength: 6 }],
+    buffers: [{ byteLength: 44, uri: `data:application/octet-stream;base64,${b64}` }],
+  };
+  const cases = {
+    'junk.ply': ['ply\nformat ascii 1.0\nelement junk 18446744073709551615\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n', /junk\.ply:10: element junk declares/],
+    'twice.gltf': [JSON.stringify(twice), /twice\.gltf: node 1 is a child of node 0 and again of node 0/],
+    'zero.obj': [`mtllib zero.mtl\n${quad}usemtl m\nf 1/1 2/2 3/3\n`, /zero\.mtl:2: texture '\/dev\/zero' not a regular file/],
+    'random.obj': [`mtllib random.mtl\n${quad}usemtl m\nf 1/1 2/2 3/3\n`, /random\.mtl:2: texture '\/dev\/urandom' not a regular file/],
+    'huge.obj': ['v 0 0 0\nv 1e300 0 0\nv 0 1 0\nf 1 2 3\n', /huge\.obj:2: coordinate 1e\+300 is beyond/],
+    'flat.obj': ['v 0 0 0\nv 0 0 0\nv 1 0 0\nf 1 2 3\nf 1 1 3\n', /flat\.obj: all 2 faces are degenerate/],
+  };
+  fs.writeFileSync(path.join(bad, 'zero.mtl'), 'newmtl m\nmap_Kd /dev/zero\n');
+  fs.writeFileSync(path.join(bad, 'random.mtl'), 'newmtl m\nmap_Kd /dev/urandom\n');
+  for (const [name, [text, pattern]] of Object.entries(cases)) {
+    fs.writeFileSync(path.join(bad, name), text);
+    const out = path.join(tilesets, `hostile-${name}`);
+    const start = Date.now();
+    const r = spawnSync(BUILD, [path.join(bad, name), '-o', out, '--quiet'], { encoding: 'utf8', timeout: 10000 });
+    const seconds = (Date.now() - start) / 1000;
+    assert.equal(r.status, 2, `${name}: exit ${r.status} (${r.signal ?? ''}) after ${seconds} s: ${r.stderr}`);
+    assert.match(r.stderr, pattern, name);
+    assert.ok(seconds < 1, `${name}: ${seconds} s`);
+    assert.ok(!fs.existsSync(out), `${name}: no output folder`);
+  }
+});
+
 test('the real photogrammetry scan (glTF) builds and validates', { skip: !fs.existsSync(SHARED) && 'shared/data/bali-mask is absent' }, async () => {
   const gltf = fs.readdirSync(SHARED).find((f) => f.endsWith('.gltf'));
   const out = path.join(tilesets, 'mask');

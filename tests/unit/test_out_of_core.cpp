@@ -14,6 +14,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -59,6 +60,19 @@ struct OutOfCore : ::testing::Test {
         b.error_samples = 20000;
         return b;
     }
+    // Out of core (a 4 MB limit) into root/NAME, temporary files in root/temp: the options, and
+    // the same as tessera-build's arguments.
+    static tessera::BuildOptions split_options(const fs::path& root, const std::string& name) {
+        tessera::BuildOptions b = options(root / name);
+        b.memory_limit = 4'000'000;
+        b.temp_dir = root / "temp";
+        return b;
+    }
+    static std::string split_args(const fs::path& root, const std::string& name) {
+        return " " + (cave_dir / "cave.obj").string() + " -o " + (root / name).string() +
+               " --tile-triangles 1000 -j 2 --error-samples 20000 --memory-limit 4000000 --temp-dir " + (root / "temp").string() + " -q";
+    }
+    static inline const fs::path exe = fs::path(TESSERA_BINARY_DIR) / "builder" / "tessera-build";
 };
 
 // Per depth: the triangles of the report's levels.
@@ -121,16 +135,9 @@ TEST_F(OutOfCore, BucketsOnDiskGiveTheSameTreeAsOneBucket) {
 
 TEST_F(OutOfCore, InterruptedBuildResumesToTheSameTileset) {
     const fs::path root = work_dir("resume");
-    tessera::BuildOptions b = options(root / "full");
-    b.memory_limit = 4'000'000;
-    b.temp_dir = root / "temp";
-    const json full = tessera::build_tileset(b);
-
-    const fs::path exe = fs::path(TESSERA_BINARY_DIR) / "builder" / "tessera-build";
+    const json full = tessera::build_tileset(split_options(root, "full"));
     ASSERT_TRUE(fs::exists(exe)) << exe;
-    const std::string args = " " + (cave_dir / "cave.obj").string() + " -o " + (root / "resumed").string() +
-                             " --tile-triangles 1000 -j 2 --error-samples 20000 --memory-limit 4000000 --temp-dir " +
-                             (root / "temp").string() + " -q";
+    const std::string args = split_args(root, "resumed");
     // The test hook stops the process (as a kill would) after two buckets.
     const int stopped = std::system(("TESSERA_TEST_EXIT_AFTER_BUCKETS=2 " + exe.string() + args + " > /dev/null 2>&1").c_str());
     ASSERT_TRUE(WIFEXITED(stopped));
@@ -163,6 +170,44 @@ TEST_F(OutOfCore, InterruptedBuildResumesToTheSameTileset) {
     EXPECT_EQ(std::system(("TESSERA_TEST_EXIT_AFTER_BUCKETS=1 " + exe.string() + args + " > /dev/null 2>&1").c_str()) >> 8, 75);
     ASSERT_EQ(std::system((exe.string() + args + " > /dev/null 2>&1").c_str()), 0);
     EXPECT_FALSE(read_json(root / "resumed" / "build-report.json")["resumed"].get<bool>());
+}
+
+TEST_F(OutOfCore, ResumeVerifiesWhatItReuses) {
+    // Two subtrees finished, then damaged as a crash or a full disk would: one's result file cut
+    // short, a tile of the other truncated. --resume builds both again, says why, and the tileset
+    // is the uninterrupted build's, byte for byte.
+    const fs::path root = work_dir("resume-verify");
+    const json full = tessera::build_tileset(split_options(root, "full"));
+    const std::string args = split_args(root, "resumed");
+    ASSERT_EQ(std::system(("TESSERA_TEST_EXIT_AFTER_BUCKETS=2 " + exe.string() + args + " > /dev/null 2>&1").c_str()) >> 8, 75);
+    const fs::path work = tessera::default_work_folder(split_options(root, "resumed"));
+    std::vector<fs::path> results;
+    for (const auto& e : fs::directory_iterator(work))
+        if (e.path().extension() == ".json" && e.path().filename().string().starts_with("bucket-")) results.push_back(e.path());
+    ASSERT_EQ(results.size(), 2u);
+    std::sort(results.begin(), results.end());
+    const std::string first = results[0].filename().string(), second = results[1].filename().string();
+    const std::string tile = read_json(results[1])["files"][0]["uri"].get<std::string>();
+    const fs::path tile_file = root / "resumed.partial" / tile;
+    const std::string text = bytes_of(results[0]);
+    std::ofstream(results[0], std::ios::trunc) << text.substr(0, text.size() / 2);
+    fs::resize_file(tile_file, fs::file_size(tile_file) / 2);
+
+    ASSERT_EQ(std::system((exe.string() + args + " --resume > " + (root / "log").string() + " 2>&1").c_str()), 0) << bytes_of(root / "log");
+    const json resumed = read_json(root / "resumed" / "build-report.json");
+    const json& buckets = resumed["stages"][0]["buckets"];
+    EXPECT_EQ(buckets["resumed"].get<int>(), 0) << buckets.dump();
+    const std::string warnings = resumed["warnings"].dump();
+    EXPECT_NE(warnings.find(first + " is not a subtree result of this tessera-build"), std::string::npos) << warnings;
+    EXPECT_NE(warnings.find(tile + " has " + std::to_string(fs::file_size(root / "full" / tile) / 2) + " bytes, " +
+                            std::to_string(fs::file_size(root / "full" / tile)) + " were written"),
+              std::string::npos) << warnings;
+    EXPECT_NE(bytes_of(root / "log").find("warning: --resume: subtree"), std::string::npos) << bytes_of(root / "log");
+    EXPECT_TRUE(tessera::check_tileset(root / "resumed" / "tileset.json").empty());
+    for (const auto& t : full["tiles"]) {
+        const std::string uri = t["uri"];
+        EXPECT_EQ(bytes_of(root / "resumed" / uri), bytes_of(root / "full" / uri)) << uri;
+    }
 }
 
 TEST(BucketTree, SplitsLikeThePartitionAndFindsEveryCell) {

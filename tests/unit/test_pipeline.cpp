@@ -1,18 +1,21 @@
 // build_tileset on a small generated cave: a valid tileset, a consistent report, atomic
 // replacement of the output folder, and clean failures.
 #include "tessera/builder/cave_generator.hpp"
+#include "tessera/builder/image_codec.hpp"
 #include "tessera/builder/pipeline.hpp"
 #include "tessera/mesh.hpp"
 #include "tessera/tileset.hpp"
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 #include <map>
 #include <set>
 
 namespace {
 
+#include <sys/wait.h>
 #include <unistd.h>
 
 namespace fs = std::filesystem;
@@ -284,6 +287,93 @@ TEST_F(Pipeline, BuildsIntoAnEmptyExistingFolder) {
     o.tile_triangles = 16000;
     tessera::build_tileset(o);
     EXPECT_TRUE(tessera::check_tileset(root / "out" / "tileset.json").empty());
+}
+
+// Runs the build, expects an InputError whose message holds every one of `parts`.
+void expect_input_error(const tessera::BuildOptions& o, const std::vector<std::string>& parts) {
+    try {
+        tessera::build_tileset(o);
+        ADD_FAILURE() << "no InputError";
+    } catch (const tessera::InputError& e) {
+        for (const auto& part : parts) EXPECT_NE(std::string(e.what()).find(part), std::string::npos) << e.what();
+    }
+}
+
+// A textured quad (two triangles) whose texture is `side`² pixels, in dir/quad.obj.
+fs::path textured_quad(const fs::path& dir, int side) {
+    std::vector<std::uint8_t> rgb(std::size_t(side) * std::size_t(side) * 3, 90);
+    tessera::write_image_file((dir / "big.png").string(), side, side, rgb.data(), "zip:3");
+    std::ofstream(dir / "quad.mtl") << "newmtl wall\nmap_Kd big.png\n";
+    std::ofstream(dir / "quad.obj") << "mtllib quad.mtl\nv 0 0 0\nv 4 0 0\nv 4 4 0\nv 0 4 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                                       "usemtl wall\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n";
+    return dir / "quad.obj";
+}
+
+TEST_F(Pipeline, TextureBeyondTheMemoryLimitIsRefusedBeforeDecoding) {
+    const fs::path root = work_dir("big-texture");
+    auto o = options(root / "out");
+    o.inputs = {textured_quad(root, 1024)};  // 3 MB decoded
+    o.memory_limit = 8 << 20;                // a quarter: 2 MB a texture
+    expect_input_error(o, {"big.png", "texture too large: 1024x1024: 3 MB decoded, over the 2 MB", "--memory-limit"});
+    EXPECT_TRUE(entries_starting(root, "out").empty()) << joined(entries_starting(root, "out"));
+    o.memory_limit = 16 << 20;
+    tessera::build_tileset(o);
+    EXPECT_TRUE(tessera::check_tileset(root / "out" / "tileset.json").empty());
+}
+
+TEST_F(Pipeline, AcceptedOdditiesAreWarnedAboutInTheReport) {
+    const fs::path root = work_dir("warnings");
+    std::ofstream(root / "odd.obj") << "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nusemtl nosuch\nf 1 2 3\nf 2 4 3\nf 1 1 2\n";
+    auto o = options(root / "out");
+    o.inputs = {root / "odd.obj"};
+    const json report = tessera::build_tileset(o);
+    const std::string warnings = report.at("warnings").dump();
+    EXPECT_NE(warnings.find("odd.obj:5: usemtl 'nosuch'"), std::string::npos) << warnings;
+    EXPECT_NE(warnings.find("odd.obj: 1 of 3 faces are degenerate (two corners at one position) and were dropped"), std::string::npos) << warnings;
+    EXPECT_EQ(read_json(root / "out" / "build-report.json")["warnings"], report["warnings"]);
+    EXPECT_EQ(report["input"]["triangles"].get<int>(), 2);
+}
+
+TEST_F(Pipeline, AllDegenerateFacesAreAnInputError) {
+    const fs::path root = work_dir("degenerate");
+    std::ofstream(root / "flat.obj") << "v 0 0 0\nv 0 0 0\nv 0 0 0\nv 1 0 0\nf 1 2 3\nf 1 1 4\n";
+    auto o = options(root / "out");
+    o.inputs = {root / "flat.obj"};
+    expect_input_error(o, {"flat.obj", "all 2 faces are degenerate"});
+    EXPECT_TRUE(entries_starting(root, "out").empty()) << joined(entries_starting(root, "out"));
+}
+
+TEST_F(Pipeline, MetadataSrsErrorsNameTheFile) {
+    const fs::path root = work_dir("metadata");
+    std::ofstream(root / "quad.obj") << "v 0 0 0\nv 4 0 0\nv 4 4 0\nv 0 4 0\nf 1 2 3\nf 1 3 4\n";
+    auto o = options(root / "out");
+    o.inputs = {root / "quad.obj"};
+    std::ofstream(root / "metadata.xml") << "<ModelMetadata><SRS>EPSG:99999999</SRS></ModelMetadata>\n";
+    expect_input_error(o, {(root / "metadata.xml").string() + ": <SRS>: SRS 'EPSG:99999999'"});
+    std::ofstream(root / "metadata.xml", std::ios::trunc) << "<ModelMetadata><SRS>ENU:95,10</SRS></ModelMetadata>\n";
+    expect_input_error(o, {(root / "metadata.xml").string() + ": <SRS>", "latitude within ±90°"});
+}
+
+TEST_F(Pipeline, FoldersOfKilledBuildsBesideTheOutputAreRemoved) {
+    const fs::path root = work_dir("stale");
+    const pid_t dead = ::fork();
+    if (dead == 0) ::_exit(0);
+    ASSERT_GT(dead, 0);
+    ::waitpid(dead, nullptr, 0);  // reaped: no process has this pid now
+    const std::string gone = std::to_string(dead), alive = std::to_string(::getppid());
+    for (const std::string& name : std::vector<std::string>{"out.partial-" + gone, "out.old-" + gone, "out.partial-" + gone + ".copy-" + gone, "out.partial-" + alive,
+                                    "out.partial-x1"}) {
+        fs::create_directories(root / name / "Data");
+        std::ofstream(root / name / "Data" / "t.glb") << "glTF";
+    }
+    auto o = options(root / "out");
+    o.tile_triangles = 16000;
+    const json report = tessera::build_tileset(o);
+    auto names = entries_starting(root, "out");
+    std::sort(names.begin(), names.end());
+    // A live process's folder and one not named by a pid stay.
+    EXPECT_EQ(names, (std::vector<std::string>{"out", "out.partial-" + alive, "out.partial-x1"})) << joined(names);
+    EXPECT_NE(report["warnings"].dump().find("out.partial-" + gone + ", left by build process " + gone), std::string::npos) << report["warnings"].dump();
 }
 
 }  // namespace

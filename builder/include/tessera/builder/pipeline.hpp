@@ -46,6 +46,9 @@ std::vector<std::filesystem::path> expand_inputs(const std::vector<std::filesyst
 
 // Triangles one bucket may hold so that its LOD work stays within `memory_limit`.
 std::uint64_t bucket_capacity(std::uint64_t memory_limit);
+// Bytes one decoded source texture may take within `memory_limit`: a quarter (its mip levels add
+// a third; the rest holds the mesh, the other textures and the tiles in flight).
+std::uint64_t texture_budget(std::uint64_t memory_limit);
 
 // Runs the whole build and returns the report also written to OUTPUT/build-report.json.
 // The tileset is built under a temporary name and renamed into place only when complete.
