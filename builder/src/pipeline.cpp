@@ -995,10 +995,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     n.depth += bn.depth;
                 }
                 const std::vector<std::uint32_t> vertex_material = vertex_materials(bucket);
-                // Its own decoded textures, freed with it: a cache shared by all subtrees kept
-                // every texture of the input in memory by the end, past --memory-limit.
-                TextureCache bucket_textures(bucket, texture_budget(options.memory_limit));
-                const TileSource source{bucket, vertex_material, bucket_textures};
+                const TileSource source{bucket, vertex_material, texture_cache};
                 std::vector<NodeResult> results = build_tree(source, nodes, tile_options, partial, progress, nullptr);
                 nlohmann::json records = nlohmann::json::array();
                 for (std::size_t i = 0; i < nodes.size(); ++i)

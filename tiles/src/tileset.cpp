@@ -291,7 +291,8 @@ void sync_folder(const std::filesystem::path& folder) {
     const int rc = ::fsync(fd);
     const int error = errno;
     ::close(fd);
-    if (rc != 0) throw std::runtime_error("cannot sync " + folder.string() + ": " + std::strerror(error));
+    // EINVAL: a filesystem that cannot sync folders (some FUSE ones); its renames are as durable as it makes them.
+    if (rc != 0 && error != EINVAL) throw std::runtime_error("cannot sync " + folder.string() + ": " + std::strerror(error));
 }
 
 void write_file_atomic(const std::filesystem::path& path, const std::string& text) {
