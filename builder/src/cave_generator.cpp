@@ -541,25 +541,41 @@ void write_scaled_copy(const std::filesystem::path& from, const std::filesystem:
     write_image_file(to.string(), image.width, image.height, image.pixels.data(), "zip:6");
 }
 
-// DIR/cave.obj cut into `tiles` slabs along x (by triangle centroid), written as ContextCapture
-// lays out a tiled production; see CaveOptions::context_capture_tiles.
-void write_context_capture(const std::filesystem::path& dir, int tiles, int atlases, double jitter, std::uint32_t seed) {
+// DIR/cave.obj cut into tiles (by triangle centroid), written as ContextCapture lays out a tiled
+// production; see CaveOptions::context_capture_tiles and context_capture_rows.
+void write_context_capture(const std::filesystem::path& dir, int columns, int rows, int atlases, double jitter, std::uint32_t seed) {
     const Mesh cave = read_obj(dir / "cave.obj");
-    double lo = INFINITY, hi = -INFINITY;
-    for (std::size_t v = 0; v < cave.vertex_count(); ++v) {
-        lo = std::min(lo, double(cave.positions[3 * v]));
-        hi = std::max(hi, double(cave.positions[3 * v]));
-    }
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (std::size_t v = 0; v < cave.vertex_count(); ++v)
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = std::min(lo[k], double(cave.positions[3 * v + std::size_t(k)]));
+            hi[k] = std::max(hi[k], double(cave.positions[3 * v + std::size_t(k)]));
+        }
+    const int tiles = columns * std::max(rows, 1);
     std::vector<std::vector<std::uint32_t>> slab(static_cast<std::size_t>(tiles));
     for (std::uint32_t t = 0; t < cave.triangle_count(); ++t) {
-        double x = 0;
-        for (int c = 0; c < 3; ++c) x += cave.positions[3 * std::size_t(cave.indices[3 * std::size_t(t) + std::size_t(c)])];
-        const int i = std::clamp(int((x / 3 - lo) / (hi - lo) * tiles), 0, tiles - 1);
+        double c3[3] = {0, 0, 0};
+        for (int c = 0; c < 3; ++c)
+            for (int k = 0; k < 3; ++k)
+                c3[k] += cave.positions[3 * std::size_t(cave.indices[3 * std::size_t(t) + std::size_t(c)]) + std::size_t(k)] / 3.0;
+        int i = 0;
+        if (rows <= 0) {
+            double x = 0;
+            for (int c = 0; c < 3; ++c) x += cave.positions[3 * std::size_t(cave.indices[3 * std::size_t(t) + std::size_t(c)])];
+            i = std::clamp(int((x / 3 - lo[0]) / (hi[0] - lo[0]) * tiles), 0, tiles - 1);
+        } else {
+            const double mx = 0.5 * (lo[0] + hi[0]), my = 0.5 * (lo[1] + hi[1]);
+            const double around = (std::atan2(c3[1] - my, c3[0] - mx) + M_PI) / (2 * M_PI);
+            const int col = std::clamp(int(around * columns), 0, columns - 1);
+            const int row = std::clamp(int((c3[2] - lo[2]) / (hi[2] - lo[2]) * rows), 0, rows - 1);
+            i = row * columns + col;
+        }
         slab[std::size_t(i)].push_back(t);
     }
     for (int i = 0; i < tiles; ++i) {
         char name[32];
-        std::snprintf(name, sizeof name, "Tile_+%03d_+000", i);
+        if (rows <= 0) std::snprintf(name, sizeof name, "Tile_+%03d_+000", i);
+        else std::snprintf(name, sizeof name, "Tile_+%03d_+%03d", i % columns, i / columns);
         const std::filesystem::path folder = dir / "Data" / name;
         std::filesystem::create_directories(folder);
         std::string mtl;
@@ -833,7 +849,7 @@ CaveInfo generate_cave(const CaveOptions& options, const std::filesystem::path& 
                                {"depth", n.depth}});
     write_text_file(dir / "cave.json", j.dump(2) + "\n");
     std::filesystem::rename(dir / "cave.obj.tmp", dir / "cave.obj");
-    if (options.context_capture_tiles >= 2) write_context_capture(dir, options.context_capture_tiles, K, options.brightness_jitter, options.seed);
+    if (options.context_capture_tiles >= 2) write_context_capture(dir, options.context_capture_tiles, options.context_capture_rows, K, options.brightness_jitter, options.seed);
     return info;
 }
 

@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "tessera/builder/cave_generator.hpp"
+#include "tessera/builder/production_generator.hpp"
 #ifdef TESSERA_WITH_MPI
 #include "tessera/builder/mpi.hpp"
 #endif
@@ -118,14 +119,16 @@ std::array<double, 3> parse_lla(const std::string& text) {
 int run_sample(int argc, char** argv) {
     po::options_description desc("sample options");
     tessera::CaveOptions cave;
-    std::string output;
+    std::string output, production;
     desc.add_options()("help,h", "show this help")
         ("triangles", po::value<std::uint64_t>(&cave.triangles)->default_value(cave.triangles), "approximate triangle count")
         ("atlases", po::value<int>(&cave.atlases)->default_value(cave.atlases), "number of texture atlases (materials)")
         ("texture-size", po::value<int>(&cave.texture_size)->default_value(cave.texture_size), "atlas side in pixels")
         ("seed", po::value<std::uint32_t>(&cave.seed)->default_value(cave.seed), "random seed")
         ("context-capture", po::value<int>(&cave.context_capture_tiles)->default_value(0), "N ≥ 2: also write the cave as a ContextCapture production of N tiles (metadata.xml, Data/Tile_*/Tile_*.obj)")
-        ("brightness-jitter", po::value<double>(&cave.brightness_jitter)->default_value(0), "with --context-capture: each tile's textures scaled by a fixed random gain within ±this fraction (e.g. 0.08)")
+        ("context-capture-rows", po::value<int>(&cave.context_capture_rows)->default_value(0), "M ≥ 1: with --context-capture N, cut the cave into N × M tiles over the angle around its centre and the height (all N meet at the floor's and the dome's centre) instead of N slabs along x")
+        ("brightness-jitter", po::value<double>(&cave.brightness_jitter)->default_value(0), "with --context-capture or --production: each tile's textures scaled by a fixed random gain within ±this fraction (e.g. 0.08)")
+        ("production", po::value<std::string>(&production), "AxU: instead of the cave, a tiled production of a walled, domed cave with an open front: A × U tiles over the angle around and the height (all A meet at the apex), binary PLY with a texture each, written one tile at a time")
         ("output,o", po::value<std::string>(&output), "output folder");
     po::variables_map vm;
     po::store(po::parse_command_line(argc, argv, desc), vm);
@@ -137,6 +140,25 @@ int run_sample(int argc, char** argv) {
     if (output.empty()) throw tessera::InputError("sample: -o DIR is required");
     if (cave.triangles < 1000 || cave.atlases < 1 || cave.texture_size < 16)
         throw tessera::InputError("sample: need --triangles ≥ 1000, --atlases ≥ 1, --texture-size ≥ 16");
+    if (!production.empty()) {
+        tessera::ProductionOptions p;
+        char x = 0, rest = 0;
+        if (std::sscanf(production.c_str(), "%d%c%d%c", &p.tiles_around, &x, &p.tiles_up, &rest) != 3 || (x != 'x' && x != 'X'))
+            throw tessera::InputError("--production: expected AxU (tiles around and up, e.g. 8x8), got '" + production + "'");
+        p.triangles = cave.triangles;
+        p.texture_size = cave.texture_size;
+        p.brightness_jitter = cave.brightness_jitter;
+        p.seed = cave.seed;
+        tessera::ProductionInfo info;
+        try {
+            info = tessera::generate_production(p, output);
+        } catch (const std::invalid_argument& e) {
+            throw tessera::InputError(std::string("sample: ") + e.what());
+        }
+        std::cout << "wrote " << (fs::path(output) / "Data").string() << ": " << info.tiles << " tiles, " << info.triangles
+                  << " triangles, " << info.vertices << " vertices\n";
+        return 0;
+    }
     tessera::CaveInfo info = tessera::generate_cave(cave, output);
     std::cout << "wrote " << (fs::path(output) / "cave.obj").string() << ": " << info.triangles << " triangles, "
               << info.vertices << " vertices, " << info.niches.size() << " niches\n";

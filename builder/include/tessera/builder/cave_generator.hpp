@@ -18,6 +18,10 @@ struct CaveOptions {
     // carry a deterministic jitter of up to 0.03 mm per axis, as independently computed tiles do
     // (their shared vertices agree only to about that).
     int context_capture_tiles = 0;
+    // With context_capture_tiles: > 0 cuts the cave into context_capture_tiles × this tiles over
+    // the angle around the plan's centre and the height instead of slabs along x, as productions
+    // tiled over a wall's surface are: all angular tiles meet at the floor's and dome's centres.
+    int context_capture_rows = 0;
     // With context_capture_tiles: each tile gets its own copy of the atlases, its sRGB values
     // scaled by a fixed random gain in 1 ± brightness_jitter (as tiles textured from different
     // photos differ in exposure); 0 keeps one shared set of atlases.
