@@ -548,6 +548,16 @@ std::uint64_t bucket_capacity(std::uint64_t memory_limit) {
 // decode_texture's error says "a quarter".
 std::uint64_t texture_budget(std::uint64_t memory_limit) { return memory_limit / 4; }
 
+// A subtree's textures, pinned in the cache while it is built (freed past its budget after).
+struct PinnedTextures {
+    TextureCache& cache;
+    std::vector<std::uint32_t> materials;
+    PinnedTextures(TextureCache& c, std::vector<std::uint32_t> m) : cache(c), materials(std::move(m)) { cache.pin(materials); }
+    ~PinnedTextures() { cache.unpin(materials); }
+    PinnedTextures(const PinnedTextures&) = delete;
+    PinnedTextures& operator=(const PinnedTextures&) = delete;
+};
+
 fs::path default_work_folder(const BuildOptions& options) {
     const fs::path out = fs::absolute(options.output).lexically_normal();
     const fs::path temp_root = options.temp_dir.empty() ? fs::temp_directory_path() : fs::absolute(options.temp_dir);
@@ -957,7 +967,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             const std::vector<Material> materials = read_materials(work / "materials.json");
             Mesh materials_only;
             materials_only.materials = materials;
-            TextureCache texture_cache(materials_only, texture_budget(options.memory_limit));
+            TextureCache texture_cache(materials_only, texture_budget(options.memory_limit), texture_budget(options.memory_limit));
             const bool textured_input = report["input"].value("uvs", false) &&
                                         std::any_of(materials.begin(), materials.end(), [](const Material& m) { return m.has_texture(); });
             const auto result_file = [&](std::size_t b) { return work / ("bucket-" + std::to_string(b) + ".json"); };
@@ -996,6 +1006,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                 }
                 const std::vector<std::uint32_t> vertex_material = vertex_materials(bucket);
                 const TileSource source{bucket, vertex_material, texture_cache};
+                const PinnedTextures pinned(texture_cache, used_textures(bucket, bucket.triangle_material));
                 std::vector<NodeResult> results = build_tree(source, nodes, tile_options, partial, progress, nullptr);
                 nlohmann::json records = nlohmann::json::array();
                 for (std::size_t i = 0; i < nodes.size(); ++i)
@@ -1150,6 +1161,8 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             top.origin = mesh.origin;
             const std::vector<std::uint32_t> vertex_material = vertex_materials(top);
             const TileSource source{top, vertex_material, texture_cache};
+            const PinnedTextures pinned(texture_cache, used_textures(top, top.triangle_material));
+            const int top_texture_level = texture_cache.coarsen_to_fit(pinned.materials, texture_budget(options.memory_limit));
             // Per tree node: its LOD input's triangles in `top`, its tile's triangle count, declared
             // error, box, height.
             struct TopNode {
@@ -1263,6 +1276,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             };
             tileset.root = top_tile(0);
             report["stages"].push_back(top_timer.finish());
+            report["stages"].back()["source_texture_level"] = top_texture_level;  // 2^level: the finest texels baked from
         }
 
         // Stage: tileset.json and report.

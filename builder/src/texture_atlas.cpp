@@ -129,23 +129,91 @@ RgbImage decode_texture(const Material& material, std::uint64_t max_bytes) {
     return RgbImage{raw.width, raw.height, rgb_pixels(raw)};
 }
 
-TextureCache::TextureCache(const Mesh& mesh, std::uint64_t max_texture_bytes) : mesh_(mesh), max_texture_bytes_(max_texture_bytes) {
+TextureCache::TextureCache(const Mesh& mesh, std::uint64_t max_texture_bytes, std::uint64_t keep_bytes)
+    : mesh_(mesh), max_texture_bytes_(max_texture_bytes), keep_bytes_(keep_bytes) {
     for (std::size_t i = 0; i < mesh.materials.size(); ++i) entries_.push_back(std::make_unique<Entry>());
 }
 
 const RgbImage& TextureCache::get(std::uint32_t material, int shift) {
     Entry& e = *entries_.at(material);
     std::lock_guard lock(e.mutex);
-    if (e.levels.empty()) e.levels.push_back(std::make_unique<RgbImage>(decode_texture(mesh_.materials[material], max_texture_bytes_)));
-    while (int(e.levels.size()) <= shift) e.levels.push_back(std::make_unique<RgbImage>(halve(*e.levels.back())));
-    return *e.levels[std::size_t(shift)];
+    const int floor = floor_.load();
+    const int level = std::max(shift, floor);
+    if (level >= int(e.levels.size()) || !e.levels[std::size_t(level)]) {
+        // A level finer than those kept (freed below the floor) is decoded again from the file.
+        if (e.levels.empty() || level < int(e.levels.size())) {
+            e.levels.clear();
+            e.levels.push_back(std::make_unique<RgbImage>(decode_texture(mesh_.materials[material], max_texture_bytes_)));
+            e.full_bytes = e.levels[0]->pixels.size();
+        }
+        while (int(e.levels.size()) <= level) e.levels.push_back(std::make_unique<RgbImage>(halve(*e.levels.back())));
+        for (int i = 0; i < std::min(floor, level); ++i) e.levels[std::size_t(i)].reset();
+    }
+    return *e.levels[std::size_t(level)];
+}
+
+int TextureCache::coarsen_to_fit(std::span<const std::uint32_t> materials, std::uint64_t bytes) {
+    double full = 0;
+    {
+        std::lock_guard lock(pins_mutex_);
+        for (std::uint32_t m : materials) full += double(entries_.at(m)->full_bytes);
+    }
+    // A level and all coarser ones take 4/3 of it.
+    int floor = 0;
+    while (floor < 16 && full * 4.0 / 3.0 / double(std::uint64_t(1) << (2 * floor)) > double(bytes)) ++floor;
+    floor_ = floor;
+    for (const auto& e : entries_) {
+        std::lock_guard lock(e->mutex);
+        if (e->levels.empty() || !e->levels.back()) continue;
+        while (int(e->levels.size()) <= floor) e->levels.push_back(std::make_unique<RgbImage>(halve(*e->levels.back())));
+        for (int i = 0; i < floor; ++i) e->levels[std::size_t(i)].reset();
+    }
+    return floor;
+}
+
+void TextureCache::pin(std::span<const std::uint32_t> materials) {
+    std::lock_guard lock(pins_mutex_);
+    for (std::uint32_t m : materials) ++entries_.at(m)->pins;
+}
+
+void TextureCache::unpin(std::span<const std::uint32_t> materials) {
+    std::lock_guard lock(pins_mutex_);
+    for (std::uint32_t m : materials) {
+        Entry& e = *entries_.at(m);
+        --e.pins;
+        e.unpinned_at = ++clock_;
+    }
+    std::uint64_t held = 0;
+    std::vector<std::pair<std::uint64_t, Entry*>> idle;  // (unpinned at, entry)
+    for (const auto& e : entries_) {
+        std::lock_guard entry_lock(e->mutex);
+        for (const auto& l : e->levels) held += l ? l->pixels.size() : 0;
+        if (e->pins == 0 && !e->levels.empty()) idle.emplace_back(e->unpinned_at, e.get());
+    }
+    std::sort(idle.begin(), idle.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (const auto& [when, e] : idle) {
+        if (held <= keep_bytes_) break;
+        std::lock_guard entry_lock(e->mutex);
+        for (const auto& l : e->levels) held -= l ? l->pixels.size() : 0;
+        e->levels.clear();
+    }
+}
+
+std::vector<std::uint32_t> used_textures(const Mesh& mesh, std::span<const std::uint32_t> triangle_material) {
+    std::vector<char> used(mesh.materials.size(), 0);
+    for (std::uint32_t m : triangle_material)
+        if (m < used.size()) used[m] = 1;
+    std::vector<std::uint32_t> out;
+    for (std::size_t m = 0; m < used.size(); ++m)
+        if (used[m] && mesh.has_uvs() && mesh.materials[m].has_texture()) out.push_back(std::uint32_t(m));
+    return out;
 }
 
 std::size_t TextureCache::bytes_decoded() const {
     std::size_t bytes = 0;
     for (const auto& e : entries_) {
         std::lock_guard lock(e->mutex);
-        for (const auto& l : e->levels) bytes += l->pixels.size();
+        for (const auto& l : e->levels) bytes += l ? l->pixels.size() : 0;
     }
     return bytes;
 }

@@ -68,13 +68,13 @@ ReferenceSurface::ReferenceSurface(const TileSource& source, std::vector<std::ui
     triangle_texture_.resize(indices.size() / 3);
     textures_.assign(mesh.materials.size(), nullptr);
     solid_.resize(mesh.materials.size());
-    for (std::size_t m = 0; m < mesh.materials.size(); ++m) {
+    for (std::size_t m = 0; m < mesh.materials.size(); ++m)
         for (int k = 0; k < 3; ++k)
             solid_[m][std::size_t(k)] =
                 std::uint8_t(std::clamp(std::pow(mesh.materials[m].color[std::size_t(k)], 1 / 2.2f), 0.0f, 1.0f) * 255 + 0.5f);
-        if (mesh.has_uvs() && mesh.materials[m].has_texture()) textures_[m] = &source.textures.get(m, 0);
-    }
     for (std::size_t t = 0; t < triangle_texture_.size(); ++t) triangle_texture_[t] = source.vertex_material[indices[3 * t]];
+    // Only the textures these triangles use: a subtree of a large input holds a few of its many.
+    for (std::uint32_t m : used_textures(mesh, triangle_texture_)) textures_[m] = &source.textures.get(m, 0);
 }
 
 SourceSurface ReferenceSurface::bake_source(TriangleRange range) const {

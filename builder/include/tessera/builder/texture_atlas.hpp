@@ -7,6 +7,7 @@
 #include <limits>
 #include <memory>
 #include <mutex>
+#include <atomic>
 #include <span>
 #include <vector>
 
@@ -22,23 +23,43 @@ struct RgbImage {
 };
 
 // Decoded source textures and their downsampled versions, loaded on first use; thread-safe.
+// Out of core, each subtree pins the textures its triangles use while it is built: textures no
+// subtree pins are freed, least recently unpinned first, once the cache holds more than
+// `keep_bytes`, so that an input of many textures is never decoded all at once.
 class TextureCache {
 public:
     // Every texture's full resolution is refused past `max_texture_bytes` decoded (decode_texture).
-    explicit TextureCache(const Mesh& mesh, std::uint64_t max_texture_bytes = std::numeric_limits<std::uint64_t>::max());
+    explicit TextureCache(const Mesh& mesh, std::uint64_t max_texture_bytes = std::numeric_limits<std::uint64_t>::max(),
+                          std::uint64_t keep_bytes = std::numeric_limits<std::uint64_t>::max());
     // Texture of `material` downsampled by 2^shift. Throws InputError when it cannot be decoded.
+    // The reference stays valid while the material is pinned (always, if nothing ever unpins).
     const RgbImage& get(std::uint32_t material, int shift);
     std::size_t bytes_decoded() const;
+    void pin(std::span<const std::uint32_t> materials);
+    void unpin(std::span<const std::uint32_t> materials);
+    // Serves `materials` no finer than the level at which all of them (and their coarser levels)
+    // fit `bytes`, judged from their full size when last decoded: the top levels of a large build
+    // need every texture at once, but none near its full resolution. Returns that level.
+    int coarsen_to_fit(std::span<const std::uint32_t> materials, std::uint64_t bytes);
 
 private:
     struct Entry {
         std::mutex mutex;
         std::vector<std::unique_ptr<RgbImage>> levels;
+        int pins = 0;                   // under pins_mutex_
+        std::uint64_t unpinned_at = 0;  // under pins_mutex_
+        std::uint64_t full_bytes = 0;   // level 0's, once decoded (kept when freed)
     };
+    std::atomic<int> floor_{0};         // levels finer than this are not kept
     const Mesh& mesh_;
-    std::uint64_t max_texture_bytes_;
+    std::uint64_t max_texture_bytes_, keep_bytes_;
     std::vector<std::unique_ptr<Entry>> entries_;
+    std::mutex pins_mutex_;  // taken before an entry's mutex, never after
+    std::uint64_t clock_ = 0;
 };
+
+// The textured materials that `triangle_material` uses, each once (for TextureCache::pin).
+std::vector<std::uint32_t> used_textures(const Mesh& mesh, std::span<const std::uint32_t> triangle_material);
 
 struct AtlasOptions {
     int shift = 0;          // downsampling of the source texels: 2^shift
