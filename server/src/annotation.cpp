@@ -29,7 +29,7 @@ double coordinate(const json& sel, const char* key, const std::string& path) {
     const auto& v = member(sel, key, path);
     if (!v.is_number()) throw ValidationError(path + "." + key, "must be a number");
     const double d = v.get<double>();
-    if (!std::isfinite(d)) throw ValidationError(path + "." + key, "must be finite");
+    if (!std::isfinite(d) || std::abs(d) > kMaxCoordinate) throw ValidationError(path + "." + key, "must be a finite number within +-1e9");
     return d;
 }
 
@@ -69,6 +69,7 @@ void read_target(const json& in, AnnotationRecord& rec, json& out) {
         const auto value = string_member(sel, "value", sp);
         try {
             rec.geometry = parse_wkt(value);
+            check_polygon(rec.geometry);
         } catch (const GeometryError& e) {
             throw ValidationError(sp + ".value", e.what());
         }

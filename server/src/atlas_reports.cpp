@@ -61,7 +61,12 @@ json map_coordinates(const json& g, const std::function<json(const json&)>& f) {
     return out;
 }
 
-std::string csv_field(const std::string& s) {
+// A text cell that a spreadsheet would run as a formula (=, +, -, @, or a tab or carriage return
+// before one) starts with a quote, as OWASP advises against CSV injection; numeric cells pass as
+// they are, so that negative numbers stay numbers.
+std::string csv_field(const std::string& text, bool numeric = false) {
+    const bool formula = !numeric && !text.empty() && std::string_view("=+-@\t\r").find(text.front()) != std::string_view::npos;
+    const std::string s = formula ? "'" + text : text;
     if (s.find_first_of(",\"\r\n") == std::string::npos) return s;
     std::string out = "\"";
     for (char c : s) {
@@ -355,7 +360,8 @@ std::string export_csv(const std::vector<AnnotationRecord>& records, const Vocab
             r.severity ? std::to_string(r.severity) : "", text(body_field(r, "assessing", "activity")),
             text(body_field(r, "assessing", "layer")), place_of(r)["type"].get<std::string>(), number_text(r.length),
             number_text(r.area), r.creator, r.created, r.modified, r.continues, description, wkt};
-        for (std::size_t i = 0; i < row.size(); ++i) out += (i ? "," : "") + csv_field(row[i]);
+        // Columns 6, 10 and 11 are severity, length_m and area_m2.
+        for (std::size_t i = 0; i < row.size(); ++i) out += (i ? "," : "") + csv_field(row[i], i == 6 || i == 10 || i == 11);
         out += "\r\n";
     }
     return out;

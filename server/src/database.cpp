@@ -1,7 +1,10 @@
 #include "tessera/server/database.hpp"
+
+#include "tessera/server/annotation_store.hpp"
 #include "tessera/server/migration.hpp"
 
 #include <sqlite3.h>
+#include <sys/statvfs.h>
 
 #include <stdexcept>
 #include <vector>
@@ -138,10 +141,12 @@ constexpr std::size_t kMaxBatch = 512;
 
 void exec_on(sqlite3* db, const std::filesystem::path& file, const char* sql) {
     char* err = nullptr;
-    if (sqlite3_exec(db, sql, nullptr, nullptr, &err) != SQLITE_OK) {
+    if (const int rc = sqlite3_exec(db, sql, nullptr, nullptr, &err); rc != SQLITE_OK) {
         std::string msg = err ? err : "unknown error";
         sqlite3_free(err);
-        throw std::runtime_error("database " + file.string() + ": " + msg + " (in: " + sql + ")");
+        msg = "database " + file.string() + ": " + msg;
+        if ((rc & 0xff) == SQLITE_FULL) throw StorageFull(msg);
+        throw std::runtime_error(msg + " (in: " + sql + ")");
     }
 }
 
@@ -184,6 +189,17 @@ Database::Database(const std::filesystem::path& file) : file_(file) {
     try {
         migrate(writer_);
         if (auto status = check(); status != "ok") throw std::runtime_error(status);
+        // A database that opens but cannot be written (read-only file or mount) would fail every
+        // write later: refuse it now, with a write that is rolled back.
+        try {
+            exec_on(writer_, file_, "SAVEPOINT probe");
+            exec_on(writer_, file_, "INSERT INTO meta(key, value) VALUES('write_probe', '') ON CONFLICT(key) DO NOTHING");
+            exec_on(writer_, file_, "ROLLBACK TO probe");
+            exec_on(writer_, file_, "RELEASE probe");
+        } catch (const std::exception& e) {
+            throw std::runtime_error(std::string(e.what()) + ": tessera-serve must be able to write its database (check the "
+                                     "file's permissions and how its filesystem is mounted)");
+        }
     } catch (...) {
         for (auto* reader : idle_readers_) sqlite3_close(reader);
         sqlite3_close(writer_);
@@ -285,9 +301,23 @@ void Database::commit_batch(std::deque<WriteJob>& batch) {
         commit_error = std::current_exception();
         sqlite3_exec(writer_, "ROLLBACK", nullptr, nullptr, nullptr);
     }
+    // A batch that found the storage full says so in check_write() until one commits cleanly.
+    std::string full;
+    auto note = [&](const std::exception_ptr& e) {
+        if (!e || !full.empty()) return;
+        try {
+            std::rethrow_exception(e);
+        } catch (const StorageFull& f) {
+            full = f.what();
+        } catch (...) {
+        }
+    };
+    note(commit_error);
+    for (const auto& e : errors) note(e);
     {
         std::lock_guard lock(queue_mutex_);
         ++commits_;
+        write_problem_ = full.empty() ? "" : "the last write failed: " + full;
     }
     for (std::size_t i = 0; i < batch.size(); ++i) {
         if (commit_error) batch[i].done.set_exception(commit_error);
@@ -323,6 +353,15 @@ void Database::migrate(sqlite3* db) {
             throw;
         }
     }
+}
+
+std::string Database::check_write() {
+    struct statvfs fs {};
+    if (::statvfs(file_.parent_path().empty() ? "." : file_.parent_path().c_str(), &fs) == 0 && (fs.f_flag & ST_RDONLY))
+        return "database " + file_.string() + " is on a read-only filesystem";
+    if (sqlite3_db_readonly(writer_, "main") == 1) return "database " + file_.string() + " is read-only";
+    std::lock_guard lock(queue_mutex_);
+    return write_problem_.empty() ? "ok" : write_problem_;
 }
 
 std::string Database::check() {

@@ -1,5 +1,9 @@
 #include "tessera/server/geometry.hpp"
 
+#include <boost/geometry.hpp>
+#include <boost/geometry/geometries/point_xy.hpp>
+#include <boost/geometry/geometries/polygon.hpp>
+
 #include <algorithm>
 #include <cctype>
 #include <charconv>
@@ -64,6 +68,7 @@ private:
         auto [ptr, ec] = std::from_chars(begin, end, v);
         if (ec != std::errc{} || ptr == begin) fail("expected a number");
         if (!std::isfinite(v)) fail("coordinates must be finite numbers");
+        if (std::abs(v) > kMaxCoordinate) fail("coordinates must lie within +-1e9 (metres in the tileset's frame)");
         if (ptr < end && (std::isalpha(static_cast<unsigned char>(*ptr)))) fail("expected a number");
         pos_ += static_cast<std::size_t>(ptr - begin);
         return v;
@@ -139,6 +144,8 @@ const char* Geometry::kind_name() const {
 }
 
 Geometry parse_wkt(std::string_view text, std::size_t max_points) { return WktReader(text, max_points).parse(); }
+
+
 
 std::string to_wkt(const Geometry& g) {
     auto list = [](const std::vector<Point3>& pts) {
@@ -400,6 +407,45 @@ bool intersects(const Region& r, const Geometry& g) {
         if (inside_rings(g.parts, flat(p), flat)) return true;
     }
     return false;
+}
+
+void check_polygon(const Geometry& g) {
+    namespace bg = boost::geometry;
+    using P = bg::model::d2::point_xy<double>;
+    if (g.kind != Geometry::Kind::polygon) return;
+    // The plane of the outer ring (Newell normal), in which its rings must make a simple polygon.
+    const auto& outer = g.parts.at(0);
+    Vec n{0, 0, 0};
+    for (std::size_t i = 0; i + 1 < outer.size(); ++i) {
+        const auto c = cross(outer[i], outer[i + 1]);
+        for (int k = 0; k < 3; ++k) n[k] += c[k];
+    }
+    const Box3 box = bounding_box(g);
+    const double extent = norm(sub(box.max, box.min));
+    if (!(0.5 * norm(n) > 1e-12 * extent * extent)) throw GeometryError("POLYGON Z outer ring encloses no area");
+    n = add_scaled({0, 0, 0}, n, 1 / norm(n));
+    const Vec u0 = std::abs(n[0]) < 0.9 ? Vec{1, 0, 0} : Vec{0, 1, 0};
+    Vec u = cross(u0, n);
+    u = add_scaled({0, 0, 0}, u, 1 / norm(u));
+    const Vec v = cross(n, u);
+    bg::model::polygon<P> polygon;
+    for (std::size_t r = 0; r < g.parts.size(); ++r) {
+        auto& ring = r == 0 ? polygon.outer() : (polygon.inners().emplace_back(), polygon.inners().back());
+        for (const auto& p : g.parts[r]) {
+            const auto d = sub(p, outer[0]);
+            ring.push_back(P(dot(d, u), dot(d, v)));
+        }
+    }
+    bg::correct(polygon);
+    bg::validity_failure_type failure;
+    if (bg::is_valid(polygon, failure)) return;
+    switch (failure) {
+        case bg::failure_self_intersections: throw GeometryError("POLYGON Z rings cross themselves or each other");
+        case bg::failure_interior_rings_outside: throw GeometryError("POLYGON Z has a hole outside its outer ring");
+        case bg::failure_nested_interior_rings: throw GeometryError("POLYGON Z has a hole inside another hole");
+        case bg::failure_disconnected_interior: throw GeometryError("POLYGON Z holes cut it into separate parts");
+        default: throw GeometryError("POLYGON Z is not a valid polygon in the plane of its outer ring");
+    }
 }
 
 }  // namespace tessera::server

@@ -204,6 +204,7 @@ public:
     }
 
     std::string check() override { return db_.check(); }
+    std::string check_write() override { return db_.check_write(); }
 
 private:
     PgDatabase db_;

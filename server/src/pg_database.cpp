@@ -1,4 +1,5 @@
 #include "tessera/server/pg_database.hpp"
+#include "tessera/server/annotation_store.hpp"
 #include "tessera/server/migration.hpp"
 
 #include <libpq-fe.h>
@@ -129,6 +130,21 @@ PgDatabase::PgDatabase(const std::string& uri) : uri_(uri), name_(without_passwo
     open_ = 1;
     migrate();
     if (auto status = check(); status != "ok") throw std::runtime_error(status);
+    // A database this role cannot write (read-only transactions, a standby) would fail every
+    // write later: refuse it now, with a write that is rolled back.
+    auto conn = lease();
+    try {
+        conn.exec("BEGIN");
+        conn.exec("INSERT INTO meta(key, value) VALUES('write_probe', '') ON CONFLICT(key) DO NOTHING");
+        conn.exec("ROLLBACK");
+    } catch (const std::exception& e) {
+        try {
+            conn.exec("ROLLBACK");
+        } catch (const std::exception&) {
+            // no transaction left to end
+        }
+        throw std::runtime_error(std::string(e.what()) + ": tessera-serve must be able to write its database");
+    }
 }
 
 PgDatabase::~PgDatabase() {
@@ -208,7 +224,17 @@ PgResult PgDatabase::Lease::exec(const std::string& sql, const std::vector<std::
     if (status != PGRES_COMMAND_OK && status != PGRES_TUPLES_OK) {
         const char* state = res ? PQresultErrorField(res, PG_DIAG_SQLSTATE) : nullptr;
         const std::string what = res && *PQresultErrorMessage(res) ? trimmed(PQresultErrorMessage(res)) : trimmed(PQerrorMessage(conn_));
-        throw std::runtime_error("PostgreSQL database " + db_->name_ + ": " + what + (state ? std::string(" (SQLSTATE ") + state + ")" : ""));
+        const std::string message = "PostgreSQL database " + db_->name_ + ": " + what + (state ? std::string(" (SQLSTATE ") + state + ")" : "");
+        if (state && std::string_view(state) == "53100") {  // disk_full
+            std::lock_guard lock(db_->mutex_);
+            db_->write_problem_ = "the last write failed: " + message;
+            throw StorageFull(message);
+        }
+        throw std::runtime_error(message);
+    }
+    if (sql == "COMMIT") {
+        std::lock_guard lock(db_->mutex_);
+        db_->write_problem_.clear();
     }
     return result;
 }
@@ -246,6 +272,18 @@ void PgDatabase::migrate() {
         throw;
     }
     conn.exec(std::string("SELECT pg_advisory_unlock(") + kMigrationLock + ")");
+}
+
+std::string PgDatabase::check_write() {
+    try {
+        auto conn = lease();
+        if (conn.exec("SELECT current_setting('transaction_read_only')").text(0, 0) == "on")
+            return "PostgreSQL database " + name_ + " is read-only (transaction_read_only is on)";
+    } catch (const std::exception& e) {
+        return e.what();
+    }
+    std::lock_guard lock(mutex_);
+    return write_problem_.empty() ? "ok" : write_problem_;
 }
 
 std::string PgDatabase::check() {

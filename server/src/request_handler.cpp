@@ -406,6 +406,10 @@ Response RequestHandler::handle_api(const Request& req, std::string_view path, s
                 auto res = error(req, e.status, e.what(), true);
                 if (e.status == http::status::unauthorized) res.set(http::field::www_authenticate, "Bearer realm=\"tessera\"");
                 return res;
+            } catch (const StorageFull& e) {
+                std::fprintf(stderr, "tessera-serve: %s %s: %s\n", std::string(req.method_string()).c_str(), std::string(path).c_str(), e.what());
+                return error(req, http::status::insufficient_storage,
+                             std::string("the annotation store is full, nothing was written: ") + e.what(), true);
             } catch (const std::exception& e) {
                 std::fprintf(stderr, "tessera-serve: %s %s: %s\n", std::string(req.method_string()).c_str(),
                              std::string(path).c_str(), e.what());
@@ -422,11 +426,15 @@ Response RequestHandler::handle_api(const Request& req, std::string_view path, s
         return res;
     }
     if (path == "/api/health") {
-        const auto db_status = store_.check();
-        const bool ok = db_status == "ok";
+        // What is checked: the schema can be read, and writes can go through (not read-only,
+        // and the last write did not find the storage full).
+        const auto read = store_.check();
+        const auto write = read == "ok" ? store_.check_write() : std::string("not checked: the database cannot be read");
+        const bool ok = read == "ok" && write == "ok";
         json body{{"status", ok ? "ok" : "error"},
                   {"version", TESSERA_VERSION},
-                  {"db", db_status},
+                  {"db", ok ? "ok" : read != "ok" ? read : write},
+                  {"checks", {{"dbRead", read}, {"dbWrite", write}}},
                   {"tilesets", tileset_count()}};
         return json_response(req, ok ? http::status::ok : http::status::service_unavailable, body.dump());
     }

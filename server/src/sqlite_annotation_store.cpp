@@ -17,11 +17,17 @@ namespace {
 
 using Value = std::variant<std::int64_t, double, std::string>;
 
+[[noreturn]] void fail_sqlite(sqlite3* db, const std::string& what) {
+    const std::string message = "annotation store: " + what + sqlite3_errmsg(db);
+    if ((sqlite3_errcode(db) & 0xff) == SQLITE_FULL) throw StorageFull(message);
+    throw std::runtime_error(message);
+}
+
 class Statement {
 public:
     Statement(sqlite3* db, const std::string& sql) : db_(db) {
         if (sqlite3_prepare_v2(db, sql.c_str(), -1, &stmt_, nullptr) != SQLITE_OK)
-            throw std::runtime_error(std::string("annotation store: ") + sqlite3_errmsg(db) + " in: " + sql);
+            fail_sqlite(db, "in " + sql + ": ");
     }
     ~Statement() { sqlite3_finalize(stmt_); }
     Statement(const Statement&) = delete;
@@ -35,7 +41,7 @@ public:
             const auto& s = std::get<std::string>(v);
             rc = sqlite3_bind_text(stmt_, i, s.data(), static_cast<int>(s.size()), SQLITE_TRANSIENT);
         }
-        if (rc != SQLITE_OK) throw std::runtime_error(std::string("annotation store: bind: ") + sqlite3_errmsg(db_));
+        if (rc != SQLITE_OK) fail_sqlite(db_, "bind: ");
         return *this;
     }
     Statement& bind_all(const std::vector<Value>& values) {
@@ -46,7 +52,7 @@ public:
         const int rc = sqlite3_step(stmt_);
         if (rc == SQLITE_ROW) return true;
         if (rc == SQLITE_DONE) return false;
-        throw std::runtime_error(std::string("annotation store: ") + sqlite3_errmsg(db_));
+        fail_sqlite(db_, "");
     }
     // Ready to bind and step again (a statement reused for many rows).
     void reset() {
@@ -165,7 +171,7 @@ public:
 private:
     void exec(const char* sql) {
         if (sqlite3_exec(lease_.get(), sql, nullptr, nullptr, nullptr) != SQLITE_OK)
-            throw std::runtime_error(std::string("annotation store: ") + sqlite3_errmsg(lease_.get()));
+            fail_sqlite(lease_.get(), "");
     }
     Database::ReadLease lease_;
 };
@@ -475,6 +481,7 @@ public:
         return ids;
     }
     std::string check() override { return db_.check(); }
+    std::string check_write() override { return db_.check_write(); }
 
 private:
     std::unique_ptr<Database> owned_;  // null when the caller keeps the database open

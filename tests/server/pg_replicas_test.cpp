@@ -282,3 +282,23 @@ TEST_F(Pg, LostDatabaseConnectionsAreReopenedUnnoticed) {
     EXPECT_EQ(after.result_int(), 201) << after.body();
     EXPECT_EQ(json::parse(c.send(http::verb::get, container).body())["partOf"]["total"], 2);
 }
+
+namespace {
+
+TEST_F(Pg, DatabaseThatCannotBeWrittenIsRefusedAtStartUp) {
+    const auto uri = test_database(dir_, "readonly");
+    {
+        ServerProcess first(args("readonly"));
+        ASSERT_NE(first.port(), 0) << first.line();
+        EXPECT_EQ(json::parse(get(first.port(), "/api/health").body())["checks"]["dbWrite"], "ok");
+    }
+    const auto name = uri.substr(uri.rfind('/') + 1);
+    const auto admin = uri.substr(0, uri.rfind('/') + 1) + "postgres";  // a read-only database cannot undo it itself
+    pg_exec(admin, "ALTER DATABASE " + name + " SET default_transaction_read_only = on");
+    ServerProcess refused(args("readonly"));
+    EXPECT_EQ(refused.port(), 0) << "started on a read-only database: " << refused.line();
+    EXPECT_NE(refused.stop(), 0);
+    pg_exec(admin, "ALTER DATABASE " + name + " RESET default_transaction_read_only");
+}
+
+}  // namespace

@@ -32,7 +32,9 @@ using Reply = http::response<http::string_body>;
 // A running tessera-serve; stopped with SIGTERM when destroyed.
 class ServerProcess {
 public:
-    explicit ServerProcess(const std::vector<std::string>& args) {
+    // `launcher`: a command the server runs under (its words before the server's path), such as
+    // unshare(1) to give it a mount of its own.
+    explicit ServerProcess(const std::vector<std::string>& args, const std::vector<std::string>& launcher = {}) {
         int fds[2];
         if (pipe(fds) != 0) return;
         pid_ = fork();
@@ -41,6 +43,8 @@ public:
             close(fds[0]);
             close(fds[1]);
             std::vector<char*> argv;
+            std::vector<std::string> words = launcher;
+            for (auto& w : words) argv.push_back(w.data());
             // TESSERA_TEST_SERVE_EXE runs the tests against another build (an older one, to see
             // that a regression test fails there).
             const char* other = std::getenv("TESSERA_TEST_SERVE_EXE");
@@ -49,7 +53,8 @@ public:
             std::vector<std::string> copy = args;
             for (auto& a : copy) argv.push_back(a.data());
             argv.push_back(nullptr);
-            execv(exe.c_str(), argv.data());
+            if (words.empty()) execv(exe.c_str(), argv.data());
+            else execvp(argv[0], argv.data());
             _exit(127);
         }
         close(fds[1]);

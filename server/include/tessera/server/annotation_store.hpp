@@ -9,6 +9,7 @@
 #include <memory>
 #include <optional>
 #include <set>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -42,6 +43,12 @@ std::optional<Box3> index_box(const AnnotationFilter& filter, bool& empty);
 bool meets_regions(const AnnotationFilter& filter, const AnnotationRecord& record);
 
 enum class WriteStatus { ok, not_found, conflict };
+
+// Thrown by a store whose disk or quota is full (SQLite SQLITE_FULL, PostgreSQL SQLSTATE 53100):
+// nothing of the write was kept. The API answers 507.
+struct StorageFull : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
 
 // One listed annotation as the store keeps it: the reply is written from `listing` as it is
 // (append_presented), with no parse and no re-serialisation.
@@ -84,6 +91,9 @@ public:
                                            const std::string& at);
     // "ok", or a message saying what is wrong with the database (for /api/health).
     virtual std::string check() = 0;
+    // "ok", or why writes fail: a read-only database or filesystem, or a last write that found the
+    // storage full (until a later write succeeds).
+    virtual std::string check_write() = 0;
 };
 
 // The store `database` names: a postgresql:// or postgres:// URI (libpq's connection URI) opens the

@@ -36,6 +36,8 @@ public:
 
     // "ok", or a message saying what is wrong (for /api/health).
     std::string check();
+    // "ok", or why writes fail (AnnotationStore::check_write).
+    std::string check_write();
 
     // A read connection for the lease's lifetime, back to the pool when it ends. Statements run
     // on it see one committed state per statement; wrap several in a transaction to share one.
@@ -82,6 +84,7 @@ private:
     std::deque<WriteJob> queue_;
     bool stopping_ = false;
     std::size_t commits_ = 0;
+    std::string write_problem_;  // the last batch's StorageFull message; "" after a good commit
     std::thread writer_thread_;
 };
 

@@ -30,7 +30,13 @@ struct GeometryError : std::runtime_error {
 
 // "POINT Z (x y z)", "LINESTRING Z (x y z, ...)" with >= 2 points, "POLYGON Z ((x y z, ...), ...)"
 // with closed rings of >= 4 points. Coordinates must be finite; at most max_points in total.
+// Coordinates beyond this magnitude are refused: no site is that large, and lengths and areas of
+// such numbers overflow.
+inline constexpr double kMaxCoordinate = 1e9;
 Geometry parse_wkt(std::string_view text, std::size_t max_points = 100000);
+// Throws GeometryError when a polygon's rings, seen in the plane of its outer ring, enclose no area,
+// cross themselves or each other, or put a hole outside the outer ring. Lines and points pass.
+void check_polygon(const Geometry& g);
 std::string to_wkt(const Geometry& g);
 
 Box3 bounding_box(const Geometry& g);

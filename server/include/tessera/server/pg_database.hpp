@@ -51,6 +51,8 @@ public:
 
     // "ok", or a message saying what is wrong (for /api/health).
     std::string check();
+    // "ok", or why writes fail (AnnotationStore::check_write).
+    std::string check_write();
     // The URI with its password blanked out, for messages.
     const std::string& name() const { return name_; }
 
@@ -82,6 +84,7 @@ private:
     std::condition_variable released_;
     std::vector<pg_conn*> idle_;
     std::size_t open_ = 0;
+    std::string write_problem_;  // the last StorageFull message; "" after a COMMIT went through
 };
 
 // A double as text that reads back to the same double (shortest round trip).
