@@ -27,6 +27,7 @@ add_library(tessera_server STATIC
   src/surface_measure.cpp
   src/tile_index.cpp
   src/sha256.cpp
+  src/work_deadline.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_vocabulary.cpp)
 target_include_directories(tessera_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(tessera_server

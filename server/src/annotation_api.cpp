@@ -4,6 +4,7 @@
 #include "tessera/server/sha256.hpp"
 #include "tessera/server/static_files.hpp"
 #include "tessera/server/surface_measure.hpp"
+#include "tessera/server/work_deadline.hpp"
 
 #include <sys/stat.h>
 
@@ -225,7 +226,8 @@ AnnotationApi::AnnotationApi(const ServerOptions& options, AnnotationStore& stor
       public_read_(options.public_read),
       public_url_(options.public_url),
       tilesets_root_(std::move(tilesets_root)),
-      store_(&store) {
+      store_(&store),
+      work_timeout_(std::chrono::seconds(options.work_timeout)) {
     for (const auto& file : options.vocabulary) {
         std::ifstream in(file);
         if (!in) throw std::runtime_error("cannot read vocabulary file " + file.string());
@@ -366,6 +368,10 @@ AnnotationApi::OnSurface AnnotationApi::on_surface(const std::string& tileset, c
         const auto surface = load_leaf_surface(tilesets_root_ / tileset / "tileset.json", b, margin);
         out.tiles = surface.tiles;
         out.measurement = measure_on_surface(g, surface);
+    } catch (const MeasureTooLarge&) {
+        throw;
+    } catch (const WorkTimeout&) {
+        throw;
     } catch (const std::exception& e) {
         // A broken tile must not block mapping: the vertex measure stays, and the log says why.
         std::fprintf(stderr, "tessera-serve: measuring on %s: %s\n", tileset.c_str(), e.what());
@@ -406,6 +412,62 @@ AnnotationRecord AnnotationApi::rebuild(const json& doc, const AnnotationRecord&
     return next;
 }
 
+AnnotationApi::~AnnotationApi() {
+    {
+        std::lock_guard lock(remeasure_mutex_);
+        stopping_ = true;
+    }
+    remeasure_cv_.notify_all();
+    if (remeasurer_.joinable()) remeasurer_.join();
+}
+
+void AnnotationApi::remeasure_later(const std::string& id, const std::string& version) {
+    std::lock_guard lock(remeasure_mutex_);
+    if (stopping_ || unmeasurable_.count(id + "@" + version) || !queued_.insert(id).second) return;
+    remeasure_queue_.push_back(id);
+    if (!remeasurer_.joinable()) remeasurer_ = std::thread([this] { remeasure_loop(); });
+    remeasure_cv_.notify_one();
+}
+
+void AnnotationApi::remeasure_stale(const std::vector<AnnotationRecord>& records) {
+    std::map<std::string, std::string> versions;
+    for (const auto& r : records) {
+        if (r.deleted || r.geometry.kind == Geometry::Kind::point) continue;
+        auto v = versions.find(r.tileset);
+        if (v == versions.end()) v = versions.emplace(r.tileset, tileset_version(r.tileset)).first;
+        if (!v->second.empty() && r.json["measurement"].value("tilesetVersion", "") != v->second) remeasure_later(r.id, v->second);
+    }
+}
+
+void AnnotationApi::remeasure_loop() {
+    for (;;) {
+        std::string id;
+        {
+            std::unique_lock lock(remeasure_mutex_);
+            remeasure_cv_.wait(lock, [&] { return stopping_ || !remeasure_queue_.empty(); });
+            if (stopping_) return;
+            id = std::move(remeasure_queue_.front());
+            remeasure_queue_.pop_front();
+        }
+        std::string missed;  // the version it could not be measured on, if any
+        try {
+            const WorkDeadline deadline(work_timeout_);
+            if (auto rec = store_->get(id); rec && !rec->deleted) {
+                std::vector<AnnotationRecord> one{std::move(*rec)};
+                refresh(one);
+                const auto version = tileset_version(one[0].tileset);
+                if (one[0].json["measurement"].value("tilesetVersion", "") != version) missed = version;
+            }
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "tessera-serve: measuring annotation %s again: %s\n", id.c_str(), e.what());
+        }
+        std::lock_guard lock(remeasure_mutex_);
+        queued_.erase(id);
+        // Not tried again on the same tileset version: each read would queue it once more.
+        if (!missed.empty()) unmeasurable_.insert(id + "@" + missed);
+    }
+}
+
 std::size_t AnnotationApi::refresh(std::vector<AnnotationRecord>& records, bool force) {
     std::map<std::string, std::string> versions;
     std::size_t count = 0;
@@ -428,6 +490,8 @@ std::size_t AnnotationApi::refresh(std::vector<AnnotationRecord>& records, bool 
                     break;
                 case WriteStatus::not_found: break;
             }
+        } catch (const WorkTimeout&) {
+            throw;  // the ones measured so far stay measured
         } catch (const std::exception& e) {
             std::fprintf(stderr, "tessera-serve: recomputing annotation %s: %s\n", r.id.c_str(), e.what());
         }
@@ -441,8 +505,15 @@ void AnnotationApi::require_tileset(const std::string& name) const {
 }
 
 ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s, std::string_view query_text) {
+    const WorkDeadline deadline(work_timeout_);
     try {
         return dispatch(req, s, query_text);
+    } catch (const MeasureTooLarge& e) {
+        fail(http::status::payload_too_large, std::string("target.selector: ") + e.what());
+    } catch (const WorkTimeout&) {
+        fail(http::status::service_unavailable, "the request needed more than the server's --work-timeout of " +
+                                                    std::to_string(std::chrono::duration_cast<std::chrono::seconds>(work_timeout_).count()) +
+                                                    " s; nothing more was done");
     } catch (const Forbidden& f) {
         const json body{{"error", f.message}, {"status", 403}, {"requiredRole", role_name(f.needed)}, {"role", role_name(f.role)}};
         return ApiReply{http::status::forbidden, body.dump(), "application/json", {}};
@@ -674,8 +745,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                                       {"total", total}, {"first", page_url(0)}, {"last", page_url(last)}}},
                           {"startIndex", page * limit}};
             links(envelope, preference == ContainerPreference::none);
-            // The items are the stored JSON as it is; only one measured on another version of the
-            // tileset is read as a record, measured again and written out.
+            // The items are the stored JSON as it is; one measured on another version of the
+            // tileset is measured again in the background, not in this request.
             const auto version = rows.empty() || iris ? std::string() : tileset_version(tileset);
             // One buffer for the page, sized for it up front: growing a string of a few hundred
             // kB by doubling copies it and faults in fresh pages at each step.
@@ -690,16 +761,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                 if (i > 0) items += ',';
                 if (iris) {
                     items += json(base + "/api/annotations/" + row.id).dump();
-                } else if (!row.point && !version.empty() && row.measured_version != version) {
-                    std::optional<AnnotationRecord> rec = store_->get(row.id);
-                    if (rec && !rec->deleted) {
-                        std::vector<AnnotationRecord> one{std::move(*rec)};
-                        refresh(one);
-                        items += present_annotation(one[0], base).dump();
-                    } else {
-                        append_presented(items, row.listing, row.id, row.continues, base);
-                    }
                 } else {
+                    if (!row.point && !version.empty() && row.measured_version != version) remeasure_later(row.id, version);
                     append_presented(items, row.listing, row.id, row.continues, base);
                 }
             }
@@ -730,7 +793,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             return r;
         }
         auto all = store_->find(f, 0, static_cast<std::size_t>(-1) / 2, nullptr);
-        refresh(all);
+        remeasure_stale(all);
         if (s[3] == "statistics") {
             auto stats = atlas_statistics(all, vocabulary_, zones_of(tileset));
             stats["tileset"] = tileset;
@@ -794,9 +857,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     if (req.method() == http::verb::get || req.method() == http::verb::head) {
         if (current->deleted)
             fail(http::status::gone, "annotation " + id + " was deleted; POST /api/annotations/" + id + "/restore brings it back");
-        std::vector<AnnotationRecord> one{std::move(*current)};
-        refresh(one);
-        return reply_for(http::status::ok, one[0]);
+        remeasure_stale({*current});
+        return reply_for(http::status::ok, *current);
     }
     // Writes: If-Match is required (428) and must name the current version (412).
     const auto if_match = field(req, http::field::if_match);

@@ -2,6 +2,7 @@
 
 #include "tessera/readers.hpp"
 #include "tessera/server/tile_index.hpp"
+#include "tessera/server/work_deadline.hpp"
 
 #include <Eigen/Dense>
 #include <boost/geometry.hpp>
@@ -39,6 +40,7 @@ void collect(const json& node, const Eigen::Matrix4d& parent, const std::filesys
     const auto uri = node["content"]["uri"].get<std::string>();
     const auto ext = std::filesystem::path(uri).extension();
     if (ext != ".glb" && ext != ".gltf") return;  // external tilesets are not followed
+    check_work_deadline();
     const auto mesh = tessera::read_gltf(dir / uri);
     const auto base = static_cast<std::uint32_t>(out.positions.size() / 3);
     for (std::size_t v = 0; v < mesh.vertex_count(); ++v) {
@@ -49,6 +51,9 @@ void collect(const json& node, const Eigen::Matrix4d& parent, const std::filesys
     }
     for (auto i : mesh.indices) out.indices.push_back(base + i);
     ++out.tiles;
+    if (out.indices.size() / 3 > kMaxSurfaceTriangles)
+        throw MeasureTooLarge("the geometry spans more than " + std::to_string(kMaxSurfaceTriangles) +
+                              " triangles of full-resolution surface; draw it in smaller parts");
 }
 
 Vector3d vec(const Point3& p) { return {p[0], p[1], p[2]}; }
@@ -77,6 +82,97 @@ Vector3d closest_on_triangle(const Vector3d& p, const Vector3d& a, const Vector3
     const double denom = 1.0 / (va + vb + vc);
     return a + ab * (vb * denom) + ac * (vc * denom);
 }
+
+// Closest surface points among some triangles of a patch: a bounding volume hierarchy (median
+// splits on the longest axis, leaves of up to 8 triangles) searched nearest box first.
+class TriangleTree {
+public:
+    // `triangles`: offsets into s.indices of the triangles' first index.
+    TriangleTree(const SurfacePatch& s, std::vector<std::uint32_t> triangles) : s_(s), triangles_(std::move(triangles)) {
+        centroids_.reserve(triangles_.size());
+        for (auto t : triangles_) centroids_.push_back((corner(t, 0) + corner(t, 1) + corner(t, 2)) / 3);
+        order_.resize(triangles_.size());
+        for (std::uint32_t i = 0; i < order_.size(); ++i) order_[i] = i;
+        if (!order_.empty()) build(0, static_cast<std::uint32_t>(order_.size()));
+    }
+
+    // The closest point to p on the triangles within `radius` of it, else p itself; `tests`
+    // counts the triangles looked at.
+    Vector3d closest(const Vector3d& p, double radius, std::size_t& tests) const {
+        Vector3d best = p;
+        double best_d2 = radius * radius;
+        std::vector<std::uint32_t> stack{0};
+        while (!stack.empty() && !nodes_.empty()) {
+            const Node& n = nodes_[stack.back()];
+            stack.pop_back();
+            if (box_distance2(n, p) >= best_d2) continue;
+            if (n.left == 0) {
+                for (auto i = n.begin; i < n.end; ++i) {
+                    const auto t = triangles_[order_[i]];
+                    const Vector3d q = closest_on_triangle(p, corner(t, 0), corner(t, 1), corner(t, 2));
+                    if (const double d2 = (q - p).squaredNorm(); d2 < best_d2) {
+                        best_d2 = d2;
+                        best = q;
+                    }
+                }
+                tests += n.end - n.begin;
+                continue;
+            }
+            const bool left_first = box_distance2(nodes_[n.left], p) <= box_distance2(nodes_[n.right], p);
+            stack.push_back(left_first ? n.right : n.left);
+            stack.push_back(left_first ? n.left : n.right);
+        }
+        return best;
+    }
+
+private:
+    struct Node {
+        Vector3d lo, hi;
+        std::uint32_t begin = 0, end = 0, left = 0, right = 0;  // a leaf when left == 0 (the root is no child)
+    };
+
+    Vector3d corner(std::uint32_t t, int k) const { return vertex(s_, s_.indices[t + k]); }
+
+    static double box_distance2(const Node& n, const Vector3d& p) {
+        return (p.cwiseMax(n.lo).cwiseMin(n.hi) - p).squaredNorm();
+    }
+
+    std::uint32_t build(std::uint32_t begin, std::uint32_t end) {
+        Node node;
+        node.lo = Vector3d::Constant(HUGE_VAL);
+        node.hi = Vector3d::Constant(-HUGE_VAL);
+        Vector3d clo = node.lo, chi = node.hi;
+        for (auto i = begin; i < end; ++i) {
+            const auto t = triangles_[order_[i]];
+            for (int k = 0; k < 3; ++k) {
+                node.lo = node.lo.cwiseMin(corner(t, k));
+                node.hi = node.hi.cwiseMax(corner(t, k));
+            }
+            clo = clo.cwiseMin(centroids_[order_[i]]);
+            chi = chi.cwiseMax(centroids_[order_[i]]);
+        }
+        node.begin = begin;
+        node.end = end;
+        const auto index = static_cast<std::uint32_t>(nodes_.size());
+        nodes_.push_back(node);
+        if (end - begin <= 8) return index;
+        int axis = 0;
+        (chi - clo).maxCoeff(&axis);
+        const auto mid = begin + (end - begin) / 2;
+        std::nth_element(order_.begin() + begin, order_.begin() + mid, order_.begin() + end,
+                         [&](std::uint32_t a, std::uint32_t b) { return centroids_[a][axis] < centroids_[b][axis]; });
+        const auto left = build(begin, mid);
+        const auto right = build(mid, end);
+        nodes_[index].left = left;
+        nodes_[index].right = right;
+        return index;
+    }
+
+    const SurfacePatch& s_;
+    std::vector<std::uint32_t> triangles_, order_;
+    std::vector<Vector3d> centroids_;
+    std::vector<Node> nodes_;
+};
 
 std::optional<SurfaceMeasurement> drape_polygon(const Geometry& g, const SurfacePatch& s) {
     // The polygon's plane: Newell normal and centroid of the outer ring.
@@ -112,8 +208,11 @@ std::optional<SurfaceMeasurement> drape_polygon(const Geometry& g, const Surface
     bg::model::box<P2> region_box;
     bg::envelope(region, region_box);
 
+    std::size_t ring_points = 0, tests = 0;
+    for (const auto& ring : g.parts) ring_points += ring.size();
     SurfaceMeasurement m;
     for (std::size_t t = 0; t + 2 < s.indices.size(); t += 3) {
+        if (t % 3072 == 0) check_work_deadline();
         const Vector3d a = vertex(s, s.indices[t]), b = vertex(s, s.indices[t + 1]), c = vertex(s, s.indices[t + 2]);
         const double da = (a - centroid).dot(n), db = (b - centroid).dot(n), dc = (c - centroid).dot(n);
         if (std::min({std::abs(da), std::abs(db), std::abs(dc)}) > slab) continue;
@@ -128,6 +227,10 @@ std::optional<SurfaceMeasurement> drape_polygon(const Geometry& g, const Surface
         bg::model::box<P2> tri_box;
         bg::envelope(tri, tri_box);
         if (bg::disjoint(tri_box, region_box)) continue;
+        // Clipping a triangle to the region walks the region's rings.
+        if ((tests += ring_points) > kMaxPolygonTests)
+            throw MeasureTooLarge("draping this polygon would take more than " + std::to_string(kMaxPolygonTests) +
+                                  " triangle-by-vertex tests: draw it with fewer points or in smaller parts");
         double inside = 0;
         if (bg::within(tri, region)) {
             inside = bg::area(tri);
@@ -168,19 +271,20 @@ std::optional<SurfaceMeasurement> drape_line(const Geometry& g, const SurfacePat
         edges += (vertex(s, s.indices[t]) - vertex(s, s.indices[t + 1])).norm();
     }
     if (near.empty()) return std::nullopt;
-    const double step = std::max(0.5 * edges / static_cast<double>(near.size()), vertex_length(g) / 20000.0);
+    const double mean_edge = edges / static_cast<double>(near.size());
+    const double step = std::max(0.5 * mean_edge, vertex_length(g) / 20000.0);
+    const TriangleTree tree(s, near);
+    // A sample snaps to the surface within the candidates' margin (and a few triangles more);
+    // one farther off, over a hollow, stays where it is.
+    const double radius = margin + 4 * mean_edge;
+    std::size_t tests = 0;
     auto snap = [&](const Vector3d& p) {
-        Vector3d best = p;
-        double best_d = HUGE_VAL;
-        for (auto t : near) {
-            const Vector3d q = closest_on_triangle(p, vertex(s, s.indices[t]), vertex(s, s.indices[t + 1]), vertex(s, s.indices[t + 2]));
-            const double d = (q - p).squaredNorm();
-            if (d < best_d) {
-                best_d = d;
-                best = q;
-            }
-        }
-        return best;
+        check_work_deadline();
+        const Vector3d q = tree.closest(p, radius, tests);
+        if (tests > kMaxLineTests)
+            throw MeasureTooLarge("draping this line would take more than " + std::to_string(kMaxLineTests) +
+                                  " closest-point tests: draw it with fewer points or in smaller parts");
+        return q;
     };
     SurfaceMeasurement m;
     m.triangles = near.size();

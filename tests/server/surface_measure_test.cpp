@@ -11,6 +11,7 @@
 #include <cmath>
 #include <numbers>
 #include <sstream>
+#include <thread>
 
 namespace {
 
@@ -246,7 +247,8 @@ TEST(SurfaceMeasureHttp, MeasurementsFollowARebuiltTileset) {
     EXPECT_EQ(first["method"], "surface-draped-area");
     EXPECT_NEAR(first["area"].get<double>() / relief_area(0.2), 1.0, 0.005) << first;
 
-    // Rebuilt into the same folder with 2.5 times the relief: the next read measures again.
+    // Rebuilt into the same folder with 2.5 times the relief: a read queues the annotation to be
+    // measured again in the background and shows the stored measurement until that is done.
     auto rebuild = [&](double amplitude) {
         const auto next = dir / "tilesets/relief.partial";
         write_relief_tileset(next, amplitude);
@@ -256,6 +258,12 @@ TEST(SurfaceMeasureHttp, MeasurementsFollowARebuiltTileset) {
     rebuild(0.5);
     auto read = call(http::verb::get, location);
     ASSERT_EQ(read.result_int(), 200);
+    EXPECT_EQ(json::parse(read.body())["measurement"]["tilesetVersion"], first["tilesetVersion"]);
+    for (int attempt = 0; json::parse(read.body())["measurement"]["tilesetVersion"] == first["tilesetVersion"]; ++attempt) {
+        ASSERT_LT(attempt, 200) << "not measured again in 10 s";
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        read = call(http::verb::get, location);
+    }
     const auto second = json::parse(read.body())["measurement"];
     EXPECT_NEAR(second["area"].get<double>() / relief_area(0.5), 1.0, 0.005) << second;
     EXPECT_GT(second["area"].get<double>(), 1.2 * first["area"].get<double>());

@@ -12,13 +12,17 @@
 #include <boost/beast/http.hpp>
 
 #include <chrono>
+#include <condition_variable>
+#include <deque>
 #include <filesystem>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -41,6 +45,9 @@ class AnnotationApi {
 public:
     // Throws std::runtime_error when a vocabulary extension cannot be read.
     AnnotationApi(const ServerOptions& options, AnnotationStore& store, std::filesystem::path tilesets_root);
+    ~AnnotationApi();
+    AnnotationApi(const AnnotationApi&) = delete;
+    AnnotationApi& operator=(const AnnotationApi&) = delete;
 
     // The Allow value of an annotation route, or nullptr if `segments` (decoded /api/... path) is none.
     static const char* allow(const std::vector<std::string>& segments);
@@ -80,6 +87,12 @@ private:
     // Measures again, in place, the records measured on another version of their tileset (all of
     // them with `force`); each is a revision with action "recompute" by "system". Returns the count.
     std::size_t refresh(std::vector<AnnotationRecord>& records, bool force = false);
+    // Reads never measure: the annotations measured on another version of their tileset are
+    // queued for one background thread, which measures them again (refresh) one at a time, each
+    // within --work-timeout. Until then a read shows the stored measurement and its version.
+    void remeasure_stale(const std::vector<AnnotationRecord>& records);
+    void remeasure_later(const std::string& id, const std::string& version);
+    void remeasure_loop();
 
     // The tileset's tiles and version, re-read when tileset.json changes or the entry is 2 s old.
     std::shared_ptr<const TileIndex> tile_index(const std::string& tileset) const;
@@ -100,6 +113,13 @@ private:
     };
     mutable std::mutex tile_mutex_;
     mutable std::map<std::string, CachedIndex> tile_indexes_;
+    std::chrono::steady_clock::duration work_timeout_;
+    std::mutex remeasure_mutex_;
+    std::condition_variable remeasure_cv_;
+    std::deque<std::string> remeasure_queue_;
+    std::set<std::string> queued_, unmeasurable_;  // ids queued; "id@version" that failed on that version
+    bool stopping_ = false;
+    std::thread remeasurer_;  // started with the first annotation queued
 };
 
 }  // namespace tessera::server

@@ -8,10 +8,23 @@
 #include <cstdint>
 #include <filesystem>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
 namespace tessera::server {
+
+// The work one measurement may do, so that no geometry can hold a worker for long: triangles of
+// full-resolution surface loaded under it, closest-point tests for a line's samples, and
+// triangle-by-ring-vertex tests for a polygon. Past one, MeasureTooLarge.
+inline constexpr std::size_t kMaxSurfaceTriangles = 2'000'000;
+inline constexpr std::size_t kMaxLineTests = 50'000'000;
+inline constexpr std::size_t kMaxPolygonTests = 200'000'000;
+
+// Says which limit the geometry passes; the API answers 413.
+struct MeasureTooLarge : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
 
 // Triangles in the tileset's frame (below the root transform), in double.
 struct SurfacePatch {
@@ -28,10 +41,12 @@ struct SurfaceMeasurement {
 
 // Leaf tiles (glb content, nodes without children) of a tileset whose bounding volume meets `box`
 // grown by `margin`. Child transforms are applied; the root's own transform (to ECEF) is not, since
-// annotations live in the tileset's local metric frame. Throws std::runtime_error on unreadable tiles.
+// annotations live in the tileset's local metric frame. Throws std::runtime_error on unreadable tiles,
+// MeasureTooLarge past kMaxSurfaceTriangles.
 SurfacePatch load_leaf_surface(const std::filesystem::path& tileset_json, const Box3& box, double margin);
 
-// nullopt when the surface has no triangle under the geometry (nothing to drape on).
+// nullopt when the surface has no triangle under the geometry (nothing to drape on). Throws
+// MeasureTooLarge past the limits above, WorkTimeout past the thread's WorkDeadline.
 std::optional<SurfaceMeasurement> measure_on_surface(const Geometry& geometry, const SurfacePatch& surface);
 
 }  // namespace tessera::server
