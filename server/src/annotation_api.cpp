@@ -203,6 +203,18 @@ json with_context(json snapshot) {
     return snapshot;
 }
 
+// Points are not measured on the surface. (Records from a store carry their JSON, not always
+// their parsed geometry.)
+bool is_point(const AnnotationRecord& r) {
+    const auto target = r.json.find("target");
+    return target != r.json.end() && target->contains("selector") && (*target)["selector"].value("type", "") == "PointSelector";
+}
+
+std::string measured_version(const AnnotationRecord& r) {
+    const auto m = r.json.find("measurement");
+    return m != r.json.end() && m->is_object() ? m->value("tilesetVersion", "") : "";
+}
+
 // A refused write: the reply names the role it needs and the caller's role.
 struct Forbidden {
     std::string message;
@@ -432,10 +444,10 @@ void AnnotationApi::remeasure_later(const std::string& id, const std::string& ve
 void AnnotationApi::remeasure_stale(const std::vector<AnnotationRecord>& records) {
     std::map<std::string, std::string> versions;
     for (const auto& r : records) {
-        if (r.deleted || r.geometry.kind == Geometry::Kind::point) continue;
+        if (r.deleted || is_point(r)) continue;
         auto v = versions.find(r.tileset);
         if (v == versions.end()) v = versions.emplace(r.tileset, tileset_version(r.tileset)).first;
-        if (!v->second.empty() && r.json["measurement"].value("tilesetVersion", "") != v->second) remeasure_later(r.id, v->second);
+        if (!v->second.empty() && measured_version(r) != v->second) remeasure_later(r.id, v->second);
     }
 }
 
@@ -456,7 +468,7 @@ void AnnotationApi::remeasure_loop() {
                 std::vector<AnnotationRecord> one{std::move(*rec)};
                 refresh(one);
                 const auto version = tileset_version(one[0].tileset);
-                if (one[0].json["measurement"].value("tilesetVersion", "") != version) missed = version;
+                if (measured_version(one[0]) != version) missed = version;
             }
         } catch (const std::exception& e) {
             std::fprintf(stderr, "tessera-serve: measuring annotation %s again: %s\n", id.c_str(), e.what());
@@ -472,7 +484,7 @@ std::size_t AnnotationApi::refresh(std::vector<AnnotationRecord>& records, bool 
     std::map<std::string, std::string> versions;
     std::size_t count = 0;
     for (auto& r : records) {
-        if (r.deleted || r.json["target"]["selector"].value("type", "") == "PointSelector") continue;
+        if (r.deleted || is_point(r)) continue;
         auto v = versions.find(r.tileset);
         if (v == versions.end()) v = versions.emplace(r.tileset, tileset_version(r.tileset)).first;
         if (v->second.empty()) continue;

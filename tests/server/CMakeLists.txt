@@ -22,7 +22,7 @@ if(TESSERA_POSTGRESQL_TESTS AND TARGET PkgConfig::LIBPQ)
   set_tests_properties(pg.server.start PROPERTIES FIXTURES_SETUP postgresql LABELS server-postgresql TIMEOUT 180)
   set_tests_properties(pg.server.stop PROPERTIES FIXTURES_CLEANUP postgresql LABELS server-postgresql TIMEOUT 120)
   gtest_discover_tests(tessera_server_tests DISCOVERY_TIMEOUT 60 TEST_SUFFIX _pg
-                       TEST_FILTER "Atlas.*:Robust.*:Validation.*:SurfaceMeasureHttp.*:Serve.HealthReportsDbAndTilesets:Pg*-Atlas.VersionOneDatabaseIsMigratedInPlace:Atlas.VersionTwoDatabaseKeepsItsAnnotationsThroughMigrationThree"
+                       TEST_FILTER "Atlas.*:Robust.*:Validation.*:MeasureLimits.*:SurfaceMeasureHttp.*:Serve.HealthReportsDbAndTilesets:Pg*-Atlas.VersionOneDatabaseIsMigratedInPlace:Atlas.VersionTwoDatabaseKeepsItsAnnotationsThroughMigrationThree"
                        PROPERTIES LABELS server-postgresql FIXTURES_REQUIRED postgresql
                                   ENVIRONMENT TESSERA_TEST_POSTGRESQL_FILE=${PG_TEST_STATE}/url)
 elseif(TESSERA_POSTGRESQL_TESTS)

@@ -904,7 +904,14 @@ INSERT INTO revisions(annotation_seq, revision, action, author, at, snapshot) VA
     EXPECT_EQ(one["creator"]["name"], "alice");
     EXPECT_EQ(one["target"]["selector"]["x"], 0.5);
     EXPECT_EQ(one["created"], "2019-05-01T00:00:00.000Z");
-    const auto two = fetch("/api/annotations/old2");
+    auto two = fetch("/api/annotations/old2");
+    // Read before it was measured on this tileset: measured again in the background, which
+    // records the tileset's version.
+    for (int attempt = 0; !two["measurement"].contains("tilesetVersion"); ++attempt) {
+        ASSERT_LT(attempt, 200) << "not measured again in 10 s";
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        two = fetch("/api/annotations/old2");
+    }
     EXPECT_EQ(two["continues"], "http://127.0.0.1/api/annotations/old1");
     EXPECT_EQ(fetch("/api/tilesets/tiles/annotations")["partOf"]["total"], 2);  // the live count of the tileset
     EXPECT_EQ(fetch("/api/tilesets/tiles/annotations")["items"][1], two);
