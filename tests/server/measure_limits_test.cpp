@@ -81,11 +81,8 @@ protected:
         write_file(dir_ / "tokens.json", R"([{"token": "s", "user": "li", "role": "surveyor"}, {"token": "a", "user": "root", "role": "admin"}])");
     }
     void TearDown() override { fs::remove_all(dir_); }
-    std::vector<std::string> args(const std::string& db, std::vector<std::string> extra = {}) const {
-        std::vector<std::string> a{"--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", test_database(dir_, db), "--port", "0",
-                                   "--tokens", (dir_ / "tokens.json").string()};
-        a.insert(a.end(), extra.begin(), extra.end());
-        return a;
+    std::vector<std::string> args(const std::string& db, const std::vector<std::string>& extra = {}) const {
+        return server_args(dir_, db, extra);
     }
     // The reply and the seconds it took.
     static std::pair<Reply, double> timed(unsigned short port, http::verb verb, const std::string& target, const std::string& token,

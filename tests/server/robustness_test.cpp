@@ -42,11 +42,8 @@ protected:
     }
     static void TearDownTestSuite() { fs::remove_all(dir_); }
 
-    static std::vector<std::string> args(const std::string& db, std::vector<std::string> extra = {}) {
-        std::vector<std::string> a{"--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", test_database(dir_, db),
-                                   "--port", "0", "--threads", "2", "--tokens", (dir_ / "tokens.json").string()};
-        a.insert(a.end(), extra.begin(), extra.end());
-        return a;
+    static std::vector<std::string> args(const std::string& db, const std::vector<std::string>& extra = {}) {
+        return server_args(dir_, db, extra);
     }
 
     static inline fs::path dir_;

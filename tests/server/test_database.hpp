@@ -14,6 +14,7 @@
 #include <set>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace tessera::test {
 
@@ -92,6 +93,15 @@ inline std::string test_database(const fs::path& dir, const std::string& name) {
 #else
     throw std::runtime_error("these tests were built without libpq, so they cannot run against PostgreSQL");
 #endif
+}
+
+// The command line of a test server: dir/tilesets, the store `db` (test_database), dir/tokens.json,
+// any free port, two I/O threads, then `extra`.
+inline std::vector<std::string> server_args(const fs::path& dir, const std::string& db, const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> a{"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", test_database(dir, db),
+                               "--port", "0", "--threads", "2", "--tokens", (dir / "tokens.json").string()};
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
 }
 
 }  // namespace tessera::test

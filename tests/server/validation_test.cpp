@@ -30,9 +30,7 @@ protected:
         write_file(dir_ / "tilesets/wall/tileset.json", R"({"asset": {"version": "1.1"}, "geometricError": 1, "root": {}})");
         write_file(dir_ / "tokens.json", R"([{"token": "surveyor-secret", "user": "alice", "role": "surveyor"}])");
         const auto* test = ::testing::UnitTest::GetInstance()->current_test_info();
-        server_ = std::make_unique<ServerProcess>(std::vector<std::string>{
-            "--quiet", "--tilesets", (dir_ / "tilesets").string(), "--db", test_database(dir_, std::string(test->name()) + ".db"),
-            "--port", "0", "--tokens", (dir_ / "tokens.json").string()});
+        server_ = std::make_unique<ServerProcess>(server_args(dir_, std::string(test->name()) + ".db"));
         ASSERT_NE(server_->port(), 0) << server_->line();
     }
     void TearDown() override {
