@@ -15,6 +15,8 @@ add_library(tessera_server STATIC
   src/http_semantics.cpp
   src/gzip.cpp
   src/request_handler.cpp
+  src/file_cache.cpp
+  src/rate_limiter.cpp
   src/server.cpp
   src/vocabulary.cpp
   src/geometry.cpp
