@@ -516,6 +516,79 @@ void AnnotationApi::require_tileset(const std::string& name) const {
         fail(http::status::not_found, "no such tileset: " + name);
 }
 
+AnnotationApi::Filters AnnotationApi::parse_filters(const std::string& tileset, const std::map<std::string, std::string>& query) const {
+    Filters out;
+    out.filter.tileset = tileset;
+    for (const auto& [key, value] : query) {
+        if (key == "page" || key == "limit" || key == "format" || key == "from" || key == "to" || key == "iris") continue;
+        out.query += (out.query.empty() ? "" : "&") + encode(key) + "=" + encode(value);
+        if (key == "bbox") {
+            double v[6];
+            std::size_t n = 0, pos = 0;
+            while (n < 6 && pos <= value.size()) {
+                const auto comma = value.find(',', pos);
+                const auto part = value.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+                char* end = nullptr;
+                v[n] = std::strtod(part.c_str(), &end);
+                if (part.empty() || *end != '\0' || !std::isfinite(v[n])) break;
+                ++n;
+                if (comma == std::string::npos) {
+                    pos = value.size() + 1;
+                    break;
+                }
+                pos = comma + 1;
+            }
+            if (n != 6 || pos != value.size() + 1)
+                fail(http::status::bad_request, "query parameter bbox: expected 6 finite numbers minx,miny,minz,maxx,maxy,maxz");
+            if (v[0] > v[3] || v[1] > v[4] || v[2] > v[5])
+                fail(http::status::bad_request, "query parameter bbox: each min must be <= its max");
+            out.filter.bbox = Box3{{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
+        } else if (key == "concept") {
+            if (!vocabulary_.find(value)) fail(http::status::bad_request, "query parameter concept: unknown concept \"" + value + "\"");
+            out.filter.concepts = vocabulary_.with_narrower(value);
+        } else if (key == "family") {
+            if (!vocabulary_.is_family(value)) fail(http::status::bad_request, "query parameter family: unknown family \"" + value + "\"");
+            out.filter.family = value;
+        } else if (key == "severity") {
+            const auto dash = value.find('-');
+            out.filter.severity_min = static_cast<int>(parse_integer(value.substr(0, dash), "severity", 1, 5));
+            out.filter.severity_max = dash == std::string::npos ? out.filter.severity_min
+                                                       : static_cast<int>(parse_integer(value.substr(dash + 1), "severity", 1, 5));
+            if (out.filter.severity_min > out.filter.severity_max) fail(http::status::bad_request, "query parameter severity: empty range " + value);
+        } else if (key == "tile") {
+            const auto index = tile_index(tileset);
+            const auto* tile = find_tile(*index, tileset, value);
+            if (!tile)
+                fail(http::status::bad_request, "query parameter tile: no tile \"" + value + "\" in tileset " + tileset +
+                                                    " (give a content URI such as Data/Tile_0/Tile_0_L1.glb or a path such as root/0/1)");
+            if (!tile->volume)
+                fail(http::status::bad_request, "query parameter tile: tile " + tile->path + " has no box or sphere bounding volume");
+            out.filter.within.push_back(*tile->volume);
+        } else if (key == "zone") {
+            const auto zones = zones_of(tileset);
+            const auto it = std::find_if(zones.begin(), zones.end(), [&](const Zone& z) { return z.name == value; });
+            if (it == zones.end()) {
+                std::string names;
+                for (const auto& z : zones) names += (names.empty() ? "" : ", ") + z.name;
+                fail(http::status::bad_request, "query parameter zone: no zone \"" + value + "\" in tileset " + tileset +
+                                                    " (zones: " + (names.empty() ? "none" : names) + ")");
+            }
+            out.filter.within.push_back(it->region);
+        } else if (key == "campaign") out.filter.campaign = value;
+        else if (key == "creator") out.filter.creator = value;
+        else if (key == "q") {
+            for (auto& c : out.filter.text = value) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+        } else if (key == "since" || key == "until") {
+            if (!valid_date_prefix(value)) fail(http::status::bad_request, "query parameter " + key + ": expected an ISO 8601 date YYYY-MM-DD[Thh:mm:ss]");
+            (key == "since" ? out.filter.created_from : out.filter.created_to) = value;
+        } else {
+            fail(http::status::bad_request, "unknown query parameter " + key +
+                                                " (filters: bbox, tile, zone, concept, family, severity, campaign, creator, since, until, q; page, limit)");
+        }
+    }
+    return out;
+}
+
 ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s, std::string_view query_text) {
     const WorkDeadline deadline(work_timeout_);
     try {
@@ -658,76 +731,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             return json_reply(http::status::ok, out);
         }
         // Listing, statistics and export share the filters.
-        AnnotationFilter f;
-        f.tileset = tileset;
-        std::string filter_query;
-        for (const auto& [key, value] : query) {
-            if (key == "page" || key == "limit" || key == "format" || key == "from" || key == "to" || key == "iris") continue;
-            filter_query += (filter_query.empty() ? "" : "&") + encode(key) + "=" + encode(value);
-            if (key == "bbox") {
-                double v[6];
-                std::size_t n = 0, pos = 0;
-                while (n < 6 && pos <= value.size()) {
-                    const auto comma = value.find(',', pos);
-                    const auto part = value.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-                    char* end = nullptr;
-                    v[n] = std::strtod(part.c_str(), &end);
-                    if (part.empty() || *end != '\0' || !std::isfinite(v[n])) break;
-                    ++n;
-                    if (comma == std::string::npos) {
-                        pos = value.size() + 1;
-                        break;
-                    }
-                    pos = comma + 1;
-                }
-                if (n != 6 || pos != value.size() + 1)
-                    fail(http::status::bad_request, "query parameter bbox: expected 6 finite numbers minx,miny,minz,maxx,maxy,maxz");
-                if (v[0] > v[3] || v[1] > v[4] || v[2] > v[5])
-                    fail(http::status::bad_request, "query parameter bbox: each min must be <= its max");
-                f.bbox = Box3{{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
-            } else if (key == "concept") {
-                if (!vocabulary_.find(value)) fail(http::status::bad_request, "query parameter concept: unknown concept \"" + value + "\"");
-                f.concepts = vocabulary_.with_narrower(value);
-            } else if (key == "family") {
-                if (!vocabulary_.is_family(value)) fail(http::status::bad_request, "query parameter family: unknown family \"" + value + "\"");
-                f.family = value;
-            } else if (key == "severity") {
-                const auto dash = value.find('-');
-                f.severity_min = static_cast<int>(parse_integer(value.substr(0, dash), "severity", 1, 5));
-                f.severity_max = dash == std::string::npos ? f.severity_min
-                                                           : static_cast<int>(parse_integer(value.substr(dash + 1), "severity", 1, 5));
-                if (f.severity_min > f.severity_max) fail(http::status::bad_request, "query parameter severity: empty range " + value);
-            } else if (key == "tile") {
-                const auto index = tile_index(tileset);
-                const auto* tile = find_tile(*index, tileset, value);
-                if (!tile)
-                    fail(http::status::bad_request, "query parameter tile: no tile \"" + value + "\" in tileset " + tileset +
-                                                        " (give a content URI such as Data/Tile_0/Tile_0_L1.glb or a path such as root/0/1)");
-                if (!tile->volume)
-                    fail(http::status::bad_request, "query parameter tile: tile " + tile->path + " has no box or sphere bounding volume");
-                f.within.push_back(*tile->volume);
-            } else if (key == "zone") {
-                const auto zones = zones_of(tileset);
-                const auto it = std::find_if(zones.begin(), zones.end(), [&](const Zone& z) { return z.name == value; });
-                if (it == zones.end()) {
-                    std::string names;
-                    for (const auto& z : zones) names += (names.empty() ? "" : ", ") + z.name;
-                    fail(http::status::bad_request, "query parameter zone: no zone \"" + value + "\" in tileset " + tileset +
-                                                        " (zones: " + (names.empty() ? "none" : names) + ")");
-                }
-                f.within.push_back(it->region);
-            } else if (key == "campaign") f.campaign = value;
-            else if (key == "creator") f.creator = value;
-            else if (key == "q") {
-                for (auto& c : f.text = value) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-            } else if (key == "since" || key == "until") {
-                if (!valid_date_prefix(value)) fail(http::status::bad_request, "query parameter " + key + ": expected an ISO 8601 date YYYY-MM-DD[Thh:mm:ss]");
-                (key == "since" ? f.created_from : f.created_to) = value;
-            } else {
-                fail(http::status::bad_request, "unknown query parameter " + key +
-                                                    " (filters: bbox, tile, zone, concept, family, severity, campaign, creator, since, until, q; page, limit)");
-            }
-        }
+        const auto [f, filter_query] = parse_filters(tileset, query);
         if (s[3] == "annotations") {
             const auto limit = query.count("limit") ? static_cast<std::size_t>(parse_integer(query.at("limit"), "limit", 1, kMaxPageSize)) : kDefaultPageSize;
             const auto page = query.count("page") ? static_cast<std::size_t>(parse_integer(query.at("page"), "page", 0, 1'000'000'000)) : 0;

@@ -71,6 +71,13 @@ private:
     ApiReply dispatch(const boost::beast::http::request<boost::beast::http::string_body>& req,
                       const std::vector<std::string>& segments, std::string_view query);
     void require_tileset(const std::string& name) const;
+    // The filters of a listing, statistics or export from its query (400 for a bad one), and the
+    // same filters as query text for the links of the reply.
+    struct Filters {
+        AnnotationFilter filter;
+        std::string query;
+    };
+    Filters parse_filters(const std::string& tileset, const std::map<std::string, std::string>& query) const;
     struct OnSurface {
         std::optional<SurfaceMeasurement> measurement;  // nullopt: no surface under the geometry
         std::size_t tiles = 0;
