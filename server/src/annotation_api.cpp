@@ -215,12 +215,6 @@ std::string measured_version(const AnnotationRecord& r) {
     return m != r.json.end() && m->is_object() ? m->value("tilesetVersion", "") : "";
 }
 
-// A refused write: the reply names the role it needs and the caller's role.
-struct Forbidden {
-    std::string message;
-    Role needed, role;
-};
-
 // What ids and Content-Location start with: --public-url, else the Host the client used.
 std::string base_url(const Req& req, const std::string& public_url) {
     if (!public_url.empty()) return public_url;
@@ -356,9 +350,10 @@ void AnnotationApi::require(const Caller& caller, Role needed, const std::string
     if (caller.role == Role::none)
         fail(http::status::unauthorized, action + " needs a token with role " + role_name(needed) +
                                              " or above: Authorization: Bearer <token>");
-    throw Forbidden{action + " needs the " + std::string(role_name(needed)) + " role or above; " + caller.user + " is a " +
-                        role_name(caller.role),
-                    needed, caller.role};
+    // The reply names the role the action needs and the caller's.
+    throw ApiError(http::status::forbidden,
+                   action + " needs the " + std::string(role_name(needed)) + " role or above; " + caller.user + " is a " + role_name(caller.role),
+                   {{"requiredRole", role_name(needed)}, {"role", role_name(caller.role)}});
 }
 
 std::string AnnotationApi::tileset_version(const std::string& tileset) const {
@@ -599,9 +594,6 @@ ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s
         fail(http::status::service_unavailable, "the request needed more than the server's --work-timeout of " +
                                                     std::to_string(std::chrono::duration_cast<std::chrono::seconds>(work_timeout_).count()) +
                                                     " s; nothing more was done");
-    } catch (const Forbidden& f) {
-        const json body{{"error", f.message}, {"status", 403}, {"requiredRole", role_name(f.needed)}, {"role", role_name(f.role)}};
-        return ApiReply{http::status::forbidden, body.dump(), "application/json", {}};
     }
 }
 

@@ -218,12 +218,15 @@ void RequestHandler::decorate(const Request& req, Response& res) const {
         res);
 }
 
-StringResponse RequestHandler::error(const Request& req, http::status status, const std::string& message, bool api) const {
+StringResponse RequestHandler::error(const Request& req, http::status status, const std::string& message, bool api,
+                                     const json& details) const {
     StringResponse res{status, req.version()};
     if (api) {
         res.set(http::field::content_type, "application/json");
         res.set(http::field::cache_control, "no-store");
-        res.body() = json{{"error", message}, {"status", static_cast<int>(status)}}.dump(-1, ' ', false, json::error_handler_t::replace);
+        json body{{"error", message}, {"status", static_cast<int>(status)}};
+        body.update(details);
+        res.body() = body.dump(-1, ' ', false, json::error_handler_t::replace);
     } else {
         res.set(http::field::content_type, "text/plain; charset=utf-8");
         res.body() = message + "\n";
@@ -297,7 +300,7 @@ Response RequestHandler::handle_api(const Request& req, std::string_view path, s
                 res.prepare_payload();
                 return res;
             } catch (const ApiError& e) {
-                auto res = error(req, e.status, e.what(), true);
+                auto res = error(req, e.status, e.what(), true, e.details);
                 if (e.status == http::status::unauthorized) res.set(http::field::www_authenticate, "Bearer realm=\"tessera\"");
                 return res;
             } catch (const StorageFull& e) {

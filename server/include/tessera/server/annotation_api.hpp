@@ -10,6 +10,7 @@
 #include "tessera/server/vocabulary.hpp"
 
 #include <boost/beast/http.hpp>
+#include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <condition_variable>
@@ -35,10 +36,13 @@ struct ApiReply {
     std::vector<std::pair<boost::beast::http::field, std::string>> headers;
 };
 
-// Any client or store error the HTTP layer turns into a JSON error reply.
+// Any client or store error the HTTP layer turns into a JSON error reply: {"error", "status"} and
+// the members of `details` (a 403's requiredRole and role).
 struct ApiError : std::runtime_error {
-    ApiError(boost::beast::http::status status, const std::string& message) : std::runtime_error(message), status(status) {}
+    ApiError(boost::beast::http::status status, const std::string& message, nlohmann::json details = nlohmann::json::object())
+        : std::runtime_error(message), status(status), details(std::move(details)) {}
     boost::beast::http::status status;
+    nlohmann::json details;
 };
 
 class AnnotationApi {

@@ -83,7 +83,8 @@ private:
     // A GET of the whole file over HTTP/1.1 without validators or gzip: the prepared header fits.
     static bool plain_get(const Request& req, const CachedFile& file);
     std::string prepared_head(const CachedFile& file, bool keep_alive) const;
-    StringResponse error(const Request& req, http::status status, const std::string& message, bool api) const;
+    StringResponse error(const Request& req, http::status status, const std::string& message, bool api,
+                         const nlohmann::json& details = nlohmann::json::object()) const;
     StringResponse json_response(const Request& req, http::status status, std::string body) const;
     EmptyResponse options_response(const Request& req, const char* allow) const;
     void decorate(const Request& req, Response& res) const;
