@@ -143,6 +143,22 @@ json parse_body(const Req& req) {
     }
 }
 
+// Exactly `count` comma-separated finite numbers, else none.
+std::vector<double> finite_numbers(const std::string& text, std::size_t count) {
+    std::vector<double> out;
+    for (std::size_t pos = 0;;) {
+        const auto comma = text.find(',', pos);
+        const auto part = text.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+        char* end = nullptr;
+        const double v = std::strtod(part.c_str(), &end);
+        if (part.empty() || *end != '\0' || !std::isfinite(v) || out.size() == count) return {};
+        out.push_back(v);
+        if (comma == std::string::npos) break;
+        pos = comma + 1;
+    }
+    return out.size() == count ? out : std::vector<double>{};
+}
+
 bool valid_date_prefix(const std::string& s) {
     // YYYY-MM-DD, optionally followed by a time; digits where digits belong.
     if (s.size() < 10 || s[4] != '-' || s[7] != '-') return false;
@@ -518,23 +534,8 @@ AnnotationApi::Filters AnnotationApi::parse_filters(const std::string& tileset, 
         if (key == "page" || key == "limit" || key == "format" || key == "from" || key == "to" || key == "iris") continue;
         out.query += (out.query.empty() ? "" : "&") + encode(key) + "=" + encode(value);
         if (key == "bbox") {
-            double v[6];
-            std::size_t n = 0, pos = 0;
-            while (n < 6 && pos <= value.size()) {
-                const auto comma = value.find(',', pos);
-                const auto part = value.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-                char* end = nullptr;
-                v[n] = std::strtod(part.c_str(), &end);
-                if (part.empty() || *end != '\0' || !std::isfinite(v[n])) break;
-                ++n;
-                if (comma == std::string::npos) {
-                    pos = value.size() + 1;
-                    break;
-                }
-                pos = comma + 1;
-            }
-            if (n != 6 || pos != value.size() + 1)
-                fail(http::status::bad_request, "query parameter bbox: expected 6 finite numbers minx,miny,minz,maxx,maxy,maxz");
+            const auto v = finite_numbers(value, 6);
+            if (v.empty()) fail(http::status::bad_request, "query parameter bbox: expected 6 finite numbers minx,miny,minz,maxx,maxy,maxz");
             if (v[0] > v[3] || v[1] > v[4] || v[2] > v[5])
                 fail(http::status::bad_request, "query parameter bbox: each min must be <= its max");
             out.filter.bbox = Box3{{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
@@ -695,22 +696,9 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             auto point_of = [&](const char* name) {
                 const auto it = query.find(name);
                 if (it == query.end()) fail(http::status::bad_request, std::string("distance needs ") + name + "=x,y,z");
-                std::array<double, 3> p{};
-                std::size_t n = 0, pos = 0;
-                const auto& text = it->second;
-                while (n < 3) {
-                    const auto comma = text.find(',', pos);
-                    const auto part = text.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-                    char* end = nullptr;
-                    p[n] = std::strtod(part.c_str(), &end);
-                    if (part.empty() || *end != '\0' || !std::isfinite(p[n])) break;
-                    ++n;
-                    if (comma == std::string::npos) break;
-                    pos = comma + 1;
-                }
-                if (n != 3 || std::count(text.begin(), text.end(), ',') != 2)
-                    fail(http::status::bad_request, std::string("query parameter ") + name + ": expected 3 finite numbers x,y,z");
-                return p;
+                const auto v = finite_numbers(it->second, 3);
+                if (v.empty()) fail(http::status::bad_request, std::string("query parameter ") + name + ": expected 3 finite numbers x,y,z");
+                return std::array<double, 3>{v[0], v[1], v[2]};
             };
             const auto a = point_of("from"), b = point_of("to");
             const Geometry line{Geometry::Kind::line, {{a, b}}};
