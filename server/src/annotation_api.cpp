@@ -324,19 +324,30 @@ std::vector<Zone> AnnotationApi::zones_of(const std::string& tileset) const {
     return out;
 }
 
-const char* AnnotationApi::allow(const std::vector<std::string>& s) {
-    if (s.size() == 2 && (s[1] == "vocabulary" || s[1] == "me")) return "GET, HEAD, OPTIONS";
-    if (s.size() == 4 && s[1] == "tilesets") {
-        if (s[3] == "annotations") return "GET, HEAD, POST, OPTIONS";
-        if (s[3] == "statistics" || s[3] == "compare" || s[3] == "export" || s[3] == "distance") return "GET, HEAD, OPTIONS";
-        if (s[3] == "recompute" || s[3] == "purge") return "POST, OPTIONS";
-    }
-    if (s.size() == 3 && s[1] == "annotations") return "GET, HEAD, PUT, PATCH, DELETE, OPTIONS";
-    if (s.size() == 4 && s[1] == "annotations") {
-        if (s[3] == "revisions") return "GET, HEAD, OPTIONS";
-        if (s[3] == "restore") return "POST, OPTIONS";
-    }
+const AnnotationApi::RouteEntry* AnnotationApi::find_route(const std::vector<std::string>& s) {
+    // The annotation API's routes, /api/<first>[/{tileset or id}[/<last>]], and their methods.
+    static constexpr RouteEntry kRoutes[] = {
+        {2, "me", "", "GET, HEAD, OPTIONS", Route::me},
+        {2, "vocabulary", "", "GET, HEAD, OPTIONS", Route::vocabulary},
+        {4, "tilesets", "annotations", "GET, HEAD, POST, OPTIONS", Route::annotations},
+        {4, "tilesets", "statistics", "GET, HEAD, OPTIONS", Route::statistics},
+        {4, "tilesets", "compare", "GET, HEAD, OPTIONS", Route::compare},
+        {4, "tilesets", "export", "GET, HEAD, OPTIONS", Route::export_},
+        {4, "tilesets", "distance", "GET, HEAD, OPTIONS", Route::distance},
+        {4, "tilesets", "recompute", "POST, OPTIONS", Route::recompute},
+        {4, "tilesets", "purge", "POST, OPTIONS", Route::purge},
+        {3, "annotations", "", "GET, HEAD, PUT, PATCH, DELETE, OPTIONS", Route::annotation},
+        {4, "annotations", "revisions", "GET, HEAD, OPTIONS", Route::revisions},
+        {4, "annotations", "restore", "POST, OPTIONS", Route::restore},
+    };
+    for (const auto& r : kRoutes)
+        if (s.size() == r.segments && s[1] == r.first && (r.segments < 4 || s[3] == r.last)) return &r;
     return nullptr;
+}
+
+const char* AnnotationApi::allow(const std::vector<std::string>& s) {
+    const auto* route = find_route(s);
+    return route ? route->allow : nullptr;
 }
 
 const ApiToken* AnnotationApi::token_of(std::string_view auth) const {
@@ -599,8 +610,11 @@ ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s
 }
 
 ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>& s, std::string_view query_text) {
+    const auto* entry = find_route(s);
+    if (!entry) fail(http::status::not_found, "no such API route");
+    const Route route = entry->route;
     const auto caller = authenticate(req);
-    if (s[1] == "me") {
+    if (route == Route::me) {
         const bool signed_in = caller.role != Role::none;
         const bool read = signed_in || public_read_;
         json role = signed_in ? json(role_name(caller.role)) : public_read_ ? json("viewer") : json(nullptr);
@@ -624,7 +638,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         return ApiReply{st, j.dump(), type, {}};
     };
 
-    if (s[1] == "vocabulary") return json_reply(http::status::ok, vocabulary_.to_json());
+    if (route == Route::vocabulary) return json_reply(http::status::ok, vocabulary_.to_json());
 
     auto check_continues = [&](const AnnotationRecord& rec) {
         if (rec.continues.empty()) return;
@@ -645,7 +659,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     if (s[1] == "tilesets") {
         const auto& tileset = s[2];
         require_tileset(tileset);
-        if (s[3] == "annotations" && req.method() == http::verb::post) {
+        if (route == Route::annotations && req.method() == http::verb::post) {
             AnnotationRecord rec;
             rec.tileset = tileset;
             rec.id = new_id();
@@ -660,7 +674,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             r.headers.emplace_back(http::field::location, "/api/annotations/" + rec.id);
             return r;
         }
-        if (s[3] == "recompute") {
+        if (route == Route::recompute) {
             require(caller, Role::admin, "recomputing measurements");
             bool all = false;
             if (!req.body().empty()) {
@@ -676,7 +690,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             return json_reply(http::status::ok, {{"tileset", tileset}, {"tilesetVersion", tileset_version(tileset)},
                                                  {"checked", records.size()}, {"recomputed", count}});
         }
-        if (s[3] == "purge") {
+        if (route == Route::purge) {
             // Hard delete, for data that must go (a privacy request, test data): the annotations
             // deleted before the date, with their revisions. Each purge is logged and recorded.
             require(caller, Role::admin, "purging deleted annotations");
@@ -691,7 +705,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                          caller.user.c_str(), ids.size(), tileset.c_str(), before.c_str());
             return json_reply(http::status::ok, {{"tileset", tileset}, {"before", before}, {"purged", ids.size()}, {"ids", ids}});
         }
-        if (s[3] == "distance") {
+        if (route == Route::distance) {
             // Point to point: the straight distance, and the one along the surface between them.
             auto point_of = [&](const char* name) {
                 const auto it = query.find(name);
@@ -712,7 +726,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         }
         // Listing, statistics and export share the filters.
         const auto [f, filter_query] = parse_filters(tileset, query);
-        if (s[3] == "annotations") {
+        if (route == Route::annotations) {
             const auto limit = query.count("limit") ? static_cast<std::size_t>(parse_integer(query.at("limit"), "limit", 1, kMaxPageSize)) : kDefaultPageSize;
             const auto page = query.count("page") ? static_cast<std::size_t>(parse_integer(query.at("page"), "page", 0, 1'000'000'000)) : 0;
             // The container itself answers with its first page (what clients of this API read)
@@ -790,12 +804,12 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         }
         auto all = store_->find(f, 0, static_cast<std::size_t>(-1) / 2, nullptr);
         remeasure_stale(all);
-        if (s[3] == "statistics") {
+        if (route == Route::statistics) {
             auto stats = atlas_statistics(all, vocabulary_, zones_of(tileset));
             stats["tileset"] = tileset;
             return json_reply(http::status::ok, stats);
         }
-        if (s[3] == "compare") {
+        if (route == Route::compare) {
             if (!query.count("from") || !query.count("to") || query.at("from").empty() || query.at("to").empty())
                 fail(http::status::bad_request, "compare needs from=<campaign>&to=<campaign>");
             std::vector<AnnotationRecord> from, to;
@@ -809,7 +823,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             out["to"] = query.at("to");
             return json_reply(http::status::ok, out);
         }
-        // export
+        // Route::export_
         const auto format = query.count("format") ? query.at("format") : "jsonld";
         ApiReply r;
         if (format == "jsonld") {
@@ -843,7 +857,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     const auto& id = s[2];
     auto current = store_->get(id);
     if (!current) fail(http::status::not_found, "no such annotation: " + id);
-    if (s.size() == 4 && s[3] == "revisions") {
+    if (route == Route::revisions) {
         json items = json::array();
         for (const auto& rev : store_->revisions(id))
             items.push_back({{"revision", rev.revision}, {"action", rev.action}, {"author", rev.author}, {"at", rev.at},
@@ -858,7 +872,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     }
     // Writes: If-Match is required (428) and must name the current version (412).
     const auto if_match = field(req, http::field::if_match);
-    const bool restore = s.size() == 4;
+    const bool restore = route == Route::restore;
     if (restore) require(caller, Role::reviewer, "restoring an annotation");
     else if (current->creator != caller.user) require(caller, Role::reviewer, "changing another user's annotation");
     if (if_match.empty() && !restore)

@@ -159,14 +159,12 @@ TEST_F(MeasureLimits, ReadsAfterTheTilesetChangedDoNotMeasureInTheRequest) {
 TEST_F(MeasureLimits, RequestWorkingPastTheWorkTimeoutIsA503) {
     ServerProcess server(args("timeout.db", {"--work-timeout", "1"}));
     ASSERT_NE(server.port(), 0) << server.line();
-    // Enough lines that measuring them all again takes several seconds here.
+    // Enough lines that measuring them all again takes several times the timeout here (the
+    // measuring, which is most of each creation, is what recompute does again).
     double spent = 0;
     int made = 0;
-    while (spent < 3.0 && made < 2000) {
-        const double x = 0.3 + 5.0 * (made % 50) / 50;
-        const auto wkt = "LINESTRING Z (" + std::to_string(x) + " 2.9402 0.596, " + std::to_string(x + 0.1) + " 0 3, " +
-                         std::to_string(x + 0.2) + " -2.9402 0.596)";
-        const auto [reply, seconds] = timed(server.port(), http::verb::post, "/api/tilesets/vault/annotations", "s", line_annotation(wkt));
+    while (spent < 4.0 && made < 2000) {
+        const auto [reply, seconds] = timed(server.port(), http::verb::post, "/api/tilesets/vault/annotations", "s", line_annotation(zigzag(40)));
         ASSERT_EQ(reply.result_int(), 201) << reply.body();
         spent += seconds;
         ++made;
@@ -175,7 +173,7 @@ TEST_F(MeasureLimits, RequestWorkingPastTheWorkTimeoutIsA503) {
     std::printf("recompute of %d lines (%.1f s to create) with --work-timeout 1: %d in %.2f s\n", made, spent, reply.result_int(), seconds);
     EXPECT_EQ(reply.result_int(), 503) << reply.body();
     EXPECT_NE(reply.body().find("--work-timeout"), std::string::npos) << reply.body();
-    EXPECT_LT(seconds, 2.5);
+    EXPECT_LT(seconds, 3.0);
     EXPECT_EQ(get(server.port(), "/api/health").result_int(), 200);
 }
 

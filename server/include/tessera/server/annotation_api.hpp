@@ -64,6 +64,16 @@ public:
                     const std::vector<std::string>& segments, std::string_view query);
 
 private:
+    enum class Route { me, vocabulary, annotations, statistics, compare, export_, distance, recompute, purge, annotation, revisions, restore };
+    struct RouteEntry {
+        std::size_t segments;      // of the decoded path, "api" included
+        const char* first;         // segment 1
+        const char* last;          // segment 3 of four-segment routes
+        const char* allow;
+        Route route;
+    };
+    static const RouteEntry* find_route(const std::vector<std::string>& segments);
+
     struct Caller {
         std::string user;
         Role role = Role::none;  // none: no token
