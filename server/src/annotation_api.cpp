@@ -4,6 +4,7 @@
 #include "tessera/server/sha256.hpp"
 #include "tessera/server/static_files.hpp"
 #include "tessera/server/surface_measure.hpp"
+#include "tessera/server/work_deadline.hpp"
 
 #include <sys/stat.h>
 
@@ -142,6 +143,22 @@ json parse_body(const Req& req) {
     }
 }
 
+// Exactly `count` comma-separated finite numbers, else none.
+std::vector<double> finite_numbers(const std::string& text, std::size_t count) {
+    std::vector<double> out;
+    for (std::size_t pos = 0;;) {
+        const auto comma = text.find(',', pos);
+        const auto part = text.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
+        char* end = nullptr;
+        const double v = std::strtod(part.c_str(), &end);
+        if (part.empty() || *end != '\0' || !std::isfinite(v) || out.size() == count) return {};
+        out.push_back(v);
+        if (comma == std::string::npos) break;
+        pos = comma + 1;
+    }
+    return out.size() == count ? out : std::vector<double>{};
+}
+
 bool valid_date_prefix(const std::string& s) {
     // YYYY-MM-DD, optionally followed by a time; digits where digits belong.
     if (s.size() < 10 || s[4] != '-' || s[7] != '-') return false;
@@ -202,11 +219,17 @@ json with_context(json snapshot) {
     return snapshot;
 }
 
-// A refused write: the reply names the role it needs and the caller's role.
-struct Forbidden {
-    std::string message;
-    Role needed, role;
-};
+// Points are not measured on the surface. (Records from a store carry their JSON, not always
+// their parsed geometry.)
+bool is_point(const AnnotationRecord& r) {
+    const auto target = r.json.find("target");
+    return target != r.json.end() && target->contains("selector") && (*target)["selector"].value("type", "") == "PointSelector";
+}
+
+std::string measured_version(const AnnotationRecord& r) {
+    const auto m = r.json.find("measurement");
+    return m != r.json.end() && m->is_object() ? m->value("tilesetVersion", "") : "";
+}
 
 // What ids and Content-Location start with: --public-url, else the Host the client used.
 std::string base_url(const Req& req, const std::string& public_url) {
@@ -225,7 +248,8 @@ AnnotationApi::AnnotationApi(const ServerOptions& options, AnnotationStore& stor
       public_read_(options.public_read),
       public_url_(options.public_url),
       tilesets_root_(std::move(tilesets_root)),
-      store_(&store) {
+      store_(&store),
+      work_timeout_(std::chrono::seconds(options.work_timeout)) {
     for (const auto& file : options.vocabulary) {
         std::ifstream in(file);
         if (!in) throw std::runtime_error("cannot read vocabulary file " + file.string());
@@ -300,19 +324,30 @@ std::vector<Zone> AnnotationApi::zones_of(const std::string& tileset) const {
     return out;
 }
 
-const char* AnnotationApi::allow(const std::vector<std::string>& s) {
-    if (s.size() == 2 && (s[1] == "vocabulary" || s[1] == "me")) return "GET, HEAD, OPTIONS";
-    if (s.size() == 4 && s[1] == "tilesets") {
-        if (s[3] == "annotations") return "GET, HEAD, POST, OPTIONS";
-        if (s[3] == "statistics" || s[3] == "compare" || s[3] == "export" || s[3] == "distance") return "GET, HEAD, OPTIONS";
-        if (s[3] == "recompute" || s[3] == "purge") return "POST, OPTIONS";
-    }
-    if (s.size() == 3 && s[1] == "annotations") return "GET, HEAD, PUT, PATCH, DELETE, OPTIONS";
-    if (s.size() == 4 && s[1] == "annotations") {
-        if (s[3] == "revisions") return "GET, HEAD, OPTIONS";
-        if (s[3] == "restore") return "POST, OPTIONS";
-    }
+const AnnotationApi::RouteEntry* AnnotationApi::find_route(const std::vector<std::string>& s) {
+    // The annotation API's routes, /api/<first>[/{tileset or id}[/<last>]], and their methods.
+    static constexpr RouteEntry kRoutes[] = {
+        {2, "me", "", "GET, HEAD, OPTIONS", Route::me},
+        {2, "vocabulary", "", "GET, HEAD, OPTIONS", Route::vocabulary},
+        {4, "tilesets", "annotations", "GET, HEAD, POST, OPTIONS", Route::annotations},
+        {4, "tilesets", "statistics", "GET, HEAD, OPTIONS", Route::statistics},
+        {4, "tilesets", "compare", "GET, HEAD, OPTIONS", Route::compare},
+        {4, "tilesets", "export", "GET, HEAD, OPTIONS", Route::export_},
+        {4, "tilesets", "distance", "GET, HEAD, OPTIONS", Route::distance},
+        {4, "tilesets", "recompute", "POST, OPTIONS", Route::recompute},
+        {4, "tilesets", "purge", "POST, OPTIONS", Route::purge},
+        {3, "annotations", "", "GET, HEAD, PUT, PATCH, DELETE, OPTIONS", Route::annotation},
+        {4, "annotations", "revisions", "GET, HEAD, OPTIONS", Route::revisions},
+        {4, "annotations", "restore", "POST, OPTIONS", Route::restore},
+    };
+    for (const auto& r : kRoutes)
+        if (s.size() == r.segments && s[1] == r.first && (r.segments < 4 || s[3] == r.last)) return &r;
     return nullptr;
+}
+
+const char* AnnotationApi::allow(const std::vector<std::string>& s) {
+    const auto* route = find_route(s);
+    return route ? route->allow : nullptr;
 }
 
 const ApiToken* AnnotationApi::token_of(std::string_view auth) const {
@@ -342,9 +377,10 @@ void AnnotationApi::require(const Caller& caller, Role needed, const std::string
     if (caller.role == Role::none)
         fail(http::status::unauthorized, action + " needs a token with role " + role_name(needed) +
                                              " or above: Authorization: Bearer <token>");
-    throw Forbidden{action + " needs the " + std::string(role_name(needed)) + " role or above; " + caller.user + " is a " +
-                        role_name(caller.role),
-                    needed, caller.role};
+    // The reply names the role the action needs and the caller's.
+    throw ApiError(http::status::forbidden,
+                   action + " needs the " + std::string(role_name(needed)) + " role or above; " + caller.user + " is a " + role_name(caller.role),
+                   {{"requiredRole", role_name(needed)}, {"role", role_name(caller.role)}});
 }
 
 std::string AnnotationApi::tileset_version(const std::string& tileset) const {
@@ -366,6 +402,10 @@ AnnotationApi::OnSurface AnnotationApi::on_surface(const std::string& tileset, c
         const auto surface = load_leaf_surface(tilesets_root_ / tileset / "tileset.json", b, margin);
         out.tiles = surface.tiles;
         out.measurement = measure_on_surface(g, surface);
+    } catch (const MeasureTooLarge&) {
+        throw;
+    } catch (const WorkTimeout&) {
+        throw;
     } catch (const std::exception& e) {
         // A broken tile must not block mapping: the vertex measure stays, and the log says why.
         std::fprintf(stderr, "tessera-serve: measuring on %s: %s\n", tileset.c_str(), e.what());
@@ -406,11 +446,67 @@ AnnotationRecord AnnotationApi::rebuild(const json& doc, const AnnotationRecord&
     return next;
 }
 
+AnnotationApi::~AnnotationApi() {
+    {
+        std::lock_guard lock(remeasure_mutex_);
+        stopping_ = true;
+    }
+    remeasure_cv_.notify_all();
+    if (remeasurer_.joinable()) remeasurer_.join();
+}
+
+void AnnotationApi::remeasure_later(const std::string& id, const std::string& version) {
+    std::lock_guard lock(remeasure_mutex_);
+    if (stopping_ || unmeasurable_.count(id + "@" + version) || !queued_.insert(id).second) return;
+    remeasure_queue_.push_back(id);
+    if (!remeasurer_.joinable()) remeasurer_ = std::thread([this] { remeasure_loop(); });
+    remeasure_cv_.notify_one();
+}
+
+void AnnotationApi::remeasure_stale(const std::vector<AnnotationRecord>& records) {
+    std::map<std::string, std::string> versions;
+    for (const auto& r : records) {
+        if (r.deleted || is_point(r)) continue;
+        auto v = versions.find(r.tileset);
+        if (v == versions.end()) v = versions.emplace(r.tileset, tileset_version(r.tileset)).first;
+        if (!v->second.empty() && measured_version(r) != v->second) remeasure_later(r.id, v->second);
+    }
+}
+
+void AnnotationApi::remeasure_loop() {
+    for (;;) {
+        std::string id;
+        {
+            std::unique_lock lock(remeasure_mutex_);
+            remeasure_cv_.wait(lock, [&] { return stopping_ || !remeasure_queue_.empty(); });
+            if (stopping_) return;
+            id = std::move(remeasure_queue_.front());
+            remeasure_queue_.pop_front();
+        }
+        std::string missed;  // the version it could not be measured on, if any
+        try {
+            const WorkDeadline deadline(work_timeout_);
+            if (auto rec = store_->get(id); rec && !rec->deleted) {
+                std::vector<AnnotationRecord> one{std::move(*rec)};
+                refresh(one);
+                const auto version = tileset_version(one[0].tileset);
+                if (measured_version(one[0]) != version) missed = version;
+            }
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "tessera-serve: measuring annotation %s again: %s\n", id.c_str(), e.what());
+        }
+        std::lock_guard lock(remeasure_mutex_);
+        queued_.erase(id);
+        // Not tried again on the same tileset version: each read would queue it once more.
+        if (!missed.empty()) unmeasurable_.insert(id + "@" + missed);
+    }
+}
+
 std::size_t AnnotationApi::refresh(std::vector<AnnotationRecord>& records, bool force) {
     std::map<std::string, std::string> versions;
     std::size_t count = 0;
     for (auto& r : records) {
-        if (r.deleted || r.json["target"]["selector"].value("type", "") == "PointSelector") continue;
+        if (r.deleted || is_point(r)) continue;
         auto v = versions.find(r.tileset);
         if (v == versions.end()) v = versions.emplace(r.tileset, tileset_version(r.tileset)).first;
         if (v->second.empty()) continue;
@@ -428,6 +524,8 @@ std::size_t AnnotationApi::refresh(std::vector<AnnotationRecord>& records, bool 
                     break;
                 case WriteStatus::not_found: break;
             }
+        } catch (const WorkTimeout&) {
+            throw;  // the ones measured so far stay measured
         } catch (const std::exception& e) {
             std::fprintf(stderr, "tessera-serve: recomputing annotation %s: %s\n", r.id.c_str(), e.what());
         }
@@ -440,18 +538,83 @@ void AnnotationApi::require_tileset(const std::string& name) const {
         fail(http::status::not_found, "no such tileset: " + name);
 }
 
+AnnotationApi::Filters AnnotationApi::parse_filters(const std::string& tileset, const std::map<std::string, std::string>& query) const {
+    Filters out;
+    out.filter.tileset = tileset;
+    for (const auto& [key, value] : query) {
+        if (key == "page" || key == "limit" || key == "format" || key == "from" || key == "to" || key == "iris") continue;
+        out.query += (out.query.empty() ? "" : "&") + encode(key) + "=" + encode(value);
+        if (key == "bbox") {
+            const auto v = finite_numbers(value, 6);
+            if (v.empty()) fail(http::status::bad_request, "query parameter bbox: expected 6 finite numbers minx,miny,minz,maxx,maxy,maxz");
+            if (v[0] > v[3] || v[1] > v[4] || v[2] > v[5])
+                fail(http::status::bad_request, "query parameter bbox: each min must be <= its max");
+            out.filter.bbox = Box3{{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
+        } else if (key == "concept") {
+            if (!vocabulary_.find(value)) fail(http::status::bad_request, "query parameter concept: unknown concept \"" + value + "\"");
+            out.filter.concepts = vocabulary_.with_narrower(value);
+        } else if (key == "family") {
+            if (!vocabulary_.is_family(value)) fail(http::status::bad_request, "query parameter family: unknown family \"" + value + "\"");
+            out.filter.family = value;
+        } else if (key == "severity") {
+            const auto dash = value.find('-');
+            out.filter.severity_min = static_cast<int>(parse_integer(value.substr(0, dash), "severity", 1, 5));
+            out.filter.severity_max = dash == std::string::npos ? out.filter.severity_min
+                                                       : static_cast<int>(parse_integer(value.substr(dash + 1), "severity", 1, 5));
+            if (out.filter.severity_min > out.filter.severity_max) fail(http::status::bad_request, "query parameter severity: empty range " + value);
+        } else if (key == "tile") {
+            const auto index = tile_index(tileset);
+            const auto* tile = find_tile(*index, tileset, value);
+            if (!tile)
+                fail(http::status::bad_request, "query parameter tile: no tile \"" + value + "\" in tileset " + tileset +
+                                                    " (give a content URI such as Data/Tile_0/Tile_0_L1.glb or a path such as root/0/1)");
+            if (!tile->volume)
+                fail(http::status::bad_request, "query parameter tile: tile " + tile->path + " has no box or sphere bounding volume");
+            out.filter.within.push_back(*tile->volume);
+        } else if (key == "zone") {
+            const auto zones = zones_of(tileset);
+            const auto it = std::find_if(zones.begin(), zones.end(), [&](const Zone& z) { return z.name == value; });
+            if (it == zones.end()) {
+                std::string names;
+                for (const auto& z : zones) names += (names.empty() ? "" : ", ") + z.name;
+                fail(http::status::bad_request, "query parameter zone: no zone \"" + value + "\" in tileset " + tileset +
+                                                    " (zones: " + (names.empty() ? "none" : names) + ")");
+            }
+            out.filter.within.push_back(it->region);
+        } else if (key == "campaign") out.filter.campaign = value;
+        else if (key == "creator") out.filter.creator = value;
+        else if (key == "q") {
+            for (auto& c : out.filter.text = value) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+        } else if (key == "since" || key == "until") {
+            if (!valid_date_prefix(value)) fail(http::status::bad_request, "query parameter " + key + ": expected an ISO 8601 date YYYY-MM-DD[Thh:mm:ss]");
+            (key == "since" ? out.filter.created_from : out.filter.created_to) = value;
+        } else {
+            fail(http::status::bad_request, "unknown query parameter " + key +
+                                                " (filters: bbox, tile, zone, concept, family, severity, campaign, creator, since, until, q; page, limit)");
+        }
+    }
+    return out;
+}
+
 ApiReply AnnotationApi::handle(const Req& req, const std::vector<std::string>& s, std::string_view query_text) {
+    const WorkDeadline deadline(work_timeout_);
     try {
         return dispatch(req, s, query_text);
-    } catch (const Forbidden& f) {
-        const json body{{"error", f.message}, {"status", 403}, {"requiredRole", role_name(f.needed)}, {"role", role_name(f.role)}};
-        return ApiReply{http::status::forbidden, body.dump(), "application/json", {}};
+    } catch (const MeasureTooLarge& e) {
+        fail(http::status::payload_too_large, std::string("target.selector: ") + e.what());
+    } catch (const WorkTimeout&) {
+        fail(http::status::service_unavailable, "the request needed more than the server's --work-timeout of " +
+                                                    std::to_string(std::chrono::duration_cast<std::chrono::seconds>(work_timeout_).count()) +
+                                                    " s; nothing more was done");
     }
 }
 
 ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>& s, std::string_view query_text) {
+    const auto* entry = find_route(s);
+    if (!entry) fail(http::status::not_found, "no such API route");
+    const Route route = entry->route;
     const auto caller = authenticate(req);
-    if (s[1] == "me") {
+    if (route == Route::me) {
         const bool signed_in = caller.role != Role::none;
         const bool read = signed_in || public_read_;
         json role = signed_in ? json(role_name(caller.role)) : public_read_ ? json("viewer") : json(nullptr);
@@ -475,7 +638,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         return ApiReply{st, j.dump(), type, {}};
     };
 
-    if (s[1] == "vocabulary") return json_reply(http::status::ok, vocabulary_.to_json());
+    if (route == Route::vocabulary) return json_reply(http::status::ok, vocabulary_.to_json());
 
     auto check_continues = [&](const AnnotationRecord& rec) {
         if (rec.continues.empty()) return;
@@ -496,7 +659,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     if (s[1] == "tilesets") {
         const auto& tileset = s[2];
         require_tileset(tileset);
-        if (s[3] == "annotations" && req.method() == http::verb::post) {
+        if (route == Route::annotations && req.method() == http::verb::post) {
             AnnotationRecord rec;
             rec.tileset = tileset;
             rec.id = new_id();
@@ -511,7 +674,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             r.headers.emplace_back(http::field::location, "/api/annotations/" + rec.id);
             return r;
         }
-        if (s[3] == "recompute") {
+        if (route == Route::recompute) {
             require(caller, Role::admin, "recomputing measurements");
             bool all = false;
             if (!req.body().empty()) {
@@ -527,7 +690,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             return json_reply(http::status::ok, {{"tileset", tileset}, {"tilesetVersion", tileset_version(tileset)},
                                                  {"checked", records.size()}, {"recomputed", count}});
         }
-        if (s[3] == "purge") {
+        if (route == Route::purge) {
             // Hard delete, for data that must go (a privacy request, test data): the annotations
             // deleted before the date, with their revisions. Each purge is logged and recorded.
             require(caller, Role::admin, "purging deleted annotations");
@@ -542,27 +705,14 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                          caller.user.c_str(), ids.size(), tileset.c_str(), before.c_str());
             return json_reply(http::status::ok, {{"tileset", tileset}, {"before", before}, {"purged", ids.size()}, {"ids", ids}});
         }
-        if (s[3] == "distance") {
+        if (route == Route::distance) {
             // Point to point: the straight distance, and the one along the surface between them.
             auto point_of = [&](const char* name) {
                 const auto it = query.find(name);
                 if (it == query.end()) fail(http::status::bad_request, std::string("distance needs ") + name + "=x,y,z");
-                std::array<double, 3> p{};
-                std::size_t n = 0, pos = 0;
-                const auto& text = it->second;
-                while (n < 3) {
-                    const auto comma = text.find(',', pos);
-                    const auto part = text.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-                    char* end = nullptr;
-                    p[n] = std::strtod(part.c_str(), &end);
-                    if (part.empty() || *end != '\0' || !std::isfinite(p[n])) break;
-                    ++n;
-                    if (comma == std::string::npos) break;
-                    pos = comma + 1;
-                }
-                if (n != 3 || std::count(text.begin(), text.end(), ',') != 2)
-                    fail(http::status::bad_request, std::string("query parameter ") + name + ": expected 3 finite numbers x,y,z");
-                return p;
+                const auto v = finite_numbers(it->second, 3);
+                if (v.empty()) fail(http::status::bad_request, std::string("query parameter ") + name + ": expected 3 finite numbers x,y,z");
+                return std::array<double, 3>{v[0], v[1], v[2]};
             };
             const auto a = point_of("from"), b = point_of("to");
             const Geometry line{Geometry::Kind::line, {{a, b}}};
@@ -575,77 +725,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             return json_reply(http::status::ok, out);
         }
         // Listing, statistics and export share the filters.
-        AnnotationFilter f;
-        f.tileset = tileset;
-        std::string filter_query;
-        for (const auto& [key, value] : query) {
-            if (key == "page" || key == "limit" || key == "format" || key == "from" || key == "to" || key == "iris") continue;
-            filter_query += (filter_query.empty() ? "" : "&") + encode(key) + "=" + encode(value);
-            if (key == "bbox") {
-                double v[6];
-                std::size_t n = 0, pos = 0;
-                while (n < 6 && pos <= value.size()) {
-                    const auto comma = value.find(',', pos);
-                    const auto part = value.substr(pos, comma == std::string::npos ? std::string::npos : comma - pos);
-                    char* end = nullptr;
-                    v[n] = std::strtod(part.c_str(), &end);
-                    if (part.empty() || *end != '\0' || !std::isfinite(v[n])) break;
-                    ++n;
-                    if (comma == std::string::npos) {
-                        pos = value.size() + 1;
-                        break;
-                    }
-                    pos = comma + 1;
-                }
-                if (n != 6 || pos != value.size() + 1)
-                    fail(http::status::bad_request, "query parameter bbox: expected 6 finite numbers minx,miny,minz,maxx,maxy,maxz");
-                if (v[0] > v[3] || v[1] > v[4] || v[2] > v[5])
-                    fail(http::status::bad_request, "query parameter bbox: each min must be <= its max");
-                f.bbox = Box3{{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
-            } else if (key == "concept") {
-                if (!vocabulary_.find(value)) fail(http::status::bad_request, "query parameter concept: unknown concept \"" + value + "\"");
-                f.concepts = vocabulary_.with_narrower(value);
-            } else if (key == "family") {
-                if (!vocabulary_.is_family(value)) fail(http::status::bad_request, "query parameter family: unknown family \"" + value + "\"");
-                f.family = value;
-            } else if (key == "severity") {
-                const auto dash = value.find('-');
-                f.severity_min = static_cast<int>(parse_integer(value.substr(0, dash), "severity", 1, 5));
-                f.severity_max = dash == std::string::npos ? f.severity_min
-                                                           : static_cast<int>(parse_integer(value.substr(dash + 1), "severity", 1, 5));
-                if (f.severity_min > f.severity_max) fail(http::status::bad_request, "query parameter severity: empty range " + value);
-            } else if (key == "tile") {
-                const auto index = tile_index(tileset);
-                const auto* tile = find_tile(*index, tileset, value);
-                if (!tile)
-                    fail(http::status::bad_request, "query parameter tile: no tile \"" + value + "\" in tileset " + tileset +
-                                                        " (give a content URI such as Data/Tile_0/Tile_0_L1.glb or a path such as root/0/1)");
-                if (!tile->volume)
-                    fail(http::status::bad_request, "query parameter tile: tile " + tile->path + " has no box or sphere bounding volume");
-                f.within.push_back(*tile->volume);
-            } else if (key == "zone") {
-                const auto zones = zones_of(tileset);
-                const auto it = std::find_if(zones.begin(), zones.end(), [&](const Zone& z) { return z.name == value; });
-                if (it == zones.end()) {
-                    std::string names;
-                    for (const auto& z : zones) names += (names.empty() ? "" : ", ") + z.name;
-                    fail(http::status::bad_request, "query parameter zone: no zone \"" + value + "\" in tileset " + tileset +
-                                                        " (zones: " + (names.empty() ? "none" : names) + ")");
-                }
-                f.within.push_back(it->region);
-            } else if (key == "campaign") f.campaign = value;
-            else if (key == "creator") f.creator = value;
-            else if (key == "q") {
-                for (auto& c : f.text = value) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-            } else if (key == "since" || key == "until") {
-                if (!valid_date_prefix(value)) fail(http::status::bad_request, "query parameter " + key + ": expected an ISO 8601 date YYYY-MM-DD[Thh:mm:ss]");
-                (key == "since" ? f.created_from : f.created_to) = value;
-            } else {
-                fail(http::status::bad_request, "unknown query parameter " + key +
-                                                    " (filters: bbox, tile, zone, concept, family, severity, campaign, creator, since, until, q; page, limit)");
-            }
-        }
-        if (s[3] == "annotations") {
+        const auto [f, filter_query] = parse_filters(tileset, query);
+        if (route == Route::annotations) {
             const auto limit = query.count("limit") ? static_cast<std::size_t>(parse_integer(query.at("limit"), "limit", 1, kMaxPageSize)) : kDefaultPageSize;
             const auto page = query.count("page") ? static_cast<std::size_t>(parse_integer(query.at("page"), "page", 0, 1'000'000'000)) : 0;
             // The container itself answers with its first page (what clients of this API read)
@@ -674,8 +755,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                                       {"total", total}, {"first", page_url(0)}, {"last", page_url(last)}}},
                           {"startIndex", page * limit}};
             links(envelope, preference == ContainerPreference::none);
-            // The items are the stored JSON as it is; only one measured on another version of the
-            // tileset is read as a record, measured again and written out.
+            // The items are the stored JSON as it is; one measured on another version of the
+            // tileset is measured again in the background, not in this request.
             const auto version = rows.empty() || iris ? std::string() : tileset_version(tileset);
             // One buffer for the page, sized for it up front: growing a string of a few hundred
             // kB by doubling copies it and faults in fresh pages at each step.
@@ -690,16 +771,8 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                 if (i > 0) items += ',';
                 if (iris) {
                     items += json(base + "/api/annotations/" + row.id).dump();
-                } else if (!row.point && !version.empty() && row.measured_version != version) {
-                    std::optional<AnnotationRecord> rec = store_->get(row.id);
-                    if (rec && !rec->deleted) {
-                        std::vector<AnnotationRecord> one{std::move(*rec)};
-                        refresh(one);
-                        items += present_annotation(one[0], base).dump();
-                    } else {
-                        append_presented(items, row.listing, row.id, row.continues, base);
-                    }
                 } else {
+                    if (!row.point && !version.empty() && row.measured_version != version) remeasure_later(row.id, version);
                     append_presented(items, row.listing, row.id, row.continues, base);
                 }
             }
@@ -730,13 +803,13 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             return r;
         }
         auto all = store_->find(f, 0, static_cast<std::size_t>(-1) / 2, nullptr);
-        refresh(all);
-        if (s[3] == "statistics") {
+        remeasure_stale(all);
+        if (route == Route::statistics) {
             auto stats = atlas_statistics(all, vocabulary_, zones_of(tileset));
             stats["tileset"] = tileset;
             return json_reply(http::status::ok, stats);
         }
-        if (s[3] == "compare") {
+        if (route == Route::compare) {
             if (!query.count("from") || !query.count("to") || query.at("from").empty() || query.at("to").empty())
                 fail(http::status::bad_request, "compare needs from=<campaign>&to=<campaign>");
             std::vector<AnnotationRecord> from, to;
@@ -750,7 +823,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             out["to"] = query.at("to");
             return json_reply(http::status::ok, out);
         }
-        // export
+        // Route::export_
         const auto format = query.count("format") ? query.at("format") : "jsonld";
         ApiReply r;
         if (format == "jsonld") {
@@ -784,7 +857,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     const auto& id = s[2];
     auto current = store_->get(id);
     if (!current) fail(http::status::not_found, "no such annotation: " + id);
-    if (s.size() == 4 && s[3] == "revisions") {
+    if (route == Route::revisions) {
         json items = json::array();
         for (const auto& rev : store_->revisions(id))
             items.push_back({{"revision", rev.revision}, {"action", rev.action}, {"author", rev.author}, {"at", rev.at},
@@ -794,13 +867,12 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
     if (req.method() == http::verb::get || req.method() == http::verb::head) {
         if (current->deleted)
             fail(http::status::gone, "annotation " + id + " was deleted; POST /api/annotations/" + id + "/restore brings it back");
-        std::vector<AnnotationRecord> one{std::move(*current)};
-        refresh(one);
-        return reply_for(http::status::ok, one[0]);
+        remeasure_stale({*current});
+        return reply_for(http::status::ok, *current);
     }
     // Writes: If-Match is required (428) and must name the current version (412).
     const auto if_match = field(req, http::field::if_match);
-    const bool restore = s.size() == 4;
+    const bool restore = route == Route::restore;
     if (restore) require(caller, Role::reviewer, "restoring an annotation");
     else if (current->creator != caller.user) require(caller, Role::reviewer, "changing another user's annotation");
     if (if_match.empty() && !restore)

@@ -10,15 +10,20 @@
 #include "tessera/server/vocabulary.hpp"
 
 #include <boost/beast/http.hpp>
+#include <nlohmann/json.hpp>
 
 #include <chrono>
+#include <condition_variable>
+#include <deque>
 #include <filesystem>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <stdexcept>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -31,16 +36,22 @@ struct ApiReply {
     std::vector<std::pair<boost::beast::http::field, std::string>> headers;
 };
 
-// Any client or store error the HTTP layer turns into a JSON error reply.
+// Any client or store error the HTTP layer turns into a JSON error reply: {"error", "status"} and
+// the members of `details` (a 403's requiredRole and role).
 struct ApiError : std::runtime_error {
-    ApiError(boost::beast::http::status status, const std::string& message) : std::runtime_error(message), status(status) {}
+    ApiError(boost::beast::http::status status, const std::string& message, nlohmann::json details = nlohmann::json::object())
+        : std::runtime_error(message), status(status), details(std::move(details)) {}
     boost::beast::http::status status;
+    nlohmann::json details;
 };
 
 class AnnotationApi {
 public:
     // Throws std::runtime_error when a vocabulary extension cannot be read.
     AnnotationApi(const ServerOptions& options, AnnotationStore& store, std::filesystem::path tilesets_root);
+    ~AnnotationApi();
+    AnnotationApi(const AnnotationApi&) = delete;
+    AnnotationApi& operator=(const AnnotationApi&) = delete;
 
     // The Allow value of an annotation route, or nullptr if `segments` (decoded /api/... path) is none.
     static const char* allow(const std::vector<std::string>& segments);
@@ -53,6 +64,16 @@ public:
                     const std::vector<std::string>& segments, std::string_view query);
 
 private:
+    enum class Route { me, vocabulary, annotations, statistics, compare, export_, distance, recompute, purge, annotation, revisions, restore };
+    struct RouteEntry {
+        std::size_t segments;      // of the decoded path, "api" included
+        const char* first;         // segment 1
+        const char* last;          // segment 3 of four-segment routes
+        const char* allow;
+        Route route;
+    };
+    static const RouteEntry* find_route(const std::vector<std::string>& segments);
+
     struct Caller {
         std::string user;
         Role role = Role::none;  // none: no token
@@ -64,6 +85,13 @@ private:
     ApiReply dispatch(const boost::beast::http::request<boost::beast::http::string_body>& req,
                       const std::vector<std::string>& segments, std::string_view query);
     void require_tileset(const std::string& name) const;
+    // The filters of a listing, statistics or export from its query (400 for a bad one), and the
+    // same filters as query text for the links of the reply.
+    struct Filters {
+        AnnotationFilter filter;
+        std::string query;
+    };
+    Filters parse_filters(const std::string& tileset, const std::map<std::string, std::string>& query) const;
     struct OnSurface {
         std::optional<SurfaceMeasurement> measurement;  // nullopt: no surface under the geometry
         std::size_t tiles = 0;
@@ -80,6 +108,12 @@ private:
     // Measures again, in place, the records measured on another version of their tileset (all of
     // them with `force`); each is a revision with action "recompute" by "system". Returns the count.
     std::size_t refresh(std::vector<AnnotationRecord>& records, bool force = false);
+    // Reads never measure: the annotations measured on another version of their tileset are
+    // queued for one background thread, which measures them again (refresh) one at a time, each
+    // within --work-timeout. Until then a read shows the stored measurement and its version.
+    void remeasure_stale(const std::vector<AnnotationRecord>& records);
+    void remeasure_later(const std::string& id, const std::string& version);
+    void remeasure_loop();
 
     // The tileset's tiles and version, re-read when tileset.json changes or the entry is 2 s old.
     std::shared_ptr<const TileIndex> tile_index(const std::string& tileset) const;
@@ -100,6 +134,13 @@ private:
     };
     mutable std::mutex tile_mutex_;
     mutable std::map<std::string, CachedIndex> tile_indexes_;
+    std::chrono::steady_clock::duration work_timeout_;
+    std::mutex remeasure_mutex_;
+    std::condition_variable remeasure_cv_;
+    std::deque<std::string> remeasure_queue_;
+    std::set<std::string> queued_, unmeasurable_;  // ids queued; "id@version" that failed on that version
+    bool stopping_ = false;
+    std::thread remeasurer_;  // started with the first annotation queued
 };
 
 }  // namespace tessera::server
