@@ -64,7 +64,11 @@ std::size_t add_skirts(TileContent& content, std::span<const std::uint32_t> sour
     };
     double border_length = 0;
     for (const BorderEdge& e : border) border_length += (at(e.b) - at(e.a)).norm();
-    const double length = std::max(3 * tile_error, border_length / double(border.size()));
+    // Never longer than a fixed share of the tile's own extent: a flange hides cracks of a few
+    // times the error, and one as long as the tile would only grow its bounding volume.
+    Eigen::Vector3d lo = at(0), hi = at(0);
+    for (std::size_t v = 1; v < nv; ++v) lo = lo.cwiseMin(at(std::uint32_t(v))), hi = hi.cwiseMax(at(std::uint32_t(v)));
+    const double length = std::min(std::max(3 * tile_error, border_length / double(border.size())), kSkirtMaxShare * (hi - lo).norm());
     // Front-face normals (area-weighted) and outward directions, accumulated on welded vertices.
     std::unordered_map<std::uint32_t, std::pair<Eigen::Vector3d, Eigen::Vector3d>> frame;  // welded → (normal, outward)
     for (const BorderEdge& e : border) {

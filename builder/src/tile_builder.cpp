@@ -4,6 +4,8 @@
 #include <bit>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <stdexcept>
 
 #include "tessera/builder/bake.hpp"
 #include "tessera/builder/simplify.hpp"
@@ -28,6 +30,25 @@ double seconds_since(std::chrono::steady_clock::time_point& start) {
 }
 
 }  // namespace
+
+void check_error_growth(double measured, const InnerTileInput& input, std::span<const float> positions) {
+    if (!(input.child_error > 0) || positions.empty()) return;
+    Eigen::Vector3d lo = Eigen::Vector3d::Constant(INFINITY), hi = -lo;
+    for (std::size_t v = 0; v + 2 < positions.size(); v += 3) {
+        const Eigen::Vector3d p(positions[v], positions[v + 1], positions[v + 2]);
+        lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+    }
+    const double diagonal = (hi - lo).norm();
+    if (measured > kMaxErrorGrowth * input.child_error && measured > kMaxErrorShare * diagonal) {
+        char text[320];
+        std::snprintf(text, sizeof text,
+                      "a tile at height %d measures %.4g m from the surface it replaces, %.0f x its children's %.4g m and %.0f %% "
+                      "of its own %.4g m extent: its simplification lost part of the surface (a builder fault; the tileset "
+                      "would be wrong, so the build stops)",
+                      input.height, measured, measured / input.child_error, input.child_error, 100 * measured / diagonal, diagonal);
+        throw std::runtime_error(text);
+    }
+}
 
 double surface_area(std::span<const float> positions, std::span<const std::uint32_t> indices) {
     double area = 0;
@@ -188,6 +209,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
     const auto half_diagonal = [&](double step) { return glb.draco ? 0.5 * std::sqrt(3.0) * step : 0.0; };
     const double quantisation = half_diagonal(glb.position_step) + half_diagonal(options.glb.position_step);
     r.geometric_error = std::max(measured + input.reference_error + quantisation, input.child_error);
+    check_error_growth(measured, input, local.positions);
 
     TileContent content;
     std::vector<std::uint32_t> content_source;  // content vertex → source mesh vertex

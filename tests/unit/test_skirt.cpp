@@ -129,3 +129,30 @@ TEST(Skirt, EmptyMesh) {
 }
 
 }  // namespace
+
+// A flange is 3 × the tile's error long, but never longer than a share of the tile itself: a
+// runaway error must not make the flange (and so the tile's box) many times the tile's size.
+TEST(Skirt, FlangesStayWithinAShareOfTheTile) {
+    const Mesh grid = seamed_grid(64, 0);  // 1 m edges
+    const auto flange_reach = [&](double error) {
+        tessera::TileContent content;
+        content.positions = grid.positions;
+        content.indices = grid.indices;
+        std::vector<std::uint32_t> source(content.positions.size() / 3);
+        for (std::size_t i = 0; i < source.size(); ++i) source[i] = std::uint32_t(i);
+        EXPECT_GT(tessera::add_skirts(content, source, {}, error), 0u);
+        double reach = 0;  // farthest any vertex lies outside the 64 × 64 square
+        for (std::size_t v = 0; v < content.positions.size() / 3; ++v)
+            for (int k = 0; k < 3; ++k) {
+                const double p = content.positions[3 * v + std::size_t(k)], lo = 0, hi = k < 2 ? 64 : 0;
+                reach = std::max({reach, lo - p, p - hi});
+            }
+        return reach;
+    };
+    const double diagonal = std::sqrt(2.0 * 64 * 64);
+    const double short_reach = flange_reach(1.0);  // 3 × the error, dipping at 30°: within the share
+    EXPECT_GT(short_reach, 2.5);
+    EXPECT_LE(short_reach, 3.0 + 1e-6);
+    EXPECT_LE(flange_reach(100.0), tessera::kSkirtMaxShare * diagonal + 1e-6);
+    EXPECT_GT(flange_reach(100.0), 0.5 * tessera::kSkirtMaxShare * diagonal);
+}

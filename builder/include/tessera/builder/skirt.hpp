@@ -32,9 +32,11 @@ std::vector<std::uint8_t> open_boundary_vertices(const Mesh& mesh);
 // finer border next to it; the flanges of both sides hang under the sliver between them, so a
 // ray through the sliver meets a flange instead of passing through. The sliver is at most as wide
 // as the coarser tile's error, so flanges are 3 × `tile_error` long, and at least the mean border
-// edge (a tile of exact geometry still meets coarser neighbours). `source_vertex` maps content
+// edge (a tile of exact geometry still meets coarser neighbours), but no longer than
+// kSkirtMaxShare of the tile's bounding-box diagonal. `source_vertex` maps content
 // vertices to source vertices (for `open_boundary`, which may be empty: skirts everywhere).
 // Returns the number of skirt triangles added.
+inline constexpr double kSkirtMaxShare = 1.0 / 16;
 std::size_t add_skirts(TileContent& content, std::span<const std::uint32_t> source_vertex,
                        std::span<const std::uint8_t> open_boundary, double tile_error);
 

@@ -121,4 +121,10 @@ struct InnerTileInput {
 // inputs keep their vertex colours.
 TileResult build_inner_tile(const TileSource& source, const InnerTileInput& input, const TileOptions& options);
 
+// Throws std::runtime_error when an inner tile's measured error is both kMaxErrorGrowth times its
+// children's declared error and kMaxErrorShare of its own extent (`positions`: its vertices):
+// simplifying eight children to an eighth grows the error a few times, never to the tile's size.
+inline constexpr double kMaxErrorGrowth = 16, kMaxErrorShare = 0.125;
+void check_error_growth(double measured, const InnerTileInput& input, std::span<const float> positions);
+
 }  // namespace tessera
