@@ -16,6 +16,7 @@ DEBIAN_PACKAGES=(
   libpq-dev postgresql
   openmpi-bin libopenmpi-dev
   chromium
+  clang-14 libclang-rt-14-dev libfuzzer-14-dev  # the sanitizer and fuzz build (tests/fuzz/README.md)
 )
 command -v node >/dev/null 2>&1 || DEBIAN_PACKAGES+=(nodejs npm)
 

@@ -126,7 +126,7 @@ long long parse_integer(const std::string& text, const std::string& name, long l
 json parse_body(const Req& req) {
     try {
         return json::parse(req.body());
-    } catch (const json::parse_error& e) {
+    } catch (const json::exception& e) {  // parse_error, or out_of_range.406 for a number beyond double
         fail(http::status::bad_request, std::string("malformed JSON in request body: ") + e.what());
     }
 }
@@ -598,7 +598,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
                 f.within.push_back(*tile->volume);
             } else if (key == "zone") {
                 const auto zones = zones_of(tileset);
-                const auto it = std::find_if(zones.begin(), zones.end(), [&](const Zone& z) { return z.name == value; });
+                const auto it = std::find_if(zones.begin(), zones.end(), [&value = value](const Zone& z) { return z.name == value; });
                 if (it == zones.end()) {
                     std::string names;
                     for (const auto& z : zones) names += (names.empty() ? "" : ", ") + z.name;

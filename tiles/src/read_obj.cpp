@@ -157,10 +157,10 @@ struct Piece {
     std::size_t error_line = 0;
     bool error_in_face = false;
 
-    // Room for what a piece of kPieceBytes can hold at most (the shortest lines: "v 1 2 3",
+    // Room for what a piece of `bytes` can hold at most (the shortest lines: "v 1 2 3",
     // "vt 1", "f 1 2 3"), in buffers the kernel faults in as they fill, 2 MB at a time.
-    void reserve() {
-        constexpr std::size_t lines = kPieceBytes / 8, uv_lines = kPieceBytes / 5, face_corners = kPieceBytes / 2;
+    void reserve(std::size_t bytes) {
+        const std::size_t lines = bytes / 8 + 1, uv_lines = bytes / 5 + 1, face_corners = bytes / 2 + 1;
         reserve_huge(positions, 3 * lines);
         reserve_huge(colors, 4 * lines);
         reserve_huge(colored, lines);
@@ -430,9 +430,10 @@ private:
                                             if (piece)
                                                 piece->clear();
                                             else
-                                                piece = std::make_shared<Piece>(), piece->reserve();
+                                                piece = std::make_shared<Piece>();
                                             piece->begin = next;
                                             piece->end = next = piece_end(next, end);
+                                            piece->reserve(std::size_t(piece->end - piece->begin));
                                             return piece;
                                         }) &
                 tbb::make_filter<Ptr, Ptr>(tbb::filter_mode::parallel,

@@ -1,0 +1,6 @@
+<?xml version="1.0" encoding="utf-8"?>
+<ModelMetadata version="1">
+	<SRS>EPSG:32650</SRS>
+	<SRSOrigin>448000,4438000,1100</SRSOrigin>
+	<Texture><ColorSource>Visible</ColorSource></Texture>
+</ModelMetadata>
