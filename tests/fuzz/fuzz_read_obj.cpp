@@ -2,5 +2,5 @@
 #include "reader_target.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    return tessera::fuzz::read_input(data, size, "input.obj", tessera::read_obj, tessera::read_obj_chunks);
+    return tessera::fuzz::read_input(data, size, "input.obj", tessera::read_obj, tessera::read_obj_chunks, false);
 }

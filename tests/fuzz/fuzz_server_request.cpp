@@ -1,5 +1,6 @@
 // libFuzzer target: the server's request path as a whole, in-process. The input is the bytes of
-// one HTTP request; Beast's parser reads it with the session's limits, and RequestHandler::handle
+// one HTTP request; Beast's parser reads its header with the session's limit, the rest is its
+// body, and RequestHandler::handle
 // (URL decoding, query parsing, routing, the annotation API and its JSON, static files, ranges)
 // answers it against a real SQLite store in a temporary folder and a tileset of one tile.
 //
@@ -81,17 +82,31 @@ void expect_clean_fields(const Fields& fields) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     auto& handler = *server().handler;
+    // The header as the session's parser reads it; the bytes after it are the body, with the
+    // Content-Length set to match, so that mutations of a JSON body reach the API at all.
+    const auto text = tessera::fuzz::as_text(data, size);
+    const auto header_end = text.find("\r\n\r\n");
+    if (header_end == std::string_view::npos || size - header_end - 4 > kBodyLimit) return 0;
     http::request_parser<http::string_body> parser;
     parser.header_limit(kHeaderLimit);
-    parser.body_limit(kBodyLimit);
-    parser.eager(true);
     beast::error_code ec;
-    parser.put(boost::asio::const_buffer(data, size), ec);
-    if (!ec && !parser.is_done()) parser.put_eof(ec);
-    if (ec || !parser.is_done()) return 0;  // the session answers these from the parser's error alone
-    const Request req = parser.release();
+    parser.put(boost::asio::const_buffer(data, header_end + 4), ec);
+    if (ec == http::error::need_more) ec = {};  // a body was announced: it is set below
+    if (ec || !parser.is_header_done()) return 0;  // the session answers these from the parser's error alone
+    Request req = parser.release();
+    req.body() = std::string(text.substr(header_end + 4));
+    if (!req.body().empty() || req.has_content_length() || req.chunked()) req.prepare_payload();
 
-    Response res = handler.handle(req);
+    // TESSERA_FUZZ_KNOWN_UTF8=1 lets a long run look past a known crash whose fix is pending
+    // (regressions-pending/README.md): invalid UTF-8 echoed into a JSON reply (type_error.316).
+    static const bool skip_known_utf8 = std::getenv("TESSERA_FUZZ_KNOWN_UTF8") != nullptr;
+    Response res;
+    try {
+        res = handler.handle(req);
+    } catch (const json::type_error& e) {
+        if (!skip_known_utf8 || e.id != 316) throw;
+        return 0;
+    }
     if (auto* file = std::get_if<FileReply>(&res)) {
         expect(file->file != nullptr, "a file reply has its file");
         expect(file->offset + file->length <= file->file->size, "a file reply's bytes lie inside the file");

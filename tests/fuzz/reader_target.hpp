@@ -35,8 +35,10 @@ inline void expect_mesh_invariants(const Mesh& mesh) {
 using WholeReader = Mesh (*)(const std::filesystem::path&);
 using ChunkReader = void (*)(const std::filesystem::path&, std::size_t, const std::function<void(Mesh&)>&);
 
+// `faces_split`: whether the reader cuts a polygon's triangles across chunks. OBJ and PLY keep a
+// face whole, so their chunks may pass max_triangles by one face's triangles less one.
 inline int read_input(const std::uint8_t* data, std::size_t size, const char* name, WholeReader whole,
-                      ChunkReader chunks) {
+                      ChunkReader chunks, bool faces_split) {
     const auto file = input_file(data, size, name);
     std::optional<std::size_t> triangles;
     try {
@@ -51,7 +53,7 @@ inline int read_input(const std::uint8_t* data, std::size_t size, const char* na
     try {
         chunks(file, kChunk, [&](Mesh& chunk) {
             expect_mesh_invariants(chunk);
-            expect(chunk.triangle_count() <= kChunk, "a chunk holds at most max_triangles");
+            if (faces_split) expect(chunk.triangle_count() <= kChunk, "a chunk holds at most max_triangles");
             streamed += chunk.triangle_count();
         });
     } catch (const InputError&) {

@@ -20,6 +20,7 @@ for target in "${targets[@]}"; do
   exe=$build/tests/fuzz/fuzz_$target
   work=$build/fuzz-work/$target
   mkdir -p "$work/corpus"
+  touch "$work/started"  # crash files newer than this are this run's
   cp -n "$here/corpus/$target/"* "$work/corpus/" 2>/dev/null || true
   flags=(-max_total_time="$seconds" -timeout=20 -rss_limit_mb=3072 -print_final_stats=1
          -artifact_prefix="$work/")
@@ -27,7 +28,11 @@ for target in "${targets[@]}"; do
   # shellcheck disable=SC2086  # FUZZ_FLAGS is a list of flags
   cpu=$( { time "$exe" "${flags[@]}" ${FUZZ_FLAGS:-} "$work/corpus" >"$work/log" 2>&1; echo "rc=$?" >>"$work/log"; } 2>&1 )
   rc=$(sed -n 's/^rc=//p' "$work/log" | tail -1)
-  runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$work/log" | tail -1)
+  # With -fork=N -ignore_crashes=1 libFuzzer exits 0 after crashes: its crash files tell.
+  if [ "$rc" = 0 ] && [ -n "$(find "$work" -maxdepth 1 -name 'crash-*' -newer "$work/started" -print -quit)" ]; then rc=crash; fi
+  # -fork=N reports its jobs' runs on "#N: cov:" lines; a single process in its final stats.
+  runs=$(sed -n 's/^#\([0-9]*\): cov:.*/\1/p' "$work/log" | tail -1)
+  [ -n "$runs" ] || runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$work/log" | tail -1)
   cpu_s=$(echo "$cpu" | tail -1 | awk -F+ '{printf "%.1f", $1 + $2}')
   if [ "$rc" = 0 ]; then
     echo "fuzz: $target: ${runs:-?} runs, ${cpu_s}s CPU, no crash"
