@@ -17,6 +17,8 @@
 
 #include <boost/beast/core.hpp>
 
+#include <cctype>
+
 using namespace tessera::server;
 using tessera::fuzz::expect;
 namespace fs = std::filesystem;
@@ -78,6 +80,30 @@ void expect_clean_fields(const Fields& fields) {
         for (char c : f.value()) expect(c != '\r' && c != '\n' && c != '\0', "no CR, LF or NUL in a reply's field");
 }
 
+bool valid_utf8(const std::string& s) {
+    try {
+        (void)json(s).dump();
+        return true;
+    } catch (const json::type_error&) {
+        return false;
+    }
+}
+
+// %XX escapes decoded, '+' as a space: what the server's URL and query decoding make of it.
+std::string percent_decoded(std::string_view s) {
+    std::string out;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        if (s[i] == '%' && i + 2 < s.size() && std::isxdigit(static_cast<unsigned char>(s[i + 1])) &&
+            std::isxdigit(static_cast<unsigned char>(s[i + 2]))) {
+            out += static_cast<char>(std::stoi(std::string(s.substr(i + 1, 2)), nullptr, 16));
+            i += 2;
+        } else {
+            out += s[i] == '+' ? ' ' : s[i];
+        }
+    }
+    return out;
+}
+
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
@@ -98,8 +124,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (!req.body().empty() || req.has_content_length() || req.chunked()) req.prepare_payload();
 
     // TESSERA_FUZZ_KNOWN_UTF8=1 lets a long run look past a known crash whose fix is pending
-    // (regressions-pending/README.md): invalid UTF-8 echoed into a JSON reply (type_error.316).
+    // (regressions-pending/README.md): invalid UTF-8 of the target echoed into JSON
+    // (type_error.316), thrown out of handle() or turned into a 500 inside the API.
     static const bool skip_known_utf8 = std::getenv("TESSERA_FUZZ_KNOWN_UTF8") != nullptr;
+    const bool known_utf8 = skip_known_utf8 && !valid_utf8(percent_decoded({req.target().data(), req.target().size()}));
     Response res;
     try {
         res = handler.handle(req);
@@ -107,6 +135,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         if (!skip_known_utf8 || e.id != 316) throw;
         return 0;
     }
+    if (known_utf8) return 0;
     if (auto* file = std::get_if<FileReply>(&res)) {
         expect(file->file != nullptr, "a file reply has its file");
         expect(file->offset + file->length <= file->file->size, "a file reply's bytes lie inside the file");
