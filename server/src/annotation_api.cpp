@@ -199,7 +199,9 @@ struct Forbidden {
 
 std::string base_url(const Req& req) {
     const auto host = field(req, http::field::host);
-    return host.empty() ? std::string() : "http://" + std::string(host);
+    // A Host that is no host name (bytes outside printable ASCII) would make every id invalid JSON.
+    const bool plausible = std::all_of(host.begin(), host.end(), [](char c) { return c > 0x20 && c < 0x7f; });
+    return host.empty() || !plausible ? std::string() : "http://" + std::string(host);
 }
 
 }  // namespace
