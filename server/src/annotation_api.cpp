@@ -725,7 +725,10 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
             return json_reply(http::status::ok, out);
         }
         // Listing, statistics and export share the filters.
-        const auto [f, filter_query] = parse_filters(tileset, query);
+        // Named, not a structured binding: clang 14 (the fuzz build) cannot capture those in lambdas.
+        const Filters filters = parse_filters(tileset, query);
+        const AnnotationFilter& f = filters.filter;
+        const std::string& filter_query = filters.query;
         if (route == Route::annotations) {
             const auto limit = query.count("limit") ? static_cast<std::size_t>(parse_integer(query.at("limit"), "limit", 1, kMaxPageSize)) : kDefaultPageSize;
             const auto page = query.count("page") ? static_cast<std::size_t>(parse_integer(query.at("page"), "page", 0, 1'000'000'000)) : 0;
