@@ -152,42 +152,29 @@ ColourBalance solve_colour_balance(std::span<const WeldMatch> matches, std::span
     return result;
 }
 
-void apply_colour_balance(const ColourBalance& balance, std::span<const int> material_sets, std::vector<Material>& materials,
-                          const std::filesystem::path& spill_dir) {
-    if (!spill_dir.empty()) std::filesystem::create_directories(spill_dir);
-    tbb::parallel_for(std::size_t(0), std::min(materials.size(), material_sets.size()), [&](std::size_t m) {
+void apply_colour_balance(const ColourBalance& balance, std::span<const int> material_sets, std::vector<Material>& materials) {
+    for (std::size_t m = 0; m < std::min(materials.size(), material_sets.size()); ++m) {
         const int set = material_sets[m];
-        if (set < 0 || std::size_t(set) >= balance.sets.size() || !materials[m].has_texture()) return;
+        if (set < 0 || std::size_t(set) >= balance.sets.size() || !materials[m].has_texture()) continue;
         const ColourAdjustment& adjustment = balance.sets[std::size_t(set)];
-        if (adjustment.identity()) return;
-        std::uint8_t table[3][256];
+        if (adjustment.identity()) continue;
+        std::vector<std::uint8_t>& table = materials[m].colour_table;
+        table.resize(3 * 256);
         for (int k = 0; k < 3; ++k)
             for (int v = 0; v < 256; ++v) {
                 std::array<double, 3> c{double(v), double(v), double(v)};
-                table[k][v] = std::uint8_t(std::lround(adjustment.apply(c)[std::size_t(k)]));
+                table[std::size_t(256 * k + v)] = std::uint8_t(std::lround(adjustment.apply(c)[std::size_t(k)]));
             }
-        RgbImage image = decode_texture(materials[m]);
-        for (std::size_t i = 0; i < image.pixels.size(); ++i) image.pixels[i] = table[i % 3][image.pixels[i]];
-        std::vector<std::uint8_t> png = encode_png(image);
-        if (spill_dir.empty()) {
-            materials[m].texture_bytes = std::move(png);
-        } else {
-            const auto file = spill_dir / ("balanced-" + std::to_string(m) + ".png");
-            write_file_atomic(file, png);
-            materials[m].texture_file = file;
-            materials[m].texture_bytes.clear();
-        }
-    });
+    }
 }
 
-nlohmann::json balance_colours(const BorderWelder& welder, std::vector<Material>& materials, const nlohmann::json& inputs,
-                               const std::filesystem::path& spill_dir) {
+nlohmann::json balance_colours(const BorderWelder& welder, std::vector<Material>& materials, const nlohmann::json& inputs) {
     std::vector<int> material_sets;
     for (std::size_t f = 0; f < inputs.size(); ++f)
         material_sets.insert(material_sets.end(), inputs[f].value("materials", std::size_t(0)), int(f));
     material_sets.resize(materials.size(), -1);
     const ColourBalance balance = solve_colour_balance(welder.matches(), material_sets, materials);
-    apply_colour_balance(balance, material_sets, materials, spill_dir);
+    apply_colour_balance(balance, material_sets, materials);
     nlohmann::json sets = nlohmann::json::array();
     for (std::size_t f = 0; f < balance.sets.size(); ++f)
         sets.push_back({{"input", f}, {"file", inputs[f].value("file", "")}, {"gain", balance.sets[f].gain},

@@ -61,7 +61,7 @@ const char* usage =
     "Usage:\n"
     "  tessera-build [options] INPUT... -o OUTDIR   build a 3D Tiles 1.1 tileset from OBJ/PLY/glTF/glb\n"
     "  tessera-build sample [options] -o DIR          write a procedural textured cave (OBJ+MTL+JPEG)\n"
-    "  tessera-build check TILESET.json               check a tileset's structure against 3D Tiles 1.1\n"
+    "  tessera-build check [--tessera] TILESET.json   check a tileset's structure against 3D Tiles 1.1 (--tessera: and Tessera's conventions)\n"
     "  tessera-build verify TILESET.json --source INPUT...   measure a tileset against its source\n"
     "Build stages over a shared work folder (the same tileset as one build; see README \"Running on a cluster\"):\n"
     "  tessera-build partition [options] INPUT... --work DIR   ingest, colour balance, buckets on disk, manifest\n"
@@ -163,13 +163,24 @@ std::uint64_t parse_bytes(const std::string& text, const std::string& what) {
 }
 
 int run_check(int argc, char** argv) {
-    if (argc != 2 || std::string(argv[1]) == "--help") {
-        std::cout << usage;
-        return argc == 2 ? 0 : 2;
+    tessera::TilesetCheckOptions options;
+    std::vector<std::string> files;
+    for (int i = 1; i < argc; ++i) {
+        const std::string arg = argv[i];
+        if (arg == "--help" || arg == "-h") {
+            std::cout << usage;
+            return 0;
+        }
+        if (arg == "--tessera") options.tessera_conventions = true;
+        else files.push_back(arg);
     }
-    auto problems = tessera::check_tileset(argv[1]);
+    if (files.size() != 1) {
+        std::cout << usage;
+        return 2;
+    }
+    auto problems = tessera::check_tileset(files[0], options);
     for (const auto& p : problems) std::cout << p << "\n";
-    std::cout << argv[1] << ": " << problems.size() << " problem(s)\n";
+    std::cout << files[0] << ": " << problems.size() << " problem(s)\n";
     return problems.empty() ? 0 : 1;
 }
 
@@ -267,7 +278,7 @@ int run_build(int argc, char** argv, const std::string& command) {
         ("control-points", po::value<std::string>(&control_points), "CSV name,x,y,z,X,Y,Z with a header row: model coordinates (input + --origin) and surveyed ones in --srs; fits a 7-parameter similarity applied to every vertex")
         ("control-threshold", po::value<double>(&options.control_threshold)->default_value(options.control_threshold, "0.05"), "control points whose residual exceeds this many metres are flagged")
         ("no-draco", "write plain glTF buffers instead of Draco compression")
-        ("position-step", po::value<double>(&options.glb.position_step)->default_value(options.glb.position_step), "Draco position quantisation step, metres")
+        ("position-step", po::value<double>(&options.glb.position_step), "Draco position quantisation step of the leaves, metres (default: 0.1 mm, finer for a finely scanned object: an eighth of its median edge or finer, so that triangles keep their area)")
         ("jpeg-quality", po::value<int>(&options.jpeg_quality)->default_value(options.jpeg_quality), "JPEG quality of tile textures (1-100)")
         ("max-texture-size", po::value<int>(&options.max_texture_size)->default_value(options.max_texture_size), "largest tile atlas side, pixels")
         ("error-samples", po::value<std::size_t>(&options.error_samples)->default_value(options.error_samples), "surface samples per tile for the measured geometric error (its surface takes up to 4 × this; every vertex of the full resolution it replaces is measured)")
@@ -307,7 +318,7 @@ int run_build(int argc, char** argv, const std::string& command) {
     if (options.jpeg_quality < 1 || options.jpeg_quality > 100) throw tessera::InputError("--jpeg-quality must be 1-100");
     if (options.max_texture_size < 64 || options.max_texture_size > 16384)
         throw tessera::InputError("--max-texture-size must be 64-16384");
-    if (!(options.glb.position_step > 0)) throw tessera::InputError("--position-step must be positive");
+    if (vm.count("position-step") && !(options.glb.position_step > 0)) throw tessera::InputError("--position-step must be positive");
     for (const auto& i : inputs) options.inputs.emplace_back(i);
     options.output = output;
     options.glb.draco = !vm.count("no-draco");

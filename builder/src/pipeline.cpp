@@ -28,6 +28,7 @@
 #include <tbb/task_group.h>
 
 #include "tessera/builder/colour_balance.hpp"
+#include "tessera/builder/position_step.hpp"
 #include "tessera/builder/partition.hpp"
 #include "tessera/builder/progress.hpp"
 #include "tessera/builder/skirt.hpp"
@@ -270,7 +271,7 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
                     const NodeResult& child = results[std::size_t(c)];
                     merged.insert(merged.end(), child.lod_input.begin(), child.lod_input.end());
                     children_triangles += nodes[std::size_t(c)].indices.size() / 3;
-                    input.texel_budget += 0.25 * double(child.atlas.width) * double(child.atlas.height);
+                    input.texel_budget += 0.25 * double(child.atlas.width) * double(child.atlas.height) * child.atlas.used_fraction;
                     input.child_error = std::max(input.child_error, child.geometric_error);
                     r.texels += child.texels;
                     r.surface_area += child.surface_area;
@@ -398,7 +399,7 @@ void write_materials(const fs::path& file, const std::vector<Material>& material
     std::string blob;
     for (const Material& m : materials) {
         j.push_back({{"name", m.name}, {"color", m.color}, {"texture_file", m.texture_file.string()},
-                     {"bytes_offset", blob.size()}, {"bytes", m.texture_bytes.size()}});
+                     {"bytes_offset", blob.size()}, {"bytes", m.texture_bytes.size()}, {"colour_table", m.colour_table}});
         blob.append(reinterpret_cast<const char*>(m.texture_bytes.data()), m.texture_bytes.size());
     }
     write_file_atomic(fs::path(file.string() + ".bin"), blob);
@@ -415,6 +416,7 @@ std::vector<Material> read_materials(const fs::path& file) {
         m.name = e.at("name").get<std::string>();
         m.color = e.at("color").get<std::array<float, 4>>();
         m.texture_file = e.at("texture_file").get<std::string>();
+        m.colour_table = e.value("colour_table", std::vector<std::uint8_t>());
         const std::size_t offset = e.at("bytes_offset").get<std::size_t>(), n = e.at("bytes").get<std::size_t>();
         if (offset + n > blob.size()) throw std::runtime_error(file.string() + ".bin: truncated");
         m.texture_bytes.assign(blob.begin() + std::ptrdiff_t(offset), blob.begin() + std::ptrdiff_t(offset + n));
@@ -433,6 +435,31 @@ std::uint64_t folder_bytes(const fs::path& dir) {
 
 // What identifies the input and the options a bucket partition was made for: --resume reuses it
 // only when all of these are unchanged.
+// The leaves' Draco step: the one given, else chosen from the input (position_step.hpp). A step
+// that rounds away the area of many triangles is warned about, given or not.
+nlohmann::json decide_position_step(BuildOptions& options, const PositionStepSample& sample) {
+    const bool given = options.glb.position_step > 0;
+    double median = 0, share = 0;
+    if (given) {
+        median = median_edge(sample);
+        share = collapsed_share(sample, options.glb.position_step);
+    } else {
+        const PositionStepChoice choice = choose_position_step(sample);
+        options.glb.position_step = choice.step;
+        median = choice.median_edge;
+        share = choice.collapsed_share;
+    }
+    if (options.glb.draco && share > 1e-3) {
+        char message[300];
+        std::snprintf(message, sizeof message,
+                      "--position-step %g m rounds %.1f %% of the triangles to zero area (median edge %g m); a step of %g m or finer keeps them",
+                      options.glb.position_step, 100 * share, median, choose_position_step(sample).step);
+        warn(message);
+    }
+    return {{"step", options.glb.position_step}, {"from", given ? "--position-step" : "input"}, {"median_edge", median},
+            {"collapsed_share", share}, {"sampled_triangles", sample.triangles()}};
+}
+
 nlohmann::json build_signature(const BuildOptions& options) {
     nlohmann::json inputs = nlohmann::json::array();
     for (const auto& f : options.inputs) {
@@ -763,17 +790,26 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
         report["stages"].push_back(read_timer.finish());
 
         // Stage: georeference — every vertex moves into the tileset's frame before partitioning.
-        StageTimer georeference_timer("georeference");
+        std::optional<StageTimer> stage_timer(std::in_place, "georeference");
         BorderWelder welder(options.inputs.size() > 1 ? options.weld_tolerance : 0.0);
         std::size_t welded = 0;
+        PositionStepSample step_sample;
+        // Colour balance is a stage of its own in the report: the georeference stage ends where it starts.
+        const auto balance = [&](std::vector<Material>& materials) {
+            report["stages"].push_back(stage_timer->finish());
+            stage_timer.emplace("colour balance");
+            report["colour_balance"] = balance_colours(welder, materials, report["inputs"]);
+        };
         if (ingest.staged.empty()) {
             placed = georeference_mesh(mesh, georeference);
+            step_sample.add(mesh, mesh.triangle_count());
+            report["position_step"] = decide_position_step(options, step_sample);
             std::size_t first = 0;
             for (std::size_t n : part_triangles) {
                 welded += welder.weld(mesh, first, first + n);
                 first += n;
             }
-            if (options.colour_balance) report["colour_balance"] = balance_colours(welder, mesh.materials, report["inputs"]);
+            if (options.colour_balance) balance(mesh.materials);
         } else {
             // Out of core: one frame for all parts, centred on the whole model's bounds; then a
             // sample of centroids for the bucket tree, and the triangles spilled into buckets.
@@ -813,6 +849,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
                     part.origin = origin;
                 }
                 welded += welder.weld(part, 0, part.triangle_count());
+                step_sample.add(part, ingest.triangles);
                 // Every stride-th triangle of the whole input (counted over all parts).
                 const std::uint64_t first = (stride - triangle_counter % stride) % stride;
                 const std::size_t taken = first < part.triangle_count() ? std::size_t((part.triangle_count() - first + stride - 1) / stride) : 0;
@@ -864,7 +901,8 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             describe_placement(geo, georeference, placed);
             geo["welded_border_vertices"] = welded;
             report["georeference"] = geo;
-            if (options.colour_balance) report["colour_balance"] = balance_colours(welder, ingest.materials, report["inputs"], work / "balanced");
+            report["position_step"] = decide_position_step(options, step_sample);
+            if (options.colour_balance) balance(ingest.materials);
             write_materials(work / "materials.json", ingest.materials);
             nlohmann::json subtrees = nlohmann::json::array();
             for (std::size_t b = 0; b < tree.bucket_nodes.size(); ++b)
@@ -873,7 +911,8 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             partition = {{"signature", signature}, {"tree", tree.to_json()}, {"bucket_triangles", bucket_triangles},
                          {"subtrees", subtrees},
                          {"origin", origin}, {"georeference", geo}, {"inputs", report["inputs"]}, {"input", report["input"]},
-                         {"colour_balance", report.value("colour_balance", nlohmann::json())}};
+                         {"colour_balance", report.value("colour_balance", nlohmann::json())},
+                         {"position_step", report["position_step"]}};
             write_file_atomic(partition_file, partition.dump());
         }
         if (ingest.staged.empty()) {
@@ -881,7 +920,7 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
             geo["welded_border_vertices"] = welded;
             report["georeference"] = geo;
         }
-        report["stages"].push_back(georeference_timer.finish());
+        report["stages"].push_back(stage_timer->finish());
     } catch (...) {
         std::error_code ec;
         fs::remove_all(work, ec);  // an unfinished partition cannot be resumed
@@ -899,6 +938,10 @@ nlohmann::json run_build_stage(const BuildOptions& given, const BuildStage& stag
         report["inputs"] = partition["inputs"];
         report["input"] = partition["input"];
         if (!partition["colour_balance"].is_null()) report["colour_balance"] = partition["colour_balance"];
+        if (partition.contains("position_step")) {
+            report["position_step"] = partition["position_step"];
+            options.glb.position_step = partition["position_step"]["step"].get<double>();
+        }
         placed.root_transform = partition["georeference"]["root_transform"].get<std::array<double, 16>>();
         mesh.origin = partition["origin"].get<std::array<double, 3>>();
     }

@@ -2,6 +2,7 @@
 #include "tessera/builder/image_codec.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <numeric>
 
@@ -9,6 +10,7 @@
 #include <Eigen/Geometry>
 #include <stb/stb_image_resize.h>
 #include <stb/stb_rect_pack.h>
+#include <tbb/parallel_for.h>
 
 namespace tessera {
 
@@ -107,6 +109,34 @@ bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, st
         high = mid;
         if (double(w) * h < double(width) * height) at.swap(corner), width = w, height = h;
     }
+    // Power-of-two sides: clients that mipmap only such textures (CesiumJS on WebGL 1 rules)
+    // enlarge any other to the next ones up. The smallest such rectangle the charts fit, tried in
+    // order of area up to the one the packing above lands in, costs them no more and no texel.
+    const auto next_pot = [](int v) { return int(std::bit_ceil(unsigned(std::max(v, 1)))); };
+    const int largest = int(std::bit_floor(unsigned(max_size)));
+    const int w0 = next_pot(width), h0 = next_pot(height);
+    if (w0 > largest || h0 > largest) return true;  // a max_size of no power of two: kept as packed
+    std::vector<std::array<int, 2>> candidates;
+    for (int w = 1; w <= largest; w *= 2)
+        for (int h = 1; h <= largest; h *= 2)
+            if (double(w) * h >= area && double(w) * h <= double(w0) * h0) candidates.push_back({w, h});
+    std::sort(candidates.begin(), candidates.end(), [](const auto& a, const auto& b) {
+        const double ka = double(a[0]) * a[1], kb = double(b[0]) * b[1];
+        return ka != kb ? ka < kb : std::abs(a[0] - a[1]) < std::abs(b[0] - b[1]);
+    });
+    for (const auto& [w, h] : candidates) {
+        std::vector<stbrp_rect> rects(sizes.size());
+        for (std::size_t i = 0; i < sizes.size(); ++i) rects[i] = stbrp_rect{int(i), sizes[i][0], sizes[i][1], 0, 0, 0};
+        std::vector<stbrp_node> nodes(static_cast<std::size_t>(w), stbrp_node{});
+        stbrp_context ctx;
+        stbrp_init_target(&ctx, w, h, nodes.data(), w);
+        if (!stbrp_pack_rects(&ctx, rects.data(), int(rects.size()))) continue;
+        for (const auto& r : rects) at[std::size_t(r.id)] = {r.x, r.y};
+        width = w, height = h;
+        return true;
+    }
+    // The packing above always fits w0 × h0; stb's heuristic may not find it there from scratch.
+    width = w0, height = h0;
     return true;
 }
 
@@ -125,8 +155,13 @@ RgbImage decode_texture(const Material& material, std::uint64_t max_bytes) {
         case ImageCodec::Status::corrupt: throw InputError(texture_name(material) + ": texture is corrupt or truncated: " + error);
     }
     if (!error.empty()) warn(texture_name(material) + ": texture damaged, read as far as it goes: " + error);
-    if (raw.channels == 3) return RgbImage{raw.width, raw.height, std::move(raw.pixels)};
-    return RgbImage{raw.width, raw.height, rgb_pixels(raw)};
+    RgbImage image = raw.channels == 3 ? RgbImage{raw.width, raw.height, std::move(raw.pixels)} : RgbImage{raw.width, raw.height, rgb_pixels(raw)};
+    if (material.colour_table.size() == 3 * 256)
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, image.pixels.size() / 3, 1 << 16), [&](const auto& r) {
+            for (std::size_t i = r.begin(); i < r.end(); ++i)
+                for (std::size_t k = 0; k < 3; ++k) image.pixels[3 * i + k] = material.colour_table[256 * k + image.pixels[3 * i + k]];
+        });
+    return image;
 }
 
 TextureCache::TextureCache(const Mesh& mesh, std::uint64_t max_texture_bytes) : mesh_(mesh), max_texture_bytes_(max_texture_bytes) {

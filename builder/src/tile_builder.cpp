@@ -49,10 +49,23 @@ namespace {
 
 int atlas_side(const AtlasStats& atlas) { return std::max(atlas.width, atlas.height); }
 
-// Bounds of everything the tile draws (skirt included) and of its children.
-OrientedBox fit_box(const TileContent& content, std::vector<double> box_points) {
+// Bounds of everything the tile draws (skirt included) and of its children, as a client decodes
+// it: Draco moves each coordinate by up to half a step (and float rounding when it dequantises),
+// so each half axis grows by that offset's largest projection on it.
+OrientedBox fit_box(const TileContent& content, std::vector<double> box_points, const GlbOptions& glb) {
     box_points.insert(box_points.end(), content.positions.begin(), content.positions.end());
-    return OrientedBox::fit(box_points);
+    OrientedBox box = OrientedBox::fit(box_points);
+    if (!glb.draco) return box;
+    double largest = 0;
+    for (float p : content.positions) largest = std::max(largest, double(std::abs(p)));
+    const double offset = 0.5 * glb.position_step + std::ldexp(largest, -21);
+    for (int k = 0; k < 3; ++k) {
+        const double length = box.half_axes.col(k).norm();
+        if (length == 0) continue;
+        const Eigen::Vector3d unit = box.half_axes.col(k) / length;
+        box.half_axes.col(k) = unit * (length + offset * unit.cwiseAbs().sum());
+    }
+    return box;
 }
 
 }  // namespace
@@ -103,7 +116,7 @@ TileResult build_leaf_tile(const TileSource& source, std::vector<std::uint32_t> 
     atlas_options.max_size = options.max_texture_size;
     atlas_options.jpeg_quality = options.jpeg_quality;
     const TileContent content = make_tile_content(source.mesh, source.vertex_material, local, source.textures, atlas_options, &r.atlas);
-    r.box = fit_box(content, {});
+    r.box = fit_box(content, {}, options.glb);
     r.triangles = content.indices.size() / 3;
     r.times.texture_s = seconds_since(clock);
     GlbOptions glb = options.glb;
@@ -196,17 +209,14 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         const double source_texel = input.texels.texel_size();
         BakeOptions bake;
         bake.texel_size = std::max({r.geometric_error, source_texel, 1e-4});
-        // Charts use about three quarters of a leaf's atlas; baked atlases pack tighter (small
-        // charts merged, rectangles of least area: 13 % fewer texels for the same on the 10 M
-        // bench cave), so above baked children 0.9 of the budget keeps the parents' texels as
-        // they were (or finer). Within the budget (e.g. a quarter of the children's texels) textures stay
+        // The budget counts the children's chart texels, not their atlases' (whose power-of-two
+        // sides leave some empty). Within the budget (e.g. a quarter of the children's texels) textures stay
         // a bounded share of the tileset and of a viewer's GPU memory; but half a texel is
         // declared as error, and it may not outgrow the geometry's error by more than 1.875× (1.75× kept the
         // 10 M cave's LOD overhead at 1.431× with meshoptimizer 0.18; its closer tiles since took finer
         // texels, 1.499×; 1.875×: 1.482×, tiles declaring 0.87–0.95× of their errors then).
-        const double packing = input.height > 1 ? 0.9 : 0.75;
         if (input.texel_budget > 0)
-            bake.texel_size = std::max(bake.texel_size, std::min(std::sqrt(surface_area(local.positions, local.indices) / (packing * input.texel_budget)),
+            bake.texel_size = std::max(bake.texel_size, std::min(std::sqrt(surface_area(local.positions, local.indices) / input.texel_budget),
                                                                  3.75 * measured));
         bake.max_distance = 2 * measured + 2 * source_texel + 1e-3;
         bake.max_size = options.max_texture_size;
@@ -234,7 +244,7 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         r.times.texture_s = seconds_since(clock);
     }
     r.skirt_triangles = add_skirts(content, content_source, source.open_boundary, measured);
-    r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()});
+    r.box = fit_box(content, {input.child_box_points.begin(), input.child_box_points.end()}, glb);
     r.triangles = content.indices.size() / 3;
     // A baked atlas's uvs on a whole texel (half a texel at most off; 1–2 steps per texel as the
     // bits round up). A quarter texel cost 10 % more of the inner Draco bytes for 0.07 less mean

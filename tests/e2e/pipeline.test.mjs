@@ -56,7 +56,7 @@ test('a generated cave with several textures builds into a valid tileset of at l
   assert.equal(tileset.root.refine, 'REPLACE');
   assert.ok(depth(tileset.root) >= 3, `expected at least 3 levels, got ${depth(tileset.root)}`);
 
-  r = run(BUILD, ['check', tilesetFile]);
+  r = run(BUILD, ['check', '--tessera', tilesetFile]);
   assert.equal(r.code, 0, `3D Tiles structure check failed:\n${r.out}`);
 
   const report = JSON.parse(fs.readFileSync(path.join(tilesets, 'cave', 'build-report.json'), 'utf8'));
@@ -113,7 +113,7 @@ test('the same cave built out of core (buckets on disk) has the same levels and 
   const r = run(BUILD, [path.join(cave, 'cave.obj'), '-o', out, '--tile-triangles', '8000', '--quiet',
     '--memory-limit', '16M', '--temp-dir', temp]);
   assert.equal(r.code, 0, r.err);
-  assert.equal(run(BUILD, ['check', path.join(out, 'tileset.json')]).code, 0);
+  assert.equal(run(BUILD, ['check', '--tessera', path.join(out, 'tileset.json')]).code, 0);
   const report = JSON.parse(fs.readFileSync(path.join(out, 'build-report.json'), 'utf8'));
   const single = JSON.parse(fs.readFileSync(path.join(tilesets, 'cave', 'build-report.json'), 'utf8'));
   assert.equal(report.out_of_core, true);
@@ -199,7 +199,7 @@ test('the real photogrammetry scan (glTF) builds and validates', { skip: !fs.exi
   const out = path.join(tilesets, 'mask');
   const r = run(BUILD, [path.join(SHARED, gltf), '-o', out, '--tile-triangles', '10000', '--quiet']);
   assert.equal(r.code, 0, r.err);
-  assert.equal(run(BUILD, ['check', path.join(out, 'tileset.json')]).code, 0);
+  assert.equal(run(BUILD, ['check', '--tessera', path.join(out, 'tileset.json')]).code, 0);
   const tileset = JSON.parse(fs.readFileSync(path.join(out, 'tileset.json'), 'utf8'));
   assert.ok(depth(tileset.root) >= 3);
   for (const uri of contentUris(tileset.root)) {

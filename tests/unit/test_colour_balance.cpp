@@ -11,6 +11,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -251,6 +252,23 @@ TEST_F(ColourBalanceTest, OutOfCoreBuildBalancesTheSame) {
     EXPECT_LE(after.mean_delta_e, 0.3 * unbalanced().mean_delta_e);
     const json& report = on["colour_balance"];
     EXPECT_LE(report["seam_delta_e_after"].get<double>(), 0.3 * report["seam_delta_e_before"].get<double>());
+}
+
+// The report times the balance as a stage of its own, between georeference and partition, in
+// memory and out of core.
+TEST_F(ColourBalanceTest, ColourBalanceIsAStageOfItsOwn) {
+    for (const json& report : {balanced(), build("jitter", "on-buckets-stages", true, 1 << 20)}) {
+        std::vector<std::string> names;
+        for (const auto& stage : report["stages"]) names.push_back(stage["name"]);
+        ASSERT_GE(names.size(), 3u);
+        EXPECT_EQ(names[0], "read");
+        EXPECT_EQ(names[1], "georeference");
+        EXPECT_EQ(names[2], "colour balance");
+        EXPECT_EQ(std::count(names.begin(), names.end(), "colour balance"), 1);
+        EXPECT_GT(report["stages"][2]["cpu_s"].get<double>(), 0.0);
+    }
+    const json off = build("jitter", "off-stages", false);
+    for (const auto& stage : off["stages"]) EXPECT_NE(stage["name"], "colour balance");
 }
 
 TEST_F(ColourBalanceTest, CaveWithoutJitterIsLeftUnchanged) {

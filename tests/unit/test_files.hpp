@@ -37,6 +37,13 @@ inline std::string bytes_of(const std::filesystem::path& file) {
     return s.str();
 }
 
+// The build report's stage of that name (null when there is none).
+inline nlohmann::json stage_named(const nlohmann::json& report, const std::string& name) {
+    for (const auto& stage : report.value("stages", nlohmann::json::array()))
+        if (stage.value("name", "") == name) return stage;
+    return nullptr;
+}
+
 // Generates a cave of `triangles` (textures of texture_size²) in dir/cave; the options build it into dir/tiles.
 inline BuildOptions generated_cave(const std::filesystem::path& dir, std::size_t triangles, int atlases, std::size_t tile_triangles,
                                    std::size_t error_samples, int texture_size = 256) {

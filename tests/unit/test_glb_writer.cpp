@@ -116,9 +116,11 @@ void check_common(const Glb& g, bool textured) {
     ASSERT_EQ(j["meshes"][0]["primitives"].size(), 1u);
     EXPECT_EQ(j["meshes"][0]["primitives"][0]["mode"], 4);
     const json& m = j["materials"][0];
-    EXPECT_TRUE(m["extensions"].contains("KHR_materials_unlit"));
-    EXPECT_NE(std::find(j["extensionsUsed"].begin(), j["extensionsUsed"].end(), "KHR_materials_unlit"),
-              j["extensionsUsed"].end());
+    // A photo texture is drawn unlit; an untextured surface is lit through its normals.
+    const json used = j.value("extensionsUsed", json::array());
+    EXPECT_EQ(m.contains("extensions") && m["extensions"].contains("KHR_materials_unlit"), textured);
+    EXPECT_EQ(std::find(used.begin(), used.end(), "KHR_materials_unlit") != used.end(), textured);
+    EXPECT_EQ(j["meshes"][0]["primitives"][0]["attributes"].contains("NORMAL"), !textured);
     EXPECT_EQ(m["pbrMetallicRoughness"]["baseColorFactor"], json({1.0, 1.0, 1.0, 1.0}));
     if (textured) {
         EXPECT_EQ(m["pbrMetallicRoughness"]["baseColorTexture"]["index"], 0);
@@ -410,6 +412,58 @@ TEST(GlbWriter, VertexColoursWithoutImage) {
         if (!draco) {
             const auto* cp = view_data(g, ca["bufferView"]);
             EXPECT_EQ(0, std::memcmp(cp, c.colors.data(), c.colors.size()));
+        }
+    }
+}
+
+// An untextured scan carries unit normals that follow its relief (the wavy patch's, y-up), plain
+// or through Draco's normal attribute, so that any client lights it.
+TEST(GlbWriter, UntexturedTilesCarryNormals) {
+    for (bool draco : {false, true}) {
+        TileContent c = make_patch(12, 10, 1.0, 1.0);
+        c.uvs.clear();
+        GlbOptions o;
+        o.draco = draco;
+        const auto bytes = write_glb(c, o);
+        save_sample(draco ? "draco_normals.glb" : "plain_normals.glb", bytes);
+        const Glb g = parse_glb(bytes);
+        check_common(g, false);
+        const json& prim = g.gltf["meshes"][0]["primitives"][0];
+        ASSERT_TRUE(prim["attributes"].contains("NORMAL"));
+        const json& na = g.gltf["accessors"][prim["attributes"]["NORMAL"].get<int>()];
+        EXPECT_EQ(na["componentType"], 5126);
+        EXPECT_EQ(na["type"], "VEC3");
+        std::vector<float> normals, positions;
+        if (draco) {
+            const auto mesh = decode_draco(g);
+            ASSERT_TRUE(mesh);
+            const int id = prim["extensions"]["KHR_draco_mesh_compression"]["attributes"]["NORMAL"];
+            const draco::PointAttribute* n = mesh->GetAttributeByUniqueId(std::uint32_t(id));
+            const draco::PointAttribute* p = mesh->GetNamedAttribute(draco::GeometryAttribute::POSITION);
+            ASSERT_TRUE(n && p);
+            for (std::uint32_t i = 0; i < mesh->num_points(); ++i) {
+                float v[3];
+                n->GetMappedValue(draco::PointIndex(i), v);
+                normals.insert(normals.end(), v, v + 3);
+                p->GetMappedValue(draco::PointIndex(i), v);
+                positions.insert(positions.end(), v, v + 3);
+            }
+        } else {
+            const auto* np = reinterpret_cast<const float*>(view_data(g, na["bufferView"]));
+            normals.assign(np, np + 3 * na["count"].get<std::size_t>());
+            for (std::size_t i = 0; i < c.positions.size() / 3; ++i)
+                positions.insert(positions.end(), {c.positions[3 * i], c.positions[3 * i + 2], -c.positions[3 * i + 1]});
+        }
+        ASSERT_EQ(normals.size(), positions.size());
+        ASSERT_EQ(normals.size(), 3 * na["count"].get<std::size_t>());
+        for (std::size_t i = 0; i < normals.size() / 3; ++i) {
+            const float* n = &normals[3 * i];
+            EXPECT_NEAR(std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]), 1.0, 0.01) << i;
+            // The relief y = 2 + 0.3 sin(3.1 x) cos(2.3 (−z)): its normal is (−∂y/∂x, 1, −∂y/∂z), normalised.
+            const double x = positions[3 * i] - 10.0, yz = -positions[3 * i + 2] + 5.0;
+            const double gx = 0.3 * 3.1 * std::cos(x * 3.1) * std::cos(yz * 2.3), gz = 0.3 * 2.3 * std::sin(x * 3.1) * std::sin(yz * 2.3);
+            const double length = std::sqrt(gx * gx + 1 + gz * gz);
+            EXPECT_GT((-gx * n[0] + n[1] - gz * n[2]) / length, 0.97) << "vertex " << i << (draco ? " (draco)" : " (plain)");
         }
     }
 }

@@ -95,13 +95,13 @@ TEST_F(OutOfCore, BucketsOnDiskGiveTheSameTreeAsOneBucket) {
     b.temp_dir = root / "temp";
     const json split = tessera::build_tileset(b);
     ASSERT_TRUE(split["out_of_core"].get<bool>());
-    const json& buckets = split["stages"][2]["buckets"];
+    const json buckets = tessera::test::stage_named(split, "buckets")["buckets"];
     EXPECT_GE(buckets["count"].get<int>(), 4) << buckets.dump();
     EXPECT_EQ(buckets["built"], buckets["count"]);
     EXPECT_GT(split["temp_disk_peak_mb"].get<double>(), 0.5) << "the triangles went through bucket files";
     EXPECT_TRUE(fs::is_empty(root / "temp")) << "the bucket files are removed after the build";
 
-    const auto problems = tessera::check_tileset(root / "buckets" / "tileset.json");
+    const auto problems = tessera::check_tileset(root / "buckets" / "tileset.json", {.tessera_conventions = true});
     EXPECT_TRUE(problems.empty()) << joined(problems);
     EXPECT_EQ(split["input"]["triangles"], single["input"]["triangles"]);
 

@@ -4,11 +4,13 @@
 #include "tessera/builder/image_codec.hpp"
 #include "tessera/builder/pipeline.hpp"
 #include "tessera/mesh.hpp"
+#include "tessera/readers.hpp"
 #include "tessera/tileset.hpp"
 
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <bit>
 #include <fstream>
 #include <map>
 #include <set>
@@ -86,7 +88,7 @@ TEST_F(Pipeline, BuildsValidTilesetAndConsistentReport) {
     const json report = tessera::build_tileset(options(out));
 
     ASSERT_TRUE(fs::exists(out / "tileset.json"));
-    const auto problems = tessera::check_tileset(out / "tileset.json");
+    const auto problems = tessera::check_tileset(out / "tileset.json", {.tessera_conventions = true});
     EXPECT_TRUE(problems.empty()) << joined(problems);
     EXPECT_EQ(read_json(out / "build-report.json"), report);
 
@@ -139,7 +141,8 @@ TEST_F(Pipeline, BuildsValidTilesetAndConsistentReport) {
     EXPECT_GE(levels[0]["texel_size_min"].get<double>(), 0.99 * levels[0]["geometric_error_min"].get<double>())
         << "texels follow the geometric error";
     EXPECT_GT(levels[0]["baked_texels"].get<std::size_t>(), 0u) << "coarse levels are baked";
-    EXPECT_GE(levels[0]["atlas_used"].get<double>(), 0.7);
+    // Power-of-two sides leave part of an atlas empty (AtlasesHavePowerOfTwoSides).
+    EXPECT_GE(levels[0]["atlas_used"].get<double>(), 0.4);
     EXPECT_GT(tileset["geometricError"].get<double>(), tileset["root"]["geometricError"].get<double>());
     EXPECT_TRUE(entries_starting(root, "cave.").empty()) << joined(entries_starting(root, "cave."));
 }
@@ -377,3 +380,163 @@ TEST_F(Pipeline, FoldersOfKilledBuildsBesideTheOutputAreRemoved) {
 }
 
 }  // namespace
+
+// Tiles whose decoded vertices lie outside their box, and how far the farthest one lies out.
+std::pair<std::size_t, double> tiles_outside_their_boxes(const fs::path& out) {
+    const json tileset = read_json(out / "tileset.json");
+    std::vector<std::pair<const json*, int>> tiles;
+    collect(tileset["root"], 0, tiles);
+    std::size_t outside = 0;
+    double farthest = 0;
+    for (const auto& [tile, depth] : tiles) {
+        const auto a = (*tile)["boundingVolume"]["box"].get<std::array<double, 12>>();
+        tessera::OrientedBox box;
+        box.center = {a[0], a[1], a[2]};
+        for (int k = 0; k < 3; ++k) box.half_axes.col(k) = Eigen::Vector3d(a[3 + 3 * k], a[4 + 3 * k], a[5 + 3 * k]);
+        const tessera::Mesh decoded = tessera::read_mesh(out / (*tile)["content"]["uri"].get<std::string>());
+        double worst = 0;
+        for (std::size_t v = 0; v < decoded.vertex_count(); ++v) {
+            const Eigen::Vector3d p(decoded.origin[0] + decoded.positions[3 * v], decoded.origin[1] + decoded.positions[3 * v + 1],
+                                    decoded.origin[2] + decoded.positions[3 * v + 2]);
+            const Eigen::Vector3d d = p - box.center;
+            for (int k = 0; k < 3; ++k) {
+                const double length = box.half_axes.col(k).norm();
+                worst = std::max(worst, std::abs(d.dot(box.half_axes.col(k))) / length - length);
+            }
+        }
+        outside += worst > 1e-7;
+        farthest = std::max(farthest, worst);
+    }
+    return {outside, farthest};
+}
+
+// A client decodes Draco's quantised positions: they, not the positions before encoding, must lie
+// inside each tile's box (a coarse step makes the difference plain).
+TEST_F(Pipeline, BoxesContainTheDecodedPositions) {
+    const fs::path root = work_dir("decoded-boxes");
+    for (double step : {1e-4, 2e-3}) {
+        tessera::BuildOptions o = options(root / ("step-" + std::to_string(step)));
+        o.glb.position_step = step;
+        tessera::build_tileset(o);
+        const auto [outside, farthest] = tiles_outside_their_boxes(o.output);
+        EXPECT_EQ(outside, 0u) << "step " << step << ": farthest decoded vertex " << farthest << " m outside its box";
+    }
+}
+
+// A small, finely scanned object: an icosphere of `subdivisions` levels and radius `radius` (m),
+// each vertex moved by up to 15 % of an edge along each axis, as a scan's uneven triangles.
+fs::path write_fine_sphere(const fs::path& dir, double radius, int subdivisions) {
+    std::vector<Eigen::Vector3d> v;
+    const double g = (1 + std::sqrt(5.0)) / 2;
+    for (double a : {-1.0, 1.0})
+        for (double b : {-g, g}) v.insert(v.end(), {{0, a, b}, {a, b, 0}, {b, 0, a}});
+    for (auto& p : v) p.normalize();
+    std::vector<std::array<int, 3>> f;
+    for (int i = 0; i < 12; ++i)
+        for (int j = i + 1; j < 12; ++j)
+            for (int k = j + 1; k < 12; ++k)
+                if ((v[i] - v[j]).norm() < 1.1 && (v[j] - v[k]).norm() < 1.1 && (v[i] - v[k]).norm() < 1.1) {
+                    const bool outward = (v[j] - v[i]).cross(v[k] - v[i]).dot(v[i]) > 0;
+                    f.push_back(outward ? std::array{i, j, k} : std::array{i, k, j});
+                }
+    for (int s = 0; s < subdivisions; ++s) {
+        std::map<std::pair<int, int>, int> middle;
+        const auto mid = [&](int a, int b) {
+            const auto key = std::minmax(a, b);
+            const auto [it, added] = middle.try_emplace(key, int(v.size()));
+            if (added) v.push_back((v[a] + v[b]).normalized());
+            return it->second;
+        };
+        std::vector<std::array<int, 3>> next;
+        for (const auto& t : f) {
+            const int ab = mid(t[0], t[1]), bc = mid(t[1], t[2]), ca = mid(t[2], t[0]);
+            next.insert(next.end(), {{t[0], ab, ca}, {t[1], bc, ab}, {t[2], ca, bc}, {ab, bc, ca}});
+        }
+        f = std::move(next);
+    }
+    const double edge = radius * 1.1 / double(1 << subdivisions);
+    std::ofstream out(dir / "sphere.obj");
+    out.precision(9);
+    std::uint32_t state = 1;
+    const auto jitter = [&] {
+        state = state * 1664525u + 1013904223u;
+        return 0.3 * edge * (double(state >> 8) / double(1 << 24) - 0.5);
+    };
+    for (const auto& p : v) {
+        const Eigen::Vector3d q = p * radius + Eigen::Vector3d(jitter(), jitter(), jitter());
+        out << "v " << q.x() << ' ' << q.y() << ' ' << q.z() << '\n';
+    }
+    for (const auto& t : f) out << "f " << t[0] + 1 << ' ' << t[1] + 1 << ' ' << t[2] + 1 << '\n';
+    return dir / "sphere.obj";
+}
+
+// Leaf triangles whose decoded area is nil (thinner than 1e-4 of their longest edge), and all.
+std::pair<std::size_t, std::size_t> collapsed_leaf_triangles(const fs::path& out) {
+    const json tileset = read_json(out / "tileset.json");
+    std::vector<std::pair<const json*, int>> tiles;
+    collect(tileset["root"], 0, tiles);
+    std::size_t collapsed = 0, all = 0;
+    for (const auto& [tile, depth] : tiles) {
+        if (tile->contains("children")) continue;
+        const tessera::Mesh m = tessera::read_mesh(out / (*tile)["content"]["uri"].get<std::string>());
+        const auto at = [&](std::uint32_t i) { return Eigen::Vector3d(m.positions[3 * i], m.positions[3 * i + 1], m.positions[3 * i + 2]); };
+        for (std::size_t t = 0; t < m.triangle_count(); ++t) {
+            const Eigen::Vector3d a = at(m.indices[3 * t]), b = at(m.indices[3 * t + 1]), c = at(m.indices[3 * t + 2]);
+            const double longest = std::max({(b - a).squaredNorm(), (c - b).squaredNorm(), (a - c).squaredNorm()});
+            collapsed += (b - a).cross(c - a).norm() <= 1e-4 * longest;
+            ++all;
+        }
+    }
+    return {collapsed, all};
+}
+
+// The default step follows the input: a 1 cm sphere with 0.1 mm edges keeps its triangles (the
+// fixed 0.1 mm step rounded a quarter of them to nothing), the report says which step it took, and
+// a step given that collapses many is warned about.
+TEST_F(Pipeline, DefaultPositionStepKeepsTheTrianglesOfASmallFineObject) {
+    const fs::path root = work_dir("fine-sphere");
+    tessera::BuildOptions o = options(root / "default");
+    o.inputs = {write_fine_sphere(root, 0.005, 6)};
+    o.tile_triangles = 8000;
+    const json report = tessera::build_tileset(o);
+    const auto [collapsed, all] = collapsed_leaf_triangles(o.output);
+    EXPECT_EQ(all, 20u << 12);
+    EXPECT_LE(double(collapsed), 1e-3 * double(all)) << collapsed << " of " << all << " leaf triangles decode with no area";
+    ASSERT_TRUE(report.contains("position_step"));
+    EXPECT_EQ(report["position_step"]["from"], "input");
+    EXPECT_LT(report["position_step"]["step"].get<double>(), 1e-4);
+    EXPECT_EQ(report["options"]["position_step"], report["position_step"]["step"]);
+    for (const auto& w : report["warnings"]) EXPECT_EQ(w.get<std::string>().find("--position-step"), std::string::npos) << w;
+
+    o.output = root / "given";
+    o.glb.position_step = 1e-4;
+    const json given = tessera::build_tileset(o);
+    EXPECT_EQ(given["position_step"]["from"], "--position-step");
+    EXPECT_GT(given["position_step"]["collapsed_share"].get<double>(), 0.01);
+    bool warned = false;
+    for (const auto& w : given["warnings"]) warned |= w.get<std::string>().find("--position-step 0.0001 m rounds") != std::string::npos;
+    EXPECT_TRUE(warned) << given["warnings"].dump();
+}
+
+// The demo cave's scale keeps the 0.1 mm default: its tiles stay as they were.
+TEST_F(Pipeline, DefaultPositionStepOfACaveIsATenthOfAMillimetre) {
+    const json report = tessera::build_tileset(options(work_dir("cave-step") / "out"));
+    EXPECT_EQ(report["position_step"]["step"].get<double>(), 1e-4);
+}
+
+// Every atlas has sides of powers of two, so that no client enlarges it to mipmap it, and the
+// charts keep their texels: the leaves' texture shifts and the texel sizes are those of a packing
+// of any sides.
+TEST_F(Pipeline, AtlasesHavePowerOfTwoSides) {
+    const json report = tessera::build_tileset(options(work_dir("pot-atlases") / "out"));
+    std::size_t atlases = 0;
+    for (const auto& t : report["tiles"]) {
+        if (!t.contains("atlas")) continue;
+        const auto w = t["atlas"][0].get<unsigned>(), h = t["atlas"][1].get<unsigned>();
+        EXPECT_TRUE(std::has_single_bit(w) && std::has_single_bit(h)) << t["uri"] << ": " << w << " x " << h;
+        ++atlases;
+    }
+    EXPECT_EQ(atlases, report["tiles"].size());
+    for (const auto& t : report["tiles"])
+        if (t.contains("texture_shift")) EXPECT_EQ(t["texture_shift"], 0) << t["uri"] << ": a leaf kept its source's texels";
+}

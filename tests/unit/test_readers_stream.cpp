@@ -405,7 +405,7 @@ void expect_same_out_of_core_build(const fs::path& dir, const std::string& first
         const nlohmann::json report = tessera::build_tileset(b);
         ASSERT_TRUE(report["out_of_core"].get<bool>());
         EXPECT_TRUE(report["inputs"][0].value("streamed", false)) << input;
-        EXPECT_GE(report["stages"][2]["buckets"]["count"].get<int>(), 4);
+        EXPECT_GE(tessera::test::stage_named(report, "buckets")["buckets"]["count"].get<int>(), 4);
         for (const auto& e : fs::recursive_directory_iterator(b.output))
             if (e.is_regular_file() && e.path().filename() != "build-report.json")
                 files[k][fs::relative(e.path(), b.output).string()] = tessera::test::bytes_of(e.path());

@@ -147,14 +147,14 @@ struct TilesetFixture : ::testing::Test {
         })");
     }
 
-    std::vector<std::string> check() {
+    std::vector<std::string> check(bool tessera_conventions = false) {
         std::ofstream(dir / "tileset.json") << tileset.dump(1);
-        return tessera::check_tileset(dir / "tileset.json");
+        return tessera::check_tileset(dir / "tileset.json", {.tessera_conventions = tessera_conventions});
     }
 
     // Exactly one problem, mentioning `word`.
-    void expect_problem(const std::string& word) {
-        const auto problems = check();
+    void expect_problem(const std::string& word, bool tessera_conventions = false) {
+        const auto problems = check(tessera_conventions);
         std::ostringstream all;
         for (const auto& p : problems) all << p << "\n";
         ASSERT_EQ(problems.size(), 1u) << all.str();
@@ -191,26 +191,73 @@ TEST_F(TilesetFixture, MissingContentFile) {
     expect_problem("Data/b.glb");
 }
 
+// The specification does not require spatial coherence, nor errors that shrink downwards, nor
+// leaves at 0 (Cesium's own samples have leaves with an error): Tessera's conventions only.
 TEST_F(TilesetFixture, ChildBoxOutsideParent) {
     tileset["root"]["children"][1]["boundingVolume"]["box"][0] = 3;
-    expect_problem("inside");
+    EXPECT_TRUE(check().empty());
+    expect_problem("inside", true);
 }
 
 TEST_F(TilesetFixture, ChildErrorAboveParent) {
     tileset["root"]["children"][0]["children"] = json::array({tileset["root"]["children"][1]});
     tileset["root"]["children"][0]["children"][0]["boundingVolume"]["box"] = {-2, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1};
     tileset["root"]["children"][0]["geometricError"] = 6;
-    expect_problem("exceeds");
+    EXPECT_TRUE(check().empty());
+    expect_problem("exceeds", true);
 }
 
 TEST_F(TilesetFixture, RootErrorAboveTilesetError) {
     tileset["geometricError"] = 4;
-    expect_problem("exceeds");
+    EXPECT_TRUE(check().empty());
+    expect_problem("exceeds", true);
 }
 
 TEST_F(TilesetFixture, LeafWithNonZeroError) {
     tileset["root"]["children"][0]["geometricError"] = 0.5;
-    expect_problem("leaf");
+    const auto problems = check();
+    EXPECT_TRUE(problems.empty()) << problems.front();
+    expect_problem("leaf", true);
+}
+
+// An implicit quadtree as Cesium's samples write it: content and subtree URIs are templates, and
+// only the root subtree must exist.
+TEST_F(TilesetFixture, ImplicitTilingTemplatesAreNotFiles) {
+    fs::create_directories(dir / "subtrees" / "0" / "0");
+    std::ofstream(dir / "subtrees/0/0/0.subtree", std::ios::binary) << "subt";
+    tileset["root"].erase("children");
+    tileset["root"]["content"]["uri"] = "content/{level}/{x}/{y}.glb";
+    tileset["root"]["implicitTiling"] = {{"subdivisionScheme", "QUADTREE"}, {"subtreeLevels", 3}, {"availableLevels", 6},
+                                         {"subtrees", {{"uri", "subtrees/{level}/{x}/{y}.subtree"}}}};
+    const auto problems = check(true);
+    EXPECT_TRUE(problems.empty()) << problems.front();
+    tileset["root"]["content"]["uri"] = "content/{level}/{x}/{y}/{z}.glb";
+    expect_problem("{z}");
+    tileset["root"]["content"]["uri"] = "content/{level}/{x}/{y}.glb";
+    fs::remove(dir / "subtrees/0/0/0.subtree");
+    expect_problem("root subtree 'subtrees/0/0/0.subtree'");
+}
+
+// A b3dm: 28-byte header, feature table JSON (and binary), batch table, then the glb; the
+// specification pads every part to 8 bytes within the file.
+std::string b3dm(const std::string& feature_json, const std::string& batch_json, const std::string& glb) {
+    const std::uint32_t header[7] = {0x6D643362u, 1, std::uint32_t(28 + feature_json.size() + batch_json.size() + glb.size()),
+                                     std::uint32_t(feature_json.size()), 0, std::uint32_t(batch_json.size()), 0};
+    return std::string(reinterpret_cast<const char*>(header), sizeof header) + feature_json + batch_json + glb;
+}
+
+TEST_F(TilesetFixture, B3dmPartsOnEightByteBoundaries) {
+    // 28 + 20 = 48 and 48 + 16 = 64: aligned; the glb of 24 bytes ends at 88.
+    std::ofstream(dir / "Data/a.b3dm", std::ios::binary) << b3dm(R"({"BATCH_LENGTH":0}  )", R"({"id":[]}       )", minimal_glb());
+    tileset["root"]["children"][0]["content"]["uri"] = "Data/a.b3dm";
+    const auto problems = check();
+    EXPECT_TRUE(problems.empty()) << problems.front();
+    std::ofstream(dir / "Data/a.b3dm", std::ios::binary | std::ios::trunc) << b3dm(R"({"BATCH_LENGTH":0})", "", minimal_glb() + "  ");
+    expect_problem("feature table JSON ends at byte 46, not on an 8-byte boundary");
+    std::string glb = minimal_glb();
+    glb[8] = 30;  // the glb inside declares more than the b3dm holds
+    std::ofstream(dir / "Data/a.b3dm", std::ios::binary | std::ios::trunc) << b3dm(R"({"BATCH_LENGTH":0}  )", R"({"id":[]}       )", glb);
+    expect_problem("its glb: its header declares 30 bytes");
 }
 
 TEST_F(TilesetFixture, NoRefineAtRoot) {
@@ -299,7 +346,7 @@ TEST_F(TilesetFixture, SeveralProblemsAllReported) {
     tileset["root"].erase("refine");
     fs::remove(dir / "Data/a.glb");
     tileset["root"]["children"][1]["geometricError"] = 1;
-    EXPECT_EQ(check().size(), 4u);
+    EXPECT_EQ(check(true).size(), 4u);
 }
 
 // ---- write_file_atomic ----

@@ -97,8 +97,42 @@ int position_bits(double range, double step) {
 struct DracoResult {
     draco::EncoderBuffer buffer;
     std::size_t points = 0, faces = 0;
-    int position_id = -1, uv_id = -1, color_id = -1;
+    int position_id = -1, uv_id = -1, color_id = -1, normal_id = -1;
 };
+
+// Unit vertex normals (y-up, as the positions given), each the area-weighted mean of the normals
+// of the triangles at its position: the copies of a vertex that a texture seam splits get the same
+// normal (no shading step at the seam, one value for Draco); a vertex of zero-area triangles only
+// gets +y.
+std::vector<float> vertex_normals(const std::vector<float>& pos, const std::vector<std::uint32_t>& indices) {
+    const std::size_t n = pos.size() / 3;
+    std::vector<std::uint32_t> order(n), first(n);
+    for (std::uint32_t v = 0; v < n; ++v) order[v] = v;
+    const auto less = [&](std::uint32_t a, std::uint32_t b) {
+        return std::lexicographical_compare(&pos[3 * std::size_t(a)], &pos[3 * std::size_t(a)] + 3, &pos[3 * std::size_t(b)], &pos[3 * std::size_t(b)] + 3);
+    };
+    std::sort(order.begin(), order.end(), less);
+    for (std::size_t i = 0; i < n; ++i)
+        first[order[i]] = i > 0 && !less(order[i - 1], order[i]) ? first[order[i - 1]] : order[i];
+    std::vector<double> sum(pos.size(), 0.0);
+    for (std::size_t t = 0; t + 2 < indices.size(); t += 3) {
+        const float* a = &pos[3 * std::size_t(indices[t])];
+        const float* b = &pos[3 * std::size_t(indices[t + 1])];
+        const float* c = &pos[3 * std::size_t(indices[t + 2])];
+        const double u[3] = {double(b[0]) - a[0], double(b[1]) - a[1], double(b[2]) - a[2]};
+        const double v[3] = {double(c[0]) - a[0], double(c[1]) - a[1], double(c[2]) - a[2]};
+        const double normal[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+        for (int k = 0; k < 3; ++k)
+            for (int i = 0; i < 3; ++i) sum[3 * std::size_t(first[indices[t + std::size_t(k)]]) + std::size_t(i)] += normal[i];
+    }
+    std::vector<float> normals(pos.size());
+    for (std::size_t v = 0; v < n; ++v) {
+        for (std::size_t i = 0; i < 3; ++i) sum[3 * v + i] = sum[3 * std::size_t(first[v]) + i];
+        const double length = std::sqrt(sum[3 * v] * sum[3 * v] + sum[3 * v + 1] * sum[3 * v + 1] + sum[3 * v + 2] * sum[3 * v + 2]);
+        for (std::size_t i = 0; i < 3; ++i) normals[3 * v + i] = length > 0 ? float(sum[3 * v + i] / length) : (i == 1 ? 1.0f : 0.0f);
+    }
+    return normals;
+}
 
 // Draco's position grid: `bits` per axis from `origin`, spanning `range` (the same on every axis).
 struct PositionGrid {
@@ -108,7 +142,7 @@ struct PositionGrid {
 };
 
 DracoResult encode_draco(const std::vector<float>& pos_yup, const TileContent& c, bool with_uvs,
-                         bool with_colors, const PositionGrid& grid, const GlbOptions& o) {
+                         bool with_colors, const std::vector<float>& normals, const PositionGrid& grid, const GlbOptions& o) {
     const std::size_t n = pos_yup.size() / 3;
     const std::size_t t = c.indices.size() / 3;
     draco::Mesh mesh;
@@ -141,6 +175,7 @@ DracoResult encode_draco(const std::vector<float>& pos_yup, const TileContent& c
     const int cid = with_colors ? add(draco::GeometryAttribute::COLOR, c.colors.data(), 4,
                                       draco::DT_UINT8, true, 1)
                                 : -1;
+    const int nid = normals.empty() ? -1 : add(draco::GeometryAttribute::NORMAL, normals.data(), 3, draco::DT_FLOAT32, false, 4);
 
     // One value per distinct position (and uv): a vertex that a texture seam splits in two is then
     // one corner of the connectivity with two uvs, so edgebreaker keeps the surface whole across
@@ -155,6 +190,7 @@ DracoResult encode_draco(const std::vector<float>& pos_yup, const TileContent& c
     else
         enc.SetAttributeQuantization(draco::GeometryAttribute::POSITION, grid.bits);
     enc.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, std::clamp(o.uv_bits, 1, 30));
+    if (nid >= 0) enc.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, std::clamp(o.normal_bits, 1, 30));
     const int speed = std::clamp(o.draco_speed, 0, 10);
     enc.SetSpeedOptions(speed, speed);
     // Edgebreaker compresses connectivity far better; the sequential method is only faster.
@@ -169,6 +205,7 @@ DracoResult encode_draco(const std::vector<float>& pos_yup, const TileContent& c
     r.position_id = static_cast<int>(mesh.attribute(pid)->unique_id());
     if (tid >= 0) r.uv_id = static_cast<int>(mesh.attribute(tid)->unique_id());
     if (cid >= 0) r.color_id = static_cast<int>(mesh.attribute(cid)->unique_id());
+    if (nid >= 0) r.normal_id = static_cast<int>(mesh.attribute(nid)->unique_id());
     return r;
 }
 
@@ -211,7 +248,11 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
     json accessors = json::array();
     json attributes = json::object();
     json primitive = {{"mode", 4}, {"material", 0}};
-    std::vector<std::string> used = {"KHR_materials_unlit"};
+    // A photo texture holds the site's light: drawn unlit. Without one, the surface is lit by the
+    // client's lights through its normals, or a scan would show as a flat silhouette.
+    std::vector<std::string> used;
+    if (with_image) used.push_back("KHR_materials_unlit");
+    const std::vector<float> normals = with_image ? std::vector<float>() : vertex_normals(pos, c.indices);
     BinBuilder bin;
 
     json pos_acc = accessor(kFloat, n, "VEC3");
@@ -239,7 +280,7 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
         // Readers of the tile learn from it how far a vertex moved: up to half a step per axis.
         // `tessera-build verify` tells a tile's surface from its skirt by it.
         gltf["asset"]["extras"] = {{"tessera", {{"positionStep", range / (std::ldexp(1.0, grid.bits) - 1.0)}}}};
-        DracoResult d = encode_draco(pos, c, with_uvs, with_colors, grid, o);
+        DracoResult d = encode_draco(pos, c, with_uvs, with_colors, normals, grid, o);
         const int view = bin.add_view(d.buffer.data(), d.buffer.size(), 0, views);
         json draco_attrs = {{"POSITION", d.position_id}};
         // Accessors of a Draco primitive describe the decoded data and have no bufferView.
@@ -260,6 +301,11 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
             accessors.push_back(a);
             attributes["COLOR_0"] = accessors.size() - 1;
             draco_attrs["COLOR_0"] = d.color_id;
+        }
+        if (!normals.empty()) {
+            accessors.push_back(accessor(kFloat, d.points, "VEC3"));
+            attributes["NORMAL"] = accessors.size() - 1;
+            draco_attrs["NORMAL"] = d.normal_id;
         }
         primitive["extensions"]["KHR_draco_mesh_compression"] = {{"bufferView", view},
                                                                  {"attributes", draco_attrs}};
@@ -296,6 +342,12 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
             accessors.push_back(a);
             attributes["COLOR_0"] = accessors.size() - 1;
         }
+        if (!normals.empty()) {
+            json a = accessor(kFloat, n, "VEC3");
+            a["bufferView"] = bin.add_view(normals.data(), normals.size() * 4, kArrayBuffer, views);
+            accessors.push_back(a);
+            attributes["NORMAL"] = accessors.size() - 1;
+        }
     }
     primitive["attributes"] = attributes;
     gltf["meshes"] = json::array({{{"primitives", json::array({primitive})}}});
@@ -313,10 +365,10 @@ std::vector<std::uint8_t> write_glb(const TileContent& c, const GlbOptions& o) {
         gltf["textures"] = json::array({{{"sampler", 0}, {"source", 0}}});
         pbr["baseColorTexture"] = {{"index", 0}};
     }
-    gltf["materials"] = json::array({{{"pbrMetallicRoughness", pbr},
-                                      {"doubleSided", false},
-                                      {"extensions", {{"KHR_materials_unlit", json::object()}}}}});
-    gltf["extensionsUsed"] = used;
+    json material = {{"pbrMetallicRoughness", pbr}, {"doubleSided", false}};
+    if (with_image) material["extensions"] = {{"KHR_materials_unlit", json::object()}};
+    gltf["materials"] = json::array({material});
+    if (!used.empty()) gltf["extensionsUsed"] = used;
     gltf["accessors"] = accessors;
     gltf["bufferViews"] = views;
 

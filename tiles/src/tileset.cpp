@@ -114,6 +114,7 @@ namespace {
 
 struct Checker {
     std::filesystem::path folder;
+    TilesetCheckOptions options;
     std::vector<std::string> problems;
 
     void fail(const std::string& where, const std::string& what) { problems.push_back(where + ": " + what); }
@@ -147,6 +148,78 @@ struct Checker {
         return std::nullopt;  // region/sphere: valid but not checked for containment here
     }
 
+    // A URI inside the folder, or "" after saying why not.
+    bool inside(const std::string& uri, const std::string& where, const std::string& what) {
+        if (uri.find("..") != std::string::npos || uri.starts_with("/") || uri.find("://") != std::string::npos) {
+            fail(where, what + " '" + uri + "' leaves the tileset folder");
+            return false;
+        }
+        return true;
+    }
+
+    void check_file(const std::string& uri, const std::string& where, const std::string& what) {
+        std::error_code ec;
+        auto size = std::filesystem::file_size(folder / uri, ec);
+        if (ec) fail(where, what + " '" + uri + "' does not resolve to a file");
+        else if (size == 0) fail(where, "content '" + uri + "' is empty");
+        else if (uri.ends_with(".glb")) {
+            if (const std::string problem = glb_file_problem(folder / uri); !problem.empty()) fail(where, "content '" + uri + "': " + problem);
+        } else if (uri.ends_with(".b3dm")) {
+            if (const std::string problem = b3dm_file_problem(folder / uri); !problem.empty()) fail(where, "content '" + uri + "': " + problem);
+        }
+    }
+
+    // Implicit tiling: content and subtree URIs are templates of {level}, {x}, {y} (and {z} for an
+    // octree); the root subtree, {level} = {x} = {y} = {z} = 0, always exists.
+    void check_implicit(const nlohmann::json& tile, const std::string& where) {
+        const auto& implicit = tile["implicitTiling"];
+        if (!implicit.is_object()) return fail(where, "implicitTiling is not an object");
+        const std::string scheme = implicit.value("subdivisionScheme", "");
+        if (scheme != "QUADTREE" && scheme != "OCTREE") return fail(where, "implicitTiling.subdivisionScheme must be QUADTREE or OCTREE");
+        for (const char* key : {"subtreeLevels", "availableLevels"})
+            if (!implicit.contains(key) || !implicit[key].is_number_integer() || implicit[key].get<long long>() < 1)
+                fail(where, std::string("implicitTiling.") + key + " must be an integer of at least 1");
+        const auto template_problem = [&](const std::string& uri) -> std::string {
+            for (std::size_t at = uri.find('{'); at != std::string::npos; at = uri.find('{', at + 1)) {
+                const std::size_t end = uri.find('}', at);
+                if (end == std::string::npos) return "an unclosed '{'";
+                const std::string name = uri.substr(at + 1, end - at - 1);
+                if (name != "level" && name != "x" && name != "y" && !(name == "z" && scheme == "OCTREE"))
+                    return "the unknown template variable {" + name + "}";
+            }
+            return {};
+        };
+        const auto substituted = [](const std::string& uri) {
+            std::string out;
+            for (std::size_t at = 0; at < uri.size(); ++at) {
+                const std::size_t end = uri[at] == '{' ? uri.find('}', at) : std::string::npos;
+                if (end == std::string::npos) {
+                    out += uri[at];
+                    continue;
+                }
+                out += '0';
+                at = end;
+            }
+            return out;
+        };
+        if (!implicit.contains("subtrees") || !implicit["subtrees"].is_object() || !implicit["subtrees"].contains("uri") ||
+            !implicit["subtrees"]["uri"].is_string())
+            return fail(where, "implicitTiling.subtrees.uri missing or not a string");
+        const std::string subtrees = implicit["subtrees"]["uri"].get<std::string>();
+        if (const std::string problem = template_problem(subtrees); !problem.empty())
+            return fail(where, "implicitTiling.subtrees.uri '" + subtrees + "' has " + problem);
+        if (inside(subtrees, where, "implicitTiling.subtrees.uri")) {
+            const std::string root = substituted(subtrees);
+            std::error_code ec;
+            if (!std::filesystem::is_regular_file(folder / root, ec)) fail(where, "root subtree '" + root + "' does not resolve to a file");
+        }
+        if (tile.contains("content") && tile["content"].is_object() && tile["content"].contains("uri") && tile["content"]["uri"].is_string()) {
+            const std::string uri = tile["content"]["uri"].get<std::string>();
+            if (const std::string problem = template_problem(uri); !problem.empty()) fail(where, "content.uri template '" + uri + "' has " + problem);
+            else inside(uri, where, "content.uri");
+        }
+    }
+
     void check_uri(const nlohmann::json& tile, const std::string& where) {
         if (!tile.contains("content")) return;
         const auto& content = tile["content"];
@@ -154,17 +227,9 @@ struct Checker {
             fail(where, "content.uri missing or not a string");
             return;
         }
-        std::string uri = content["uri"].get<std::string>();
-        if (uri.find("..") != std::string::npos || uri.starts_with("/") || uri.find("://") != std::string::npos) {
-            fail(where, "content.uri '" + uri + "' leaves the tileset folder");
-            return;
-        }
-        std::error_code ec;
-        auto size = std::filesystem::file_size(folder / uri, ec);
-        if (ec) fail(where, "content.uri '" + uri + "' does not resolve to a file");
-        else if (size == 0) fail(where, "content '" + uri + "' is empty");
-        else if (uri.ends_with(".glb"))
-            if (const std::string problem = glb_file_problem(folder / uri); !problem.empty()) fail(where, "content '" + uri + "': " + problem);
+        if (tile.contains("implicitTiling")) return;  // templates, checked with the implicit tiling
+        const std::string uri = content["uri"].get<std::string>();
+        if (inside(uri, where, "content.uri")) check_file(uri, where, "content.uri");
     }
 
     void check_transform(const nlohmann::json& tile, const std::string& where) {
@@ -185,22 +250,25 @@ struct Checker {
         if (!tile.contains("geometricError") || !number(tile["geometricError"]) || tile["geometricError"].get<double>() < 0)
             return fail(where, "geometricError missing, negative or not finite");
         double error = tile["geometricError"].get<double>();
-        if (error > parent_error * (1 + 1e-9) + 1e-12)
+        if (options.tessera_conventions && error > parent_error * (1 + 1e-9) + 1e-12)
             fail(where, "geometricError " + std::to_string(error) + " exceeds its parent's " + std::to_string(parent_error));
         if (tile.contains("refine") && tile["refine"] != "REPLACE" && tile["refine"] != "ADD")
             fail(where, "refine must be REPLACE or ADD");
         check_transform(tile, where);
+        if (tile.contains("implicitTiling")) check_implicit(tile, where);
         check_uri(tile, where);
         auto box = box_of(tile, where);
         // A tile's transform applies to its own box and to its children's: they share a frame.
         // Only a child with a transform of its own is in another frame than its parent.
-        if (box && parent_box && !tile.contains("transform")) {
+        if (options.tessera_conventions && box && parent_box && !tile.contains("transform")) {
             double tol = 1e-6 * (1.0 + parent_box->half_axes.norm());
             if (!parent_box->contains(*box, tol)) fail(where, "bounding box is not inside its parent's");
         }
-        bool has_children = tile.contains("children") && tile["children"].is_array() && !tile["children"].empty();
-        if (!has_children && error != 0) fail(where, "leaf tile has geometricError " + std::to_string(error) + " (must be 0)");
-        if (!has_children) return;
+        // An implicit tiling's root has the children its subtrees say.
+        bool has_children = (tile.contains("children") && tile["children"].is_array() && !tile["children"].empty()) ||
+                            tile.contains("implicitTiling");
+        if (options.tessera_conventions && !has_children && error != 0) fail(where, "leaf tile has geometricError " + std::to_string(error) + " (must be 0)");
+        if (!has_children || !tile.contains("children") || !tile["children"].is_array()) return;
         const auto& children = tile["children"];
         for (std::size_t i = 0; i < children.size(); ++i)
             visit(children[i], where + ".children[" + std::to_string(i) + "]", box, error, depth + 1);
@@ -209,8 +277,8 @@ struct Checker {
 
 }  // namespace
 
-std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json) {
-    Checker checker{tileset_json.parent_path(), {}};
+std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json, const TilesetCheckOptions& options) {
+    Checker checker{tileset_json.parent_path(), options, {}};
     std::ifstream in(tileset_json, std::ios::binary);
     if (!in) return {tileset_json.string() + ": cannot be opened"};
     nlohmann::json j;
@@ -237,20 +305,20 @@ std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json
     return checker.problems;
 }
 
-std::string glb_file_problem(const std::filesystem::path& file) {
-    std::ifstream in(file, std::ios::binary);
-    if (!in) return "cannot be opened";
-    std::error_code ec;
-    const std::uint64_t size = std::filesystem::file_size(file, ec);
+namespace {
+
+// A glb's framing, the `size` bytes of `in` from `start` (a glb file, or the one inside a b3dm).
+std::string glb_problem(std::istream& in, std::uint64_t start, std::uint64_t size) {
     std::uint32_t header[3] = {};
-    if (ec || !in.read(reinterpret_cast<char*>(header), sizeof header)) return "truncated (no 12-byte glb header)";
+    in.seekg(std::streamoff(start));
+    if (!in.read(reinterpret_cast<char*>(header), sizeof header)) return "truncated (no 12-byte glb header)";
     if (header[0] != 0x46546C67u) return "not a glb (no 'glTF' magic)";
     if (header[1] != 2) return "glb version " + std::to_string(header[1]) + ", expected 2";
     if (header[2] != size) return "its header declares " + std::to_string(header[2]) + " bytes, the file has " + std::to_string(size) + " (truncated?)";
     // The chunks (JSON first) must tile the file exactly.
     for (std::uint64_t at = 12, chunk = 0; at < size; ++chunk) {
         std::uint32_t chunk_header[2] = {};
-        in.seekg(std::streamoff(at));
+        in.seekg(std::streamoff(start + at));
         if (size - at < 8 || !in.read(reinterpret_cast<char*>(chunk_header), sizeof chunk_header))
             return "chunk " + std::to_string(chunk) + " header cut at byte " + std::to_string(at);
         if (chunk == 0 && chunk_header[1] != 0x4E4F534Au) return "first chunk is not JSON";
@@ -259,6 +327,41 @@ std::string glb_file_problem(const std::filesystem::path& file) {
         at += 8 + std::uint64_t(chunk_header[0]);
     }
     return {};
+}
+
+}  // namespace
+
+std::string glb_file_problem(const std::filesystem::path& file) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return "cannot be opened";
+    std::error_code ec;
+    const std::uint64_t size = std::filesystem::file_size(file, ec);
+    if (ec) return "truncated (no 12-byte glb header)";
+    return glb_problem(in, 0, size);
+}
+
+std::string b3dm_file_problem(const std::filesystem::path& file) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return "cannot be opened";
+    std::error_code ec;
+    const std::uint64_t size = std::filesystem::file_size(file, ec);
+    std::uint32_t header[7] = {};
+    if (ec || !in.read(reinterpret_cast<char*>(header), sizeof header)) return "truncated (no 28-byte b3dm header)";
+    if (header[0] != 0x6D643362u) return "not a b3dm (no 'b3dm' magic)";
+    if (header[1] != 1) return "b3dm version " + std::to_string(header[1]) + ", expected 1";
+    if (header[2] != size) return "its header declares " + std::to_string(header[2]) + " bytes, the file has " + std::to_string(size) + " (truncated?)";
+    if (size % 8 != 0) return "byteLength " + std::to_string(size) + " is not a multiple of 8";
+    const char* parts[4] = {"feature table JSON", "feature table binary", "batch table JSON", "batch table binary"};
+    std::uint64_t at = 28;
+    for (int k = 0; k < 4; ++k) {
+        at += header[3 + k];
+        if (at > size) return std::string("the ") + parts[k] + " runs past the end of the file";
+        if (header[3 + k] > 0 && at % 8 != 0)
+            return std::string("the ") + parts[k] + " ends at byte " + std::to_string(at) + ", not on an 8-byte boundary";
+    }
+    if (at % 8 != 0) return "the glb starts at byte " + std::to_string(at) + ", not on an 8-byte boundary";
+    const std::string problem = glb_problem(in, at, size - at);
+    return problem.empty() ? problem : "its glb: " + problem;
 }
 
 void write_file_atomic(const std::filesystem::path& path, std::span<const std::uint8_t> bytes) {

@@ -1,5 +1,5 @@
-// glb writer: one tile's content as a binary glTF 2.0 file (Draco-compressed by default,
-// KHR_materials_unlit, one embedded texture).
+// glb writer: one tile's content as a binary glTF 2.0 file (Draco-compressed by default; with
+// its texture embedded and KHR_materials_unlit, or, untextured, lit through vertex normals).
 #pragma once
 
 #include <cstdint>
@@ -24,6 +24,7 @@ struct GlbOptions {
     bool draco = true;
     double position_step = 1e-4;  // Draco position quantisation step, metres (0.1 mm)
     int uv_bits = 14;             // Draco texture-coordinate quantisation bits
+    int normal_bits = 10;         // Draco normal quantisation bits (untextured tiles)
     int draco_speed = 5;          // 0 = best compression .. 10 = fastest
 };
 

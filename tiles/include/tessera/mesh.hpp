@@ -18,6 +18,7 @@ struct Material {
     std::array<float, 4> color{1.0f, 1.0f, 1.0f, 1.0f};  // linear RGBA factor
     std::filesystem::path texture_file;                   // absolute or relative to the cwd
     std::vector<std::uint8_t> texture_bytes;              // encoded image (JPEG/PNG) if embedded
+    std::vector<std::uint8_t> colour_table;               // 3 × 256: sRGB value per channel the decoded texture maps to (colour balance), or empty
     bool has_texture() const { return !texture_file.empty() || !texture_bytes.empty(); }
 };
 

@@ -44,15 +44,26 @@ struct Tileset {
 
 nlohmann::json to_json(const Tileset& tileset);
 
-// Structure checks of a tileset.json against the 3D Tiles 1.1 specification: asset.version,
-// every content URI resolves to a file inside the folder, children's boxes inside their parent's,
-// geometricError never grows from parent to child, leaves 0, refine at the root, transforms
-// well-formed. Returns one message per problem (empty when the tileset passes).
-std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json);
+struct TilesetCheckOptions {
+    // Also Tessera's own conventions, which the specification does not require: children's boxes
+    // inside their parent's, geometricError never growing from parent to child, leaves at 0.
+    bool tessera_conventions = false;
+};
+
+// Structure checks of a tileset.json against the 3D Tiles 1.1 specification, no stricter:
+// asset.version, geometricError, bounding volumes, refine at the root, transforms well-formed,
+// every content URI resolves to a file inside the folder (implicit tiling: its scheme, and the
+// root subtree's file; content URIs there are templates), glb framing, and b3dm framing with its
+// 8-byte alignment. Returns one message per problem (empty when the tileset passes).
+std::vector<std::string> check_tileset(const std::filesystem::path& tileset_json, const TilesetCheckOptions& options = {});
 
 // What is wrong with a glb's framing (header magic and version, declared length against the
 // file's, chunks covering the file), or "" when it holds; reads the headers only.
 std::string glb_file_problem(const std::filesystem::path& file);
+// The same for a b3dm: header, byteLength against the file's, the feature and batch tables' JSON
+// and binary parts ending, and the glb inside starting and ending, on 8-byte boundaries, and the
+// glb's own framing.
+std::string b3dm_file_problem(const std::filesystem::path& file);
 
 // Write `bytes` to `path` atomically: a temporary file in the same folder, synced to disk, then
 // renamed, and the folder synced: once it returns, the file survives a crash whole.

@@ -45,17 +45,15 @@ struct ColourBalance {
 ColourBalance solve_colour_balance(std::span<const WeldMatch> matches, std::span<const int> material_sets,
                                    const std::vector<Material>& materials, const ColourBalanceOptions& options = {});
 
-// Applies the solved adjustment to every textured material of a changed set: its texture is
-// decoded, mapped through a per-channel lookup table and kept losslessly (PNG) as the material's
-// texture — in memory, or as a file in `spill_dir` when that is given (out-of-core builds).
-void apply_colour_balance(const ColourBalance& balance, std::span<const int> material_sets, std::vector<Material>& materials,
-                          const std::filesystem::path& spill_dir = {});
+// Applies the solved adjustment to every textured material of a changed set: its colour_table, a
+// per-channel lookup table that decode_texture applies as it decodes the texture (no texture is
+// decoded or written here).
+void apply_colour_balance(const ColourBalance& balance, std::span<const int> material_sets, std::vector<Material>& materials);
 
 // Both steps for a build: the texture sets are the input files (`inputs`: the build report's list,
 // whose "materials" counts number the materials file by file); solves from the welder's seams,
 // applies to `materials` and returns the build-report entry (pairs, seam ΔE before/after, gain and
 // offset per file).
-nlohmann::json balance_colours(const BorderWelder& welder, std::vector<Material>& materials, const nlohmann::json& inputs,
-                               const std::filesystem::path& spill_dir = {});
+nlohmann::json balance_colours(const BorderWelder& welder, std::vector<Material>& materials, const nlohmann::json& inputs);
 
 }  // namespace tessera

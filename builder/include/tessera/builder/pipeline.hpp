@@ -23,7 +23,7 @@ struct BuildOptions {
     std::optional<std::array<double, 3>> origin;     // added to every input coordinate (wins over SRSOrigin)
     std::filesystem::path control_points;            // CSV name,x,y,z,X,Y,Z: model → srs similarity
     double control_threshold = 0.05;                 // metres: residuals beyond are flagged
-    GlbOptions glb;
+    GlbOptions glb{.draco = true, .position_step = 0};  // position_step 0: chosen from the input (position_step.hpp)
     int jpeg_quality = 90;
     int max_texture_size = 4096;
     std::size_t error_samples = 200000;              // per tile and direction

@@ -106,7 +106,7 @@ struct InnerTileInput {
     TriangleRange range;
     double reference_triangle_area = 0;          // mean area of the reference's triangles (the lattice's step)
     TexelArea texels;                            // of the reference: the source texel size
-    double texel_budget = 0;                     // most atlas texels (0: no bound), e.g. a quarter of the children's
+    double texel_budget = 0;                     // most chart texels (0: no bound), e.g. a quarter of the children's
     double reference_error = 0;
     double child_error = 0;                      // largest declared error of the children
     std::span<const double> child_box_points;    // corners of the children's boxes (xyz triples)
