@@ -52,6 +52,7 @@ double median_edge(const PositionStepSample& sample) {
 PositionStepChoice choose_position_step(const PositionStepSample& sample, double max_collapsed) {
     PositionStepChoice choice;
     choice.median_edge = median_edge(sample);
+    if (!(choice.median_edge > 0)) return choice;  // nothing to measure: the 0.1 mm default
     const double finest = choice.median_edge / 1024;
     while (choice.step > choice.median_edge / 8 && choice.step / 2 >= finest) choice.step /= 2;
     choice.collapsed_share = collapsed_share(sample, choice.step);
