@@ -271,7 +271,7 @@ std::vector<NodeResult> build_tree(const TileSource& source, std::vector<TileNod
                     const NodeResult& child = results[std::size_t(c)];
                     merged.insert(merged.end(), child.lod_input.begin(), child.lod_input.end());
                     children_triangles += nodes[std::size_t(c)].indices.size() / 3;
-                    input.texel_budget += 0.25 * double(child.atlas.width) * double(child.atlas.height) * child.atlas.used_fraction;
+                    input.texel_budget += 0.25 * double(child.atlas.width) * double(child.atlas.height);
                     input.child_error = std::max(input.child_error, child.geometric_error);
                     r.texels += child.texels;
                     r.surface_area += child.surface_area;

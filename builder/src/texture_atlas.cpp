@@ -109,34 +109,6 @@ bool pack_rectangles(std::span<const std::array<int, 2>> sizes, int max_size, st
         high = mid;
         if (double(w) * h < double(width) * height) at.swap(corner), width = w, height = h;
     }
-    // Power-of-two sides: clients that mipmap only such textures (CesiumJS on WebGL 1 rules)
-    // enlarge any other to the next ones up. The smallest such rectangle the charts fit, tried in
-    // order of area up to the one the packing above lands in, costs them no more and no texel.
-    const auto next_pot = [](int v) { return int(std::bit_ceil(unsigned(std::max(v, 1)))); };
-    const int largest = int(std::bit_floor(unsigned(max_size)));
-    const int w0 = next_pot(width), h0 = next_pot(height);
-    if (w0 > largest || h0 > largest) return true;  // a max_size of no power of two: kept as packed
-    std::vector<std::array<int, 2>> candidates;
-    for (int w = 1; w <= largest; w *= 2)
-        for (int h = 1; h <= largest; h *= 2)
-            if (double(w) * h >= area && double(w) * h <= double(w0) * h0) candidates.push_back({w, h});
-    std::sort(candidates.begin(), candidates.end(), [](const auto& a, const auto& b) {
-        const double ka = double(a[0]) * a[1], kb = double(b[0]) * b[1];
-        return ka != kb ? ka < kb : std::abs(a[0] - a[1]) < std::abs(b[0] - b[1]);
-    });
-    for (const auto& [w, h] : candidates) {
-        std::vector<stbrp_rect> rects(sizes.size());
-        for (std::size_t i = 0; i < sizes.size(); ++i) rects[i] = stbrp_rect{int(i), sizes[i][0], sizes[i][1], 0, 0, 0};
-        std::vector<stbrp_node> nodes(static_cast<std::size_t>(w), stbrp_node{});
-        stbrp_context ctx;
-        stbrp_init_target(&ctx, w, h, nodes.data(), w);
-        if (!stbrp_pack_rects(&ctx, rects.data(), int(rects.size()))) continue;
-        for (const auto& r : rects) at[std::size_t(r.id)] = {r.x, r.y};
-        width = w, height = h;
-        return true;
-    }
-    // The packing above always fits w0 × h0; stb's heuristic may not find it there from scratch.
-    width = w0, height = h0;
     return true;
 }
 

@@ -15,6 +15,9 @@ namespace tessera {
 
 namespace {
 
+// A baked texel no longer than this times the tile's measured error (half of it is declared).
+constexpr double kTexelErrorCap = 3.75;
+
 bool textured(const TileSource& source, const LocalMesh& local) {
     if (!source.mesh.has_uvs()) return false;
     for (std::uint32_t v : local.source_vertex)
@@ -231,15 +234,16 @@ TileResult build_inner_tile(const TileSource& source, const InnerTileInput& inpu
         const double source_texel = input.texels.texel_size();
         BakeOptions bake;
         bake.texel_size = std::max({r.geometric_error, source_texel, 1e-4});
-        // The budget counts the children's chart texels, not their atlases' (whose power-of-two
-        // sides leave some empty). Within the budget (e.g. a quarter of the children's texels) textures stay
-        // a bounded share of the tileset and of a viewer's GPU memory; but half a texel is
-        // declared as error, and it may not outgrow the geometry's error by more than 1.875× (1.75× kept the
-        // 10 M cave's LOD overhead at 1.431× with meshoptimizer 0.18; its closer tiles since took finer
-        // texels, 1.499×; 1.875×: 1.482×, tiles declaring 0.87–0.95× of their errors then).
+        // Charts use about three quarters of a leaf's atlas; baked atlases pack tighter (small
+        // charts merged, rectangles of least area), so above baked children 0.9 of the budget keeps
+        // the parents' texels as they were (or finer). Within the budget (a quarter of the
+        // children's texels) textures stay a bounded share of the tileset and of a viewer's GPU
+        // memory; but half a texel is declared as error, so it may not outgrow the geometry's
+        // error by more than kTexelErrorCap times.
+        const double packing = input.height > 1 ? 0.9 : 0.75;
         if (input.texel_budget > 0)
-            bake.texel_size = std::max(bake.texel_size, std::min(std::sqrt(surface_area(local.positions, local.indices) / input.texel_budget),
-                                                                 3.75 * measured));
+            bake.texel_size = std::max(bake.texel_size, std::min(std::sqrt(surface_area(local.positions, local.indices) / (packing * input.texel_budget)),
+                                                                 kTexelErrorCap * measured));
         bake.max_distance = 2 * measured + 2 * source_texel + 1e-3;
         bake.max_size = options.max_texture_size;
         bake.source_texel = source_texel;

@@ -265,8 +265,8 @@ TEST(BakeCharts, TinyAndThinChartsJoinTheirNeighbours) {
         EXPECT_GE(apart.stats.charts, sheet == &spikes ? 4u : 2u);
         EXPECT_LT(merged.vertices, apart.vertices);
         // A 1 m square chart in 1 cm texels lies along its rectangle of least area, not turned
-        // on its principal axes (arbitrary on a square: 147², whose power-of-two atlas is 256²).
-        EXPECT_LE(merged.stats.width * merged.stats.height, 128 * 128);
+        // on its principal axes (arbitrary on a square: 147² before).
+        EXPECT_LE(merged.stats.width * merged.stats.height, 110 * 110);
         EXPECT_LE(merged.delta_e, 4.0);
         EXPECT_LE(merged.delta_e, apart.delta_e + 0.3);
     }

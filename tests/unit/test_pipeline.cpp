@@ -141,8 +141,7 @@ TEST_F(Pipeline, BuildsValidTilesetAndConsistentReport) {
     EXPECT_GE(levels[0]["texel_size_min"].get<double>(), 0.99 * levels[0]["geometric_error_min"].get<double>())
         << "texels follow the geometric error";
     EXPECT_GT(levels[0]["baked_texels"].get<std::size_t>(), 0u) << "coarse levels are baked";
-    // Power-of-two sides leave part of an atlas empty (AtlasesHavePowerOfTwoSides).
-    EXPECT_GE(levels[0]["atlas_used"].get<double>(), 0.4);
+    EXPECT_GE(levels[0]["atlas_used"].get<double>(), 0.7);
     EXPECT_GT(tileset["geometricError"].get<double>(), tileset["root"]["geometricError"].get<double>());
     EXPECT_TRUE(entries_starting(root, "cave.").empty()) << joined(entries_starting(root, "cave."));
 }
@@ -522,21 +521,4 @@ TEST_F(Pipeline, DefaultPositionStepKeepsTheTrianglesOfASmallFineObject) {
 TEST_F(Pipeline, DefaultPositionStepOfACaveIsATenthOfAMillimetre) {
     const json report = tessera::build_tileset(options(work_dir("cave-step") / "out"));
     EXPECT_EQ(report["position_step"]["step"].get<double>(), 1e-4);
-}
-
-// Every atlas has sides of powers of two, so that no client enlarges it to mipmap it, and the
-// charts keep their texels: the leaves' texture shifts and the texel sizes are those of a packing
-// of any sides.
-TEST_F(Pipeline, AtlasesHavePowerOfTwoSides) {
-    const json report = tessera::build_tileset(options(work_dir("pot-atlases") / "out"));
-    std::size_t atlases = 0;
-    for (const auto& t : report["tiles"]) {
-        if (!t.contains("atlas")) continue;
-        const auto w = t["atlas"][0].get<unsigned>(), h = t["atlas"][1].get<unsigned>();
-        EXPECT_TRUE(std::has_single_bit(w) && std::has_single_bit(h)) << t["uri"] << ": " << w << " x " << h;
-        ++atlases;
-    }
-    EXPECT_EQ(atlases, report["tiles"].size());
-    for (const auto& t : report["tiles"])
-        if (t.contains("texture_shift")) EXPECT_EQ(t["texture_shift"], 0) << t["uri"] << ": a leaf kept its source's texels";
 }

@@ -177,14 +177,13 @@ TEST_F(AtlasFixture, SolidPatchForUntexturedMaterialIsUniform) {
 }
 
 TEST_F(AtlasFixture, SmallPartGivesSmallAtlas) {
-    // Only the one-cell chart: the atlas is that cell plus gutter (21 texels) in power-of-two
-    // sides, not the 128² source.
+    // Only the one-cell chart: the atlas is that cell plus gutter, not the 128² source.
     std::vector<std::uint32_t> one_cell(mesh.indices.begin() + 8 * 3, mesh.indices.begin() + 10 * 3);
     tessera::AtlasStats stats;
     auto content = build(one_cell, 0, &stats);
     EXPECT_EQ(stats.charts, 1u);
-    EXPECT_EQ(stats.width, 32);
-    EXPECT_EQ(stats.height, 32);
+    EXPECT_LE(stats.width, 16 + 2 * 2 + 1);
+    EXPECT_LE(stats.height, 16 + 2 * 2 + 1);
     EXPECT_GE(stats.width, 16);
     const RgbImage atlas = decode(content.image);
     EXPECT_EQ(atlas.width, stats.width);
