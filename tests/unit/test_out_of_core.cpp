@@ -179,7 +179,11 @@ TEST_F(OutOfCore, ResumeVerifiesWhatItReuses) {
     const fs::path root = work_dir("resume-verify");
     const json full = tessera::build_tileset(split_options(root, "full"));
     const std::string args = split_args(root, "resumed");
-    ASSERT_EQ(std::system(("TESSERA_TEST_EXIT_AFTER_BUCKETS=2 " + exe.string() + args + " > /dev/null 2>&1").c_str()) >> 8, 75);
+    // One subtree at a time until the hook: with two at once, a second may finish beside the one
+    // that stops the process, and three results are left instead of two.
+    std::string one_at_a_time = args;
+    one_at_a_time.replace(one_at_a_time.find(" -j 2 "), 6, " -j 1 ");
+    ASSERT_EQ(std::system(("TESSERA_TEST_EXIT_AFTER_BUCKETS=2 " + exe.string() + one_at_a_time + " > /dev/null 2>&1").c_str()) >> 8, 75);
     const fs::path work = tessera::default_work_folder(split_options(root, "resumed"));
     std::vector<fs::path> results;
     for (const auto& e : fs::directory_iterator(work))
