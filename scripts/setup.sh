@@ -15,6 +15,7 @@ DEBIAN_PACKAGES=(
   libsqlite3-dev nlohmann-json3-dev libgtest-dev libtbb-dev zlib1g-dev
   libpq-dev postgresql
   openmpi-bin libopenmpi-dev
+  libopenscenegraph-dev
   chromium
 )
 command -v node >/dev/null 2>&1 || DEBIAN_PACKAGES+=(nodejs npm)

@@ -5,7 +5,7 @@ include(GoogleTest)
 file(GLOB UNIT_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
 add_executable(tessera_unit_tests ${UNIT_SOURCES})
 target_link_libraries(tessera_unit_tests PRIVATE tessera_builder tessera_tiles tessera_warnings
-                      GTest::gtest_main draco::draco TinyGLTF::TinyGLTF)
+                      GTest::gtest_main draco::draco TinyGLTF::TinyGLTF PkgConfig::OSG)
 target_compile_definitions(tessera_unit_tests PRIVATE
   TESSERA_SOURCE_DIR="${PROJECT_SOURCE_DIR}" TESSERA_BINARY_DIR="${PROJECT_BINARY_DIR}")
 if(MPI_C_FOUND AND MPIEXEC_EXECUTABLE)  # test_stages.cpp also builds under mpirun

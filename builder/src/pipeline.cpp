@@ -520,8 +520,9 @@ std::vector<fs::path> expand_inputs(const std::vector<fs::path>& inputs) {
         std::vector<fs::path> tiles;
         for (const auto& entry : fs::directory_iterator(data)) {
             if (!entry.is_directory() || entry.path().filename().string().rfind("Tile_", 0) != 0) continue;
-            // The tile's own file (Tile_X/Tile_X.obj); other files in the folder are LODs or parts.
-            for (const char* ext : {".obj", ".ply", ".OBJ", ".PLY"}) {
+            // The tile's own file (Tile_X/Tile_X.obj); other files in the folder are LODs or parts
+            // (an .osgb tile's finer PagedLOD levels are read through it).
+            for (const char* ext : {".obj", ".ply", ".osgb", ".OBJ", ".PLY", ".OSGB"}) {
                 const fs::path file = entry.path() / (entry.path().filename().string() + ext);
                 if (fs::is_regular_file(file)) {
                     tiles.push_back(file);
@@ -530,7 +531,7 @@ std::vector<fs::path> expand_inputs(const std::vector<fs::path>& inputs) {
             }
         }
         if (tiles.empty())
-            throw InputError(input.string() + ": a folder, but no Data/Tile_*/Tile_*.obj or .ply in it (ContextCapture layout)");
+            throw InputError(input.string() + ": a folder, but no Data/Tile_*/Tile_*.obj, .ply or .osgb in it (ContextCapture layout)");
         std::sort(tiles.begin(), tiles.end());
         files.insert(files.end(), tiles.begin(), tiles.end());
     }

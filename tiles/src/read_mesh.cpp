@@ -100,8 +100,9 @@ Mesh read_mesh(const std::filesystem::path& file) {
     if (ext == ".obj") return read_obj(file);
     if (ext == ".ply") return read_ply(file);
     if (ext == ".gltf" || ext == ".glb") return read_gltf(file);
+    if (ext == ".osgb") return read_osgb(file);
     throw InputError(file.string() + ": unknown mesh format '" + ext +
-                     "' (expected .obj, .ply, .gltf or .glb)");
+                     "' (expected .obj, .ply, .gltf, .glb or .osgb)");
 }
 
 std::size_t drop_degenerate_triangles(Mesh& mesh) {

@@ -1,4 +1,4 @@
-// Readers for the reconstruction formats users bring: OBJ (+MTL), PLY, glTF/glb.
+// Readers for the reconstruction formats users bring: OBJ (+MTL), PLY, glTF/glb, OSGB.
 #pragma once
 
 #include <filesystem>
@@ -13,6 +13,13 @@ namespace tessera {
 Mesh read_obj(const std::filesystem::path& file);
 Mesh read_ply(const std::filesystem::path& file);
 Mesh read_gltf(const std::filesystem::path& file);  // .gltf or .glb
+// OpenSceneGraph .osgb (ContextCapture/Smart3D tiles), through OpenSceneGraph's plugins: the
+// finest level of every (Paged)LOD, its child files read one at a time from its database path;
+// every Geometry under Groups, Geodes and Transforms (transforms applied), triangles, strips and
+// fans; uvs of unit 0; per-vertex colours; textures as the external JPEG/PNG file when one is
+// beside the tile, else the embedded pixels re-encoded as PNG bytes. A file that cannot be read, a
+// missing child file, a cycle of files or an index out of range is an InputError naming the file.
+Mesh read_osgb(const std::filesystem::path& file);
 
 // read_obj parses the file in 4 MB pieces on TBB's threads and stitches them in file order, so
 // the mesh (vertex numbering included) is the one a serial parse gives.
