@@ -11,7 +11,6 @@
 #include <osgDB/WriteFile>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -291,13 +290,11 @@ TEST(ReadOsgb, TruncatedOrCorruptFileIsAnInputErrorNamingIt) {
     for (const auto& [name, bytes] : broken) {
         SCOPED_TRACE(name);
         std::ofstream(dir / name, std::ios::binary) << bytes;
-        const auto t0 = std::chrono::steady_clock::now();
         try {
             tessera::read_osgb(dir / name);
             ADD_FAILURE() << "read without error";
         } catch (const tessera::InputError& e) {
             EXPECT_NE(std::string(e.what()).find((dir / name).string()), std::string::npos) << e.what();
-            std::fprintf(stderr, "%s %.1f s: %s\n", name.c_str(), std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), e.what());
         }
     }
     for (const char* name : {"truncated-50.osgb", "corrupt.osgb"}) {

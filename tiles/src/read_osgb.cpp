@@ -104,6 +104,10 @@ osg::ref_ptr<osg::Node> load_scene(const fs::path& file) {
     osgDB::ReaderWriter::ReadResult result;
     try {
         result = rw->readNode(in, options.get());
+    } catch (const std::ios_base::failure&) {
+        throw InputError(file.string() + ": truncated or corrupt: its data ends before the scene does");
+    } catch (const std::bad_alloc&) {
+        throw InputError(file.string() + ": corrupt: its counts ask for more memory than a file of its size can fill");
     } catch (const std::exception& e) {
         throw InputError(file.string() + ": not a readable ." + ext + " scene (" + e.what() + ")");
     } catch (...) {
@@ -155,7 +159,8 @@ class OsgbReader {
 public:
     Mesh mesh;
 
-    std::function<void(const fs::path&)> on_file;  // called before each file is read
+    std::function<void(const fs::path&)> on_file;  // called before each file is parsed
+    std::function<void()> on_parsed;                // and after
 
     void read_file(const fs::path& file, const osg::Matrixd& to_world, const osg::Image* inherited, int depth) {
         const fs::path key = fs::weakly_canonical(file);
@@ -163,6 +168,7 @@ public:
             throw InputError(file.string() + ": reached a second time through the PagedLOD tree (a cycle or a shared child file)");
         if (on_file) on_file(file);
         const osg::ref_ptr<osg::Node> root = load_scene(file);
+        if (on_parsed) on_parsed();
         ++level_;
         walk(*root, to_world, inherited, file, depth + 1);
         // This file's images go with it; entries keep a reference so an address is never reused meanwhile.
@@ -460,10 +466,11 @@ bool write_all(int fd, std::string_view data) {
     return true;
 }
 
-Mesh read_tree(const fs::path& file, const std::function<void(const fs::path&)>& on_file) {
+Mesh read_tree(const fs::path& file, const std::function<void(const fs::path&)>& on_file, const std::function<void()>& on_parsed) {
     notify_capture();
     OsgbReader reader;
     reader.on_file = on_file;
+    reader.on_parsed = on_parsed;
     reader.read_file(file, osg::Matrixd::identity(), nullptr, 0);
     reader.finish();
     return std::move(reader.mesh);
@@ -472,6 +479,9 @@ Mesh read_tree(const fs::path& file, const std::function<void(const fs::path&)>&
 // Memory a reading child may add to what it inherits: a corrupt count makes OpenSceneGraph
 // allocate without bound, and the cap turns that into an error instead of the machine's swap.
 constexpr std::uint64_t kChildMemory = std::uint64_t(4) << 30;
+// Per file: embedded JPEGs decode to some 20-50 times their bytes, and the PNG re-encoding needs
+// its buffers on top.
+constexpr std::uint64_t kFileMemoryBase = std::uint64_t(256) << 20, kFileMemoryFactor = 64;
 
 std::uint64_t address_space_bytes() {
     std::ifstream statm("/proc/self/statm");
@@ -503,9 +513,18 @@ Mesh read_osgb(const fs::path& file) {
         try {
             const Mesh mesh = read_tree(file, [&](const fs::path& f) {
                 current = f;
+                // Parsing a file takes some multiple of its size; a corrupt count past that fails
+                // at once instead of filling gigabytes first.
+                std::error_code ec;
+                const std::uint64_t size = fs::file_size(f, ec);
+                const rlimit per_file{std::min(cap, address_space_bytes() + kFileMemoryBase + kFileMemoryFactor * (ec ? 0 : size)), cap};
+                ::setrlimit(RLIMIT_AS, &per_file);
                 std::string note(1, kFile);
                 put_string(note, f.string());
                 write_all(fds[1], note);
+            }, [&] {
+                const rlimit whole{cap, cap};
+                ::setrlimit(RLIMIT_AS, &whole);
             });
             reply = encode_mesh(mesh);
         } catch (const InputError& e) {
