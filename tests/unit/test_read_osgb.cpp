@@ -109,6 +109,18 @@ void write_osgb_production(const fs::path& obj, const fs::path& osgb) {
     }
 }
 
+// A generated cave of one atlas in dir/cave, written whole as one .osgb file; returns its mesh.
+tessera::Mesh cave_as_osgb(const fs::path& dir, std::uint64_t triangles, int texture_size, const fs::path& file) {
+    tessera::CaveOptions o;
+    o.triangles = triangles;
+    o.atlases = 1;
+    o.texture_size = texture_size;
+    tessera::generate_cave(o, dir / "cave");
+    tessera::Mesh cave = tessera::read_mesh(dir / "cave" / "cave.obj");
+    write_scene(*geode_of(cave, {}, 1), file);
+    return cave;
+}
+
 double max_level_error(const json& report, std::size_t level) { return report["levels"][level]["geometric_error_max"].get<double>(); }
 
 int run_cli(const std::string& args, const fs::path& log) {
@@ -247,13 +259,7 @@ TEST(ReadOsgb, ProductionBuildsLikeItsObjProduction) {
 // One .osgb file is an input of its own, like one OBJ.
 TEST(ReadOsgb, SingleFileBuilds) {
     const fs::path dir = tessera::test::fresh_dir("osgb", "single");
-    tessera::CaveOptions o;
-    o.triangles = 8000;
-    o.atlases = 1;
-    o.texture_size = 128;
-    tessera::generate_cave(o, dir / "cave");
-    const tessera::Mesh cave = tessera::read_mesh(dir / "cave" / "cave.obj");
-    write_scene(*geode_of(cave, {}, 1), dir / "cave.osgb");
+    const tessera::Mesh cave = cave_as_osgb(dir, 8000, 128, dir / "cave.osgb");
     tessera::BuildOptions b;
     b.inputs = {dir / "cave.osgb"};
     b.output = dir / "tiles";
@@ -271,12 +277,7 @@ TEST(ReadOsgb, SingleFileBuilds) {
 // A truncated and a corrupt tile stop the build with exit code 2 and a message naming the file.
 TEST(ReadOsgb, TruncatedOrCorruptFileIsAnInputErrorNamingIt) {
     const fs::path dir = tessera::test::fresh_dir("osgb", "broken");
-    tessera::CaveOptions o;
-    o.triangles = 4000;
-    o.atlases = 1;
-    o.texture_size = 64;
-    tessera::generate_cave(o, dir / "cave");
-    write_scene(*geode_of(tessera::read_mesh(dir / "cave" / "cave.obj"), {}, 1), dir / "good.osgb");
+    cave_as_osgb(dir, 4000, 64, dir / "good.osgb");
     const std::string good = tessera::test::bytes_of(dir / "good.osgb");
     ASSERT_GT(good.size(), 1000u);
 
