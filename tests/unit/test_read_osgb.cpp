@@ -254,6 +254,21 @@ TEST(ReadOsgb, ProductionBuildsLikeItsObjProduction) {
         ++compared;
     }
     EXPECT_GT(compared, 0);
+
+    // Out of core, the tiles are read one at a time into staging files: the same input.
+    tessera::BuildOptions ooc;
+    ooc.inputs = {dir / "osgb"};
+    ooc.output = dir / "osgb-ooc";
+    ooc.tile_triangles = 2000;
+    ooc.quiet = true;
+    ooc.jobs = 2;
+    ooc.error_samples = 10000;
+    ooc.memory_limit = 3'000'000;
+    ooc.temp_dir = dir / "temp";
+    const json staged = tessera::build_tileset(ooc);
+    EXPECT_TRUE(staged["out_of_core"].get<bool>());
+    EXPECT_EQ(staged["input"]["triangles"], a["input"]["triangles"]);
+    EXPECT_TRUE(tessera::check_tileset(ooc.output / "tileset.json").empty());
 }
 
 // One .osgb file is an input of its own, like one OBJ.
