@@ -198,7 +198,8 @@ TEST(ReadOsgb, ProductionBuildsLikeItsObjProduction) {
     for (const auto& entry : fs::directory_iterator(dir / "obj" / "Data")) {
         const std::string name = entry.path().filename().string();
         const tessera::Mesh from_obj = tessera::read_mesh(entry.path() / (name + ".obj"));
-        const tessera::Mesh from_osgb = tessera::read_mesh(dir / "osgb" / "Data" / name / (name + ".osgb"));
+        // Named relative to the working folder, as on a command line.
+        const tessera::Mesh from_osgb = tessera::read_mesh(fs::relative(dir / "osgb" / "Data" / name / (name + ".osgb")));
         ASSERT_EQ(from_osgb.triangle_count(), from_obj.triangle_count()) << name;
         ASSERT_EQ(from_osgb.vertex_count(), from_obj.vertex_count()) << name;
         EXPECT_EQ(from_osgb.indices, from_obj.indices) << name;

@@ -98,7 +98,8 @@ osg::ref_ptr<osg::Node> load_scene(const fs::path& file) {
     // stream, for minutes.
     in.exceptions(std::ios::failbit | std::ios::badbit);
     osg::ref_ptr<osgDB::Options> options = new osgDB::Options;
-    options->setDatabasePath(file.parent_path().string());
+    // Absolute: OpenSceneGraph gives it to the PagedLODs that name no path of their own.
+    options->setDatabasePath(fs::absolute(file).parent_path().string());
     options->setObjectCacheHint(osgDB::Options::CACHE_NONE);
     notify_capture().take();
     osgDB::ReaderWriter::ReadResult result;
