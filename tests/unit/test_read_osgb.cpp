@@ -242,6 +242,12 @@ TEST(ReadOsgb, ProductionBuildsLikeItsObjProduction) {
     EXPECT_EQ(b["input"]["triangles"], a["input"]["triangles"]);
     EXPECT_EQ(b["georeference"]["frame"], "ENU") << "metadata.xml beside Data/ is used";
     EXPECT_EQ(b["georeference"]["welded_border_vertices"], a["georeference"]["welded_border_vertices"]);
+    // The same input, so the same tileset, byte for byte.
+    EXPECT_EQ(tessera::test::bytes_of(dir / "osgb-tiles" / "tileset.json"), tessera::test::bytes_of(dir / "obj-tiles" / "tileset.json"));
+    for (const auto& tile : a["tiles"]) {
+        const std::string uri = tile["uri"].get<std::string>();
+        EXPECT_EQ(tessera::test::bytes_of(dir / "osgb-tiles" / uri), tessera::test::bytes_of(dir / "obj-tiles" / uri)) << uri;
+    }
     ASSERT_EQ(b["levels"].size(), a["levels"].size());
     for (std::size_t l = 0; l + 1 < a["levels"].size(); ++l)
         EXPECT_NEAR(max_level_error(b, l), max_level_error(a, l), 0.01 * max_level_error(a, l)) << "level " << l;
