@@ -15,6 +15,7 @@ DEBIAN_PACKAGES=(
   libsqlite3-dev nlohmann-json3-dev libgtest-dev libtbb-dev zlib1g-dev
   libpq-dev postgresql
   openmpi-bin libopenmpi-dev
+  libopenscenegraph-dev
   chromium
   clang-14 libclang-rt-14-dev libfuzzer-14-dev  # the sanitizer and fuzz build (tests/fuzz/README.md)
 )
