@@ -138,8 +138,11 @@ TEST_F(OutOfCore, InterruptedBuildResumesToTheSameTileset) {
     const json full = tessera::build_tileset(split_options(root, "full"));
     ASSERT_TRUE(fs::exists(exe)) << exe;
     const std::string args = split_args(root, "resumed");
-    // The test hook stops the process (as a kill would) after two buckets.
-    const int stopped = std::system(("TESSERA_TEST_EXIT_AFTER_BUCKETS=2 " + exe.string() + args + " > /dev/null 2>&1").c_str());
+    // The test hook stops the process (as a kill would) after two buckets, built one at a time so
+    // that no third finishes beside the second.
+    std::string one_at_a_time = args;
+    one_at_a_time.replace(one_at_a_time.find(" -j 2 "), 6, " -j 1 ");
+    const int stopped = std::system(("TESSERA_TEST_EXIT_AFTER_BUCKETS=2 " + exe.string() + one_at_a_time + " > /dev/null 2>&1").c_str());
     ASSERT_TRUE(WIFEXITED(stopped));
     EXPECT_EQ(WEXITSTATUS(stopped), 75);
     EXPECT_FALSE(fs::exists(root / "resumed" / "tileset.json"));
