@@ -391,45 +391,105 @@ std::string AnnotationApi::tileset_version(const std::string& tileset) const {
     }
 }
 
-AnnotationApi::OnSurface AnnotationApi::on_surface(const std::string& tileset, const Geometry& g) const {
+AnnotationApi::OnSurface AnnotationApi::on_surface(const std::string& tileset, const Geometry& g, bool check_vertices) const {
     OnSurface out;
     out.tileset_version = tileset_version(tileset);
-    if (out.tileset_version.empty()) return out;
+    if (out.tileset_version.empty()) {
+        out.unavailable = "tileset " + tileset + " cannot be read";
+        return out;
+    }
+    const auto index = tile_index(tileset);
+    out.no_mesh = std::none_of(index->tiles.begin(), index->tiles.end(), [](const auto& t) {
+        const auto ext = std::filesystem::path(t.uri).extension();
+        return ext == ".glb" || ext == ".gltf";
+    });
+    if (out.no_mesh) return out;
     // Tiles a little beyond the geometry's box still carry surface inside the polygon's slab.
     const auto b = bounding_box(g);
     const double margin = 0.25 * std::hypot(b.max[0] - b.min[0], b.max[1] - b.min[1], b.max[2] - b.min[2]) + 1e-3;
+    const auto file = tilesets_root_ / tileset / "tileset.json";
     try {
-        const auto surface = load_leaf_surface(tilesets_root_ / tileset / "tileset.json", b, margin);
+        const auto surface = load_leaf_surface(file, b, margin);
         out.tiles = surface.tiles;
+        if (check_vertices) {
+            out.farthest = farthest_vertex(g, surface);
+            out.searched = margin;
+            if (out.farthest->distance > kOnSurfaceTolerance) {
+                // Off the surface: look once as far out as that vertex (or wider, when no tile
+                // was near), so that the reply says how far it is.
+                const double wider = std::isfinite(out.farthest->distance) ? out.farthest->distance : 4 * margin + 1;
+                if (wider > margin) {
+                    try {
+                        out.farthest = farthest_vertex(g, load_leaf_surface(file, b, wider));
+                        out.searched = wider;
+                    } catch (const MeasureTooLarge&) {
+                    }
+                }
+                return out;
+            }
+        }
         out.measurement = measure_on_surface(g, surface);
     } catch (const MeasureTooLarge&) {
         throw;
     } catch (const WorkTimeout&) {
         throw;
     } catch (const std::exception& e) {
-        // A broken tile must not block mapping: the vertex measure stays, and the log says why.
+        // A broken tile must not block mapping: the annotation is kept unmeasured, saying why.
         std::fprintf(stderr, "tessera-serve: measuring on %s: %s\n", tileset.c_str(), e.what());
+        out.unavailable = e.what();
     }
     return out;
 }
 
-void AnnotationApi::measure(AnnotationRecord& rec) const {
+void AnnotationApi::measure(AnnotationRecord& rec, bool refuse_off_surface) const {
     if (rec.geometry.kind == Geometry::Kind::point) return;
-    const auto m = on_surface(rec.tileset, rec.geometry);
-    if (!m.measurement) {
-        if (!m.tileset_version.empty()) rec.json["measurement"]["tilesetVersion"] = m.tileset_version;
+    const auto m = on_surface(rec.tileset, rec.geometry, true);
+    auto& out = rec.json["measurement"];
+    if (m.no_mesh) {
+        out["reason"] = "tileset " + rec.tileset + " has no mesh tiles to measure on";
+        out["tilesetVersion"] = m.tileset_version;
+        return;
+    }
+    std::string why;
+    if (!m.unavailable.empty()) {
+        why = "the surface could not be loaded: " + m.unavailable;
+    } else if (m.farthest && m.farthest->distance > kOnSurfaceTolerance) {
+        std::size_t count = 0;
+        for (const auto& ring : rec.geometry.parts) count += ring.size();
+        const auto& f = *m.farthest;
+        const bool exact = f.distance <= m.searched;
+        char where[160], how_far[64], tolerance[16];
+        std::snprintf(where, sizeof where, "vertex %zu of %zu (%.4f %.4f %.4f)", f.index + 1, count, f.point[0], f.point[1], f.point[2]);
+        std::snprintf(how_far, sizeof how_far, exact ? "%.3f m" : "more than %.3f m", exact ? f.distance : m.searched);
+        std::snprintf(tolerance, sizeof tolerance, "%.2f m", kOnSurfaceTolerance);
+        const std::string off = std::string(where) + " is " + how_far + " from the surface of tileset " + rec.tileset +
+                                ", the farthest of its vertices (tolerance " + tolerance + ")";
+        if (refuse_off_surface)
+            throw ApiError(http::status::bad_request,
+                           "target.selector: " + off + "; is it in the tileset frame (source coordinates minus asset.extras.tessera.origin)?",
+                           {{"offSurface", {{"vertex", f.index + 1}, {"point", f.point}, {"distance", exact ? json(f.distance) : json(nullptr)},
+                                            {"atLeast", exact ? f.distance : m.searched}, {"tolerance", kOnSurfaceTolerance}}}});
+        why = off;
+    } else if (!m.measurement) {
+        why = "no surface triangle under the geometry";
+    }
+    if (!why.empty()) {
+        rec.area = rec.length = 0;
+        out = {{"method", "unmeasured"}, {"reason", why}, {"area", nullptr}, {"length", nullptr}, {"unit", "m"},
+               {"vertexArea", vertex_area(rec.geometry)}, {"vertexLength", vertex_length(rec.geometry)}};
+        if (!m.tileset_version.empty()) out["tilesetVersion"] = m.tileset_version;
         return;
     }
     const bool polygon = rec.geometry.kind == Geometry::Kind::polygon;
     if (polygon) rec.area = m.measurement->area;
     else rec.length = m.measurement->length;
-    rec.json["measurement"] = {{"method", polygon ? "surface-draped-area" : "surface-draped-length"},
-                               {"area", rec.area}, {"length", rec.length}, {"unit", "m"},
-                               {"vertexArea", vertex_area(rec.geometry)}, {"vertexLength", vertex_length(rec.geometry)},
-                               {"tiles", m.tiles}, {"triangles", m.measurement->triangles}, {"tilesetVersion", m.tileset_version}};
+    out = {{"method", polygon ? "surface-draped-area" : "surface-draped-length"},
+           {"area", rec.area}, {"length", rec.length}, {"unit", "m"},
+           {"vertexArea", vertex_area(rec.geometry)}, {"vertexLength", vertex_length(rec.geometry)},
+           {"tiles", m.tiles}, {"triangles", m.measurement->triangles}, {"tilesetVersion", m.tileset_version}};
 }
 
-AnnotationRecord AnnotationApi::rebuild(const json& doc, const AnnotationRecord& current) const {
+AnnotationRecord AnnotationApi::rebuild(const json& doc, const AnnotationRecord& current, bool restoring) const {
     AnnotationRecord next;
     next.tileset = current.tileset;
     try {
@@ -437,7 +497,10 @@ AnnotationRecord AnnotationApi::rebuild(const json& doc, const AnnotationRecord&
     } catch (const ValidationError& e) {
         fail(http::status::bad_request, e.what());
     }
-    measure(next);
+    // Only geometry being drawn now is refused; one measured before keeps its place when the
+    // tileset is rebuilt and is recorded as unmeasured there instead.
+    const auto selector = [](const json& a) { return a.contains("target") ? a["target"].value("selector", json()) : json(); };
+    measure(next, !restoring && selector(next.json) != selector(current.json));
     next.id = current.id;
     next.creator = current.creator;
     next.created = current.created;
@@ -903,7 +966,7 @@ ApiReply AnnotationApi::dispatch(const Req& req, const std::vector<std::string>&
         } else if (!current->deleted) {
             fail(http::status::conflict, "annotation " + id + " is not deleted; give {\"revision\": n} to restore an earlier version");
         }
-        next = rebuild(snap, *current);
+        next = rebuild(snap, *current, true);
         action = "restore";
     } else if (current->deleted) {
         fail(http::status::gone, "annotation " + id + " was deleted; restore it first");

@@ -323,6 +323,25 @@ SurfacePatch load_leaf_surface(const std::filesystem::path& tileset_json, const 
     return out;
 }
 
+FarthestVertex farthest_vertex(const Geometry& geometry, const SurfacePatch& surface) {
+    FarthestVertex out;
+    out.distance = -1;
+    std::vector<std::uint32_t> all;
+    all.reserve(surface.indices.size() / 3);
+    for (std::size_t t = 0; t + 2 < surface.indices.size(); t += 3) all.push_back(static_cast<std::uint32_t>(t));
+    const TriangleTree tree(surface, std::move(all));
+    std::size_t index = 0, tests = 0;
+    for (const auto& ring : geometry.parts)
+        for (const auto& p : ring) {
+            if (index % 1024 == 0) check_work_deadline();
+            const Vector3d v = vec(p);
+            const double d = surface.indices.empty() ? HUGE_VAL : (tree.closest(v, HUGE_VAL, tests) - v).norm();
+            if (d > out.distance) out = {index, p, d};
+            ++index;
+        }
+    return out;
+}
+
 std::optional<SurfaceMeasurement> measure_on_surface(const Geometry& geometry, const SurfacePatch& surface) {
     if (surface.indices.empty()) return std::nullopt;
     switch (geometry.kind) {

@@ -188,6 +188,85 @@ TEST(SurfaceMeasureHttp, AnnotationsAreMeasuredOnTheLeafTiles) {
     fs::remove_all(dir);
 }
 
+// Geometry drawn in another frame (here 2 m off, as source coordinates sent without the origin)
+// finds no surface under it: it is refused, naming its farthest vertex and how far it is, rather
+// than stored with its flat area. A polygon within the tolerance is measured on the surface.
+TEST(SurfaceMeasureHttp, GeometryOffTheSurfaceIsRefusedSayingHowFar) {
+    const auto dir = fs::temp_directory_path() / ("tessera-off-surface-test-" + std::to_string(getpid()));
+    fs::remove_all(dir);
+    const double r = 5, a = 30 * kPi / 180;
+    write_cylinder_tileset(dir / "tilesets/wall", r);
+    write_file(dir / "tokens.json", R"([{"token": "t", "user": "surveyor", "role": "surveyor"}])");
+    ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", test_database(dir, "off.db"), "--port", "0",
+                          "--tokens", (dir / "tokens.json").string()});
+    ASSERT_NE(server.port(), 0) << server.line();
+    auto post = [&](const std::string& concept_id, const std::string& value) {
+        json an{{"body", {{{"purpose", "classifying"}, {"source", concept_id}}}},
+                {"target", {{"selector", {{"type", "WktSelector"}, {"value", value}}}, {"state", {{"type", "TimeState"}, {"campaign", "2024"}}}}}};
+        return Connection(server.port()).send(http::verb::post, "/api/tilesets/wall/annotations", {{"Authorization", "Bearer t"}}, an.dump());
+    };
+    // The patch of the first test moved 2 m along y: its middle vertices (angle 0) are 2 m out.
+    std::string shifted = "POLYGON Z ((";
+    for (int i = 0; i <= 12; ++i) shifted += coords(r * std::sin(-a + 2 * a * i / 12), r * std::cos(-a + 2 * a * i / 12) + 2, 0.5) + ", ";
+    for (int i = 12; i >= 0; --i) shifted += coords(r * std::sin(-a + 2 * a * i / 12), r * std::cos(-a + 2 * a * i / 12) + 2, 2.5) + ", ";
+    shifted += coords(r * std::sin(-a), r * std::cos(-a) + 2, 0.5) + "))";
+    const auto refused = post("wwt0001:qijia", shifted);
+    ASSERT_EQ(refused.result_int(), 400) << refused.body();
+    const auto error = json::parse(refused.body());
+    const auto& off = error["offSurface"];
+    EXPECT_NEAR(off["distance"].get<double>(), 2.0, 1e-3) << error;
+    EXPECT_TRUE(off["vertex"] == 7 || off["vertex"] == 20) << error;  // angle 0, bottom or top row (from 1)
+    EXPECT_NEAR(off["point"][1].get<double>(), r + 2, 1e-6) << error;
+    EXPECT_EQ(off["tolerance"], kOnSurfaceTolerance);
+    const auto message = error["error"].get<std::string>();
+    EXPECT_TRUE(message.starts_with("target.selector: vertex ")) << message;
+    EXPECT_NE(message.find(" is 2.000 m from the surface"), std::string::npos) << message;
+    // A crack drawn the same way is refused too.
+    const auto line = post("wwt0001:liexi", "LINESTRING Z (" + coords(0, r + 2, 1) + ", " + coords(r * std::sin(a), r * std::cos(a) + 2, 1) + ")");
+    ASSERT_EQ(line.result_int(), 400) << line.body();
+    EXPECT_NEAR(json::parse(line.body())["offSurface"]["distance"].get<double>(), 2.0, 1e-3) << line.body();
+    // Nothing was stored.
+    EXPECT_EQ(json::parse(get(server.port(), "/api/tilesets/wall/annotations").body())["partOf"]["total"], 0);
+    // 1 cm out, within the tolerance: measured on the surface.
+    const auto close = post("wwt0001:qijia", cylinder_patch_wkt(r + 0.01, a, 0.5, 2.5, 12));
+    ASSERT_EQ(close.result_int(), 201) << close.body();
+    const auto m = json::parse(close.body())["measurement"];
+    EXPECT_EQ(m["method"], "surface-draped-area") << m;
+    EXPECT_NEAR(m["area"].get<double>() / (2 * a * r * 2), 1.0, 0.005) << m;
+    server.stop();
+    fs::remove_all(dir);
+}
+
+// A leaf tile that cannot be read leaves the annotation accepted but unmeasured, saying why,
+// never with the flat area in place of the surface one.
+TEST(SurfaceMeasureHttp, AnUnreadableTileIsSaidInsteadOfAFlatMeasure) {
+    const auto dir = fs::temp_directory_path() / ("tessera-unreadable-tile-test-" + std::to_string(getpid()));
+    fs::remove_all(dir);
+    const double r = 5, a = 30 * kPi / 180;
+    write_cylinder_tileset(dir / "tilesets/wall", r);
+    write_file(dir / "tilesets/wall/tiles/0.glb", "not a glb");
+    write_file(dir / "tilesets/wall/tiles/1.glb", "not a glb");
+    write_file(dir / "tokens.json", R"([{"token": "t", "user": "surveyor", "role": "surveyor"}])");
+    ServerProcess server({"--quiet", "--tilesets", (dir / "tilesets").string(), "--db", test_database(dir, "unreadable.db"), "--port", "0",
+                          "--tokens", (dir / "tokens.json").string()});
+    ASSERT_NE(server.port(), 0) << server.line();
+    json an{{"body", {{{"purpose", "classifying"}, {"source", "wwt0001:qijia"}}}},
+            {"target", {{"selector", {{"type", "WktSelector"}, {"value", cylinder_patch_wkt(r, a, 0.5, 2.5, 12)}}},
+                        {"state", {{"type", "TimeState"}, {"campaign", "2024"}}}}}};
+    const auto reply = Connection(server.port()).send(http::verb::post, "/api/tilesets/wall/annotations", {{"Authorization", "Bearer t"}}, an.dump());
+    ASSERT_EQ(reply.result_int(), 201) << reply.body();
+    const auto m = json::parse(reply.body())["measurement"];
+    EXPECT_EQ(m["method"], "unmeasured") << m;
+    EXPECT_TRUE(m["area"].is_null()) << m;
+    EXPECT_NE(m["reason"].get<std::string>().find("the surface could not be loaded"), std::string::npos) << m;
+    EXPECT_GT(m["vertexArea"].get<double>(), 0) << m;
+    // Statistics do not count the flat area as measured.
+    auto stats = json::parse(Connection(server.port()).send(http::verb::get, "/api/tilesets/wall/statistics").body());
+    EXPECT_EQ(stats["total"]["area"], 0.0) << stats;
+    server.stop();
+    fs::remove_all(dir);
+}
+
 // A corrugated wall y = amplitude * sin(pi x) over x in [-0.5, 2.5], z in [0, 3], one Draco leaf.
 void write_relief_tileset(const fs::path& dir, double amplitude) {
     const int columns = 300, rows = 30;

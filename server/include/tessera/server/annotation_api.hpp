@@ -96,13 +96,24 @@ private:
         std::optional<SurfaceMeasurement> measurement;  // nullopt: no surface under the geometry
         std::size_t tiles = 0;
         std::string tileset_version;  // TileIndex::version when measured ("" without a readable tileset)
+        bool no_mesh = false;         // the tileset has no glb/glTF tile: nothing to measure on
+        std::string unavailable;      // why the surface could not be loaded, if it could not
+        // With check_vertices: the geometry's vertex farthest from the surface, and the margin
+        // around its box within which the surface was looked for (a farther distance is a bound).
+        std::optional<FarthestVertex> farthest;
+        double searched = 0;
     };
-    OnSurface on_surface(const std::string& tileset, const Geometry& g) const;
-    // Replaces the vertex measures by ones on the leaf tiles' surface when tiles lie under it, and
-    // records the tileset version it looked at (also when there was nothing to drape on).
-    void measure(AnnotationRecord& rec) const;
-    // The record of a new version from a client document: validated, measured, server fields kept.
-    AnnotationRecord rebuild(const nlohmann::json& doc, const AnnotationRecord& current) const;
+    OnSurface on_surface(const std::string& tileset, const Geometry& g, bool check_vertices = false) const;
+    // Replaces the vertex measures by ones on the leaf tiles' surface and records the tileset
+    // version it looked at. Geometry off the surface is refused (400) when `refuse_off_surface`,
+    // else, like a surface that cannot be loaded, recorded as "unmeasured" with the reason: a
+    // measurement is never silently the flat one. A tileset without mesh tiles keeps the vertex
+    // measures, saying why.
+    void measure(AnnotationRecord& rec, bool refuse_off_surface) const;
+    // The record of a new version from a client document: validated, measured, server fields
+    // kept. Geometry that differs from the current one is refused off the surface unless
+    // `restoring` (an earlier revision comes back as it was, measured or not).
+    AnnotationRecord rebuild(const nlohmann::json& doc, const AnnotationRecord& current, bool restoring = false) const;
     // "" when the tileset cannot be read.
     std::string tileset_version(const std::string& tileset) const;
     // Measures again, in place, the records measured on another version of their tileset (all of

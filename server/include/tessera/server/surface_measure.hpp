@@ -21,6 +21,11 @@ inline constexpr std::size_t kMaxSurfaceTriangles = 2'000'000;
 inline constexpr std::size_t kMaxLineTests = 50'000'000;
 inline constexpr std::size_t kMaxPolygonTests = 200'000'000;
 
+// How far a drawn vertex may lie from the full-resolution surface and still be measured on it.
+// The viewer picks on the tiles it shows, which at working distance lie within a few centimetres
+// of the leaves; a wrong frame (source coordinates, a missing origin) is off by metres.
+inline constexpr double kOnSurfaceTolerance = 0.05;
+
 // Says which limit the geometry passes; the API answers 413.
 struct MeasureTooLarge : std::runtime_error {
     using std::runtime_error::runtime_error;
@@ -48,5 +53,14 @@ SurfacePatch load_leaf_surface(const std::filesystem::path& tileset_json, const 
 // nullopt when the surface has no triangle under the geometry (nothing to drape on). Throws
 // MeasureTooLarge past the limits above, WorkTimeout past the thread's WorkDeadline.
 std::optional<SurfaceMeasurement> measure_on_surface(const Geometry& geometry, const SurfacePatch& surface);
+
+// The vertex of `geometry` farthest from the surface (index over all its rings' vertices in
+// order, from 0) and its distance; HUGE_VAL when the patch has no triangle. Throws WorkTimeout.
+struct FarthestVertex {
+    std::size_t index = 0;
+    Point3 point{};
+    double distance = 0;
+};
+FarthestVertex farthest_vertex(const Geometry& geometry, const SurfacePatch& surface);
 
 }  // namespace tessera::server
