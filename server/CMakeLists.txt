@@ -37,6 +37,8 @@ target_link_libraries(tessera_server
          tessera_tiles
   PRIVATE ZLIB::ZLIB tessera_warnings)
 target_compile_definitions(tessera_server PRIVATE TESSERA_VERSION="${PROJECT_VERSION}")
+# The viewer this build serves by default (default_web_roots); only options.cpp needs it.
+set_source_files_properties(src/options.cpp PROPERTIES COMPILE_DEFINITIONS TESSERA_SOURCE_WEB_DIST="${PROJECT_SOURCE_DIR}/web/dist")
 
 # The PostgreSQL store (--db postgresql://…) when libpq is found; without it the server is built
 # with SQLite only and says so when given a postgresql:// URI.

@@ -17,15 +17,15 @@ namespace {
 
 po::options_description make_description() {
     po::options_description desc(
-        "Usage: tessera-serve [options] --tilesets DIR --db FILE|URI --port N\n\nOptions");
+        "Usage: tessera-serve [options] --tilesets DIR --port N [--db FILE|URI]\n\nOptions");
     desc.add_options()
         ("help", "print this help and exit")
         ("config", po::value<std::string>(), "JSON config file (keys = long option names); flags override it")
         ("tilesets", po::value<std::string>(), "folder whose sub-folders hold tileset.json (required)")
-        ("db", po::value<std::string>(), "SQLite database file, created if missing, or a postgresql://user@host/dbname URI (required)")
+        ("db", po::value<std::string>(), "annotation store: SQLite database file, created if missing, or a postgresql://user@host/dbname URI (default: none, tiles and the viewer only)")
         ("port", po::value<unsigned>(), "TCP port, 0 = any free port (required)")
         ("host", po::value<std::string>(), "address to listen on (default 127.0.0.1)")
-        ("web", po::value<std::string>(), "built web viewer folder (default web/dist, relative to the working directory)")
+        ("web", po::value<std::string>(), "built web viewer folder (default: the viewer installed or built with this executable)")
         ("threads", po::value<unsigned>(), "I/O threads (default: hardware concurrency)")
         ("cors-origin", po::value<std::string>(), "send CORS headers for this origin, or * (default: none)")
         ("max-age", po::value<unsigned>(), "Cache-Control max-age in seconds for tiles and static assets (default 3600)")
@@ -237,7 +237,6 @@ ParseResult parse_options(const std::vector<std::string>& args) {
             o.tokens.insert(o.tokens.end(), tokens.begin(), tokens.end());
         }
         if (!have_tilesets) throw std::runtime_error("missing --tilesets DIR");
-        if (!have_db) throw std::runtime_error("missing --db FILE|URI");
         if (!have_port) throw std::runtime_error("missing --port N");
         result.options = std::move(o);
     } catch (const std::exception& e) {
@@ -247,6 +246,18 @@ ParseResult parse_options(const std::vector<std::string>& args) {
         result.exit_code = 2;
     }
     return result;
+}
+
+std::vector<std::filesystem::path> default_web_roots() {
+    std::vector<std::filesystem::path> out;
+    std::error_code ec;
+    if (const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec); !ec)
+        out.push_back(exe.parent_path().parent_path() / "share/tessera/web");
+#ifdef TESSERA_SOURCE_WEB_DIST
+    out.emplace_back(TESSERA_SOURCE_WEB_DIST);
+#endif
+    out.push_back(std::filesystem::absolute("web/dist", ec));
+    return out;
 }
 
 }  // namespace tessera::server

@@ -34,6 +34,9 @@ constexpr std::size_t kMinGzipBytes = 256;
 constexpr std::uint64_t kMaxGzipBytes = 16 * 1024 * 1024;
 
 constexpr const char* kStaticAllow = "GET, HEAD, OPTIONS";
+// What the annotation API answers when the server runs without a store.
+constexpr const char* kNoStore = "no annotation store: tessera-serve was started without --db FILE|URI, so it serves tiles and the viewer only";
+
 // Read-only /api routes; each annotation route has its own Allow (AnnotationApi::allow), which
 // is also what CORS preflights get as Access-Control-Allow-Methods.
 constexpr const char* kApiAllow = "GET, HEAD, OPTIONS";
@@ -129,18 +132,23 @@ std::string header_bytes(const http::response_header<>& header) {
     return boost::beast::buffers_to_string(writer.get());
 }
 
-RequestHandler::RequestHandler(const ServerOptions& options, AnnotationStore& store)
+RequestHandler::RequestHandler(const ServerOptions& options, AnnotationStore* store)
     : cors_origin_(options.cors_origin),
       asset_cache_control_("public, max-age=" + std::to_string(options.max_age)),
       store_(store),
       read_limit_(options.rate_read),
       write_limit_(options.rate_write),
-      annotations_(options, store, checked_tilesets_root(options.tilesets)),
+      annotations_(store ? std::make_unique<AnnotationApi>(options, *store, checked_tilesets_root(options.tilesets)) : nullptr),
       file_cache_(cached_file_limit()) {
     tilesets_root_ = checked_tilesets_root(options.tilesets);
     std::error_code ec;
-    auto web = fs::canonical(options.web, ec);
-    if (!ec && fs::is_directory(web)) web_root_ = std::move(web);
+    for (const auto& candidate : options.web.empty() ? default_web_roots() : std::vector<fs::path>{options.web}) {
+        auto web = fs::canonical(candidate, ec);
+        if (!ec && fs::is_directory(web)) {
+            web_root_ = std::move(web);
+            break;
+        }
+    }
 }
 
 bool RequestHandler::is_blocking(const Request& req) {
@@ -154,7 +162,7 @@ std::optional<Response> RequestHandler::rate_limited(const Request& req, const s
     auto& limit = read ? read_limit_ : write_limit_;
     if (!limit.enabled()) return std::nullopt;
     // Only a known token has a bucket of its own: any other string would be new state per request.
-    const auto user = annotations_.user_of(field(req, http::field::authorization));
+    const auto user = annotations_ ? annotations_->user_of(field(req, http::field::authorization)) : std::nullopt;
     const std::string client = user ? "user " + *user : "address " + address;
     const double wait = limit.take(client);
     if (wait <= 0) return std::nullopt;
@@ -289,8 +297,9 @@ Response RequestHandler::handle_api(const Request& req, std::string_view path, s
                 res.set(http::field::allow, allow);
                 return res;
             }
+            if (!annotations_) return error(req, http::status::service_unavailable, kNoStore, true);
             try {
-                auto reply = annotations_.handle(req, *segments, query);
+                auto reply = annotations_->handle(req, *segments, query);
                 StringResponse res{reply.status, req.version()};
                 if (!reply.content_type.empty()) res.set(http::field::content_type, reply.content_type);
                 res.set(http::field::cache_control, "no-store");
@@ -325,8 +334,13 @@ Response RequestHandler::handle_api(const Request& req, std::string_view path, s
     if (path == "/api/health") {
         // What is checked: the schema can be read, and writes can go through (not read-only,
         // and the last write did not find the storage full).
-        const auto read = store_.check();
-        const auto write = read == "ok" ? store_.check_write() : std::string("not checked: the database cannot be read");
+        if (!store_) {
+            const json body{{"status", "ok"}, {"version", TESSERA_VERSION}, {"db", nullptr}, {"annotations", kNoStore},
+                            {"tilesets", tileset_count()}};
+            return json_response(req, http::status::ok, body.dump());
+        }
+        const auto read = store_->check();
+        const auto write = read == "ok" ? store_->check_write() : std::string("not checked: the database cannot be read");
         const bool ok = read == "ok" && write == "ok";
         json body{{"status", ok ? "ok" : "error"},
                   {"version", TESSERA_VERSION},

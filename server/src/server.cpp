@@ -439,11 +439,19 @@ void run_server(const ServerOptions& options) {
     // A client that closes while sendfile(2) writes to it must give EPIPE, not kill the server.
     std::signal(SIGPIPE, SIG_IGN);
     raise_open_file_limit();
-    const auto store = open_annotation_store(options.db);
-    RequestHandler handler(options, *store);
-    if (!handler.has_web_root())
-        std::fprintf(stderr, "tessera-serve: web viewer folder %s not found; only /api and /tilesets are served\n",
-                     options.web.c_str());
+    const auto store = options.db.empty() ? nullptr : open_annotation_store(options.db);
+    RequestHandler handler(options, store.get());
+    // A folder asked for must be there; serving tiles without a viewer is legitimate, so a default
+    // that finds none only says where it looked.
+    if (!handler.has_web_root() && !options.web.empty())
+        throw std::runtime_error("--web " + options.web.string() + ": no such folder (the built web viewer, web/dist after npm run build)");
+    if (!handler.has_web_root()) {
+        std::string looked;
+        for (const auto& p : default_web_roots()) looked += (looked.empty() ? "" : ", ") + p.string();
+        std::fprintf(stderr, "tessera-serve: no web viewer found (looked in %s; pass --web DIR); only /api and /tilesets are served\n",
+                     looked.c_str());
+    }
+    if (!store) std::fprintf(stderr, "tessera-serve: no --db: the annotation API answers 503 (no annotation store)\n");
 
     const unsigned threads = options.threads ? options.threads : std::max(1u, std::thread::hardware_concurrency());
     net::thread_pool api_workers(kApiWorkers);

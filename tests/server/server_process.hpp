@@ -33,8 +33,10 @@ using Reply = http::response<http::string_body>;
 class ServerProcess {
 public:
     // `launcher`: a command the server runs under (its words before the server's path), such as
-    // unshare(1) to give it a mount of its own.
-    explicit ServerProcess(const std::vector<std::string>& args, const std::vector<std::string>& launcher = {}) {
+    // unshare(1) to give it a mount of its own. `exe`: another copy of the server to run (one
+    // placed in an install layout); `cwd`: the folder it starts in.
+    explicit ServerProcess(const std::vector<std::string>& args, const std::vector<std::string>& launcher = {},
+                           const std::string& exe_path = {}, const std::string& cwd = {}) {
         int fds[2];
         if (pipe(fds) != 0) return;
         pid_ = fork();
@@ -48,7 +50,8 @@ public:
             // TESSERA_TEST_SERVE_EXE runs the tests against another build (an older one, to see
             // that a regression test fails there).
             const char* other = std::getenv("TESSERA_TEST_SERVE_EXE");
-            std::string exe = other && *other ? other : TESSERA_SERVE_EXE;
+            std::string exe = !exe_path.empty() ? exe_path : other && *other ? other : TESSERA_SERVE_EXE;
+            if (!cwd.empty() && chdir(cwd.c_str()) != 0) _exit(126);
             argv.push_back(exe.data());
             std::vector<std::string> copy = args;
             for (auto& a : copy) argv.push_back(a.data());

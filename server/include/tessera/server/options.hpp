@@ -28,10 +28,10 @@ struct ApiToken {
 
 struct ServerOptions {
     std::filesystem::path tilesets;     // --tilesets DIR (required)
-    std::string db;                     // --db FILE|URI (required): a SQLite file, or postgresql://… for PostgreSQL
+    std::string db;                     // --db FILE|URI: a SQLite file, or postgresql://…; empty: no annotation store
     std::uint16_t port = 0;             // --port N (required; 0 = any free port)
     std::string host = "127.0.0.1";     // --host
-    std::filesystem::path web = "web/dist";  // --web DIR (relative to the working directory)
+    std::filesystem::path web;          // --web DIR; empty: the first of default_web_roots() that exists
     unsigned threads = 0;               // --threads N (0 = hardware concurrency)
     std::string cors_origin;            // --cors-origin ORIGIN (empty = no CORS headers)
     unsigned max_age = 3600;            // --max-age SECONDS for tiles and static assets
@@ -59,5 +59,10 @@ struct ParseResult {
 };
 
 ParseResult parse_options(const std::vector<std::string>& args);
+
+// Where the viewer is looked for without --web, so that it is found from any working directory:
+// an install prefix's share/tessera/web (above the executable's bin/), the web/dist of the source
+// tree this executable was built from, and web/dist in the working directory.
+std::vector<std::filesystem::path> default_web_roots();
 
 }  // namespace tessera::server

@@ -54,8 +54,9 @@ inline constexpr std::size_t kTargetLimit = 8 * 1024;
 
 class RequestHandler {
 public:
-    // Throws std::runtime_error if the tilesets folder does not exist.
-    RequestHandler(const ServerOptions& options, AnnotationStore& store);
+    // Throws std::runtime_error if the tilesets folder does not exist. Without a store (no --db)
+    // the annotation API answers 503 and tiles and the viewer are served as usual.
+    RequestHandler(const ServerOptions& options, AnnotationStore* store);
 
     Response handle(const Request& req);
 
@@ -96,9 +97,9 @@ private:
     std::optional<std::filesystem::path> web_root_;
     std::string cors_origin_;
     std::string asset_cache_control_;
-    AnnotationStore& store_;
+    AnnotationStore* store_;
     RateLimiter read_limit_, write_limit_;
-    AnnotationApi annotations_;
+    std::unique_ptr<AnnotationApi> annotations_;  // null without a store
     GzipCache gzip_cache_;
     ChangeWatch watch_;
     FileCache file_cache_;
