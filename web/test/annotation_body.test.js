@@ -24,6 +24,8 @@ describe('annotation bodies', () => {
     assert.equal(describeMeasurement(surface, 'polygon'), 'area 0.5000 m² on the full-resolution surface');
     assert.equal(describeMeasurement({ measurement: { method: 'vertices', length: 0.2 } }, 'line'),
       'length 20.0 cm from the vertices (not measured on the surface)');
+    assert.equal(describeMeasurement({ measurement: { method: 'unmeasured', area: null, reason: 'the surface could not be loaded: x.glb' } }, 'polygon'),
+      'not measured: the surface could not be loaded: x.glb');
     assert.equal(describeMeasurement(surface, 'point'), '');
     assert.equal(describeMeasurement({}, 'line'), '');
   });

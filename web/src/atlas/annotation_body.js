@@ -22,6 +22,8 @@ export function annotationBodies({ concept, severity, description }) {
 export function describeMeasurement(annotation, kind) {
   const m = annotation.measurement;
   if (!m || kind === 'point') return '';
+  // The server keeps an annotation it could not measure on the surface without a figure, and says why.
+  if (m.method === 'unmeasured') return `not measured: ${m.reason}`;
   const onSurface = typeof m.method === 'string' && m.method.startsWith('surface');
   const how = onSurface ? 'on the full-resolution surface' : 'from the vertices (not measured on the surface)';
   return kind === 'polygon' ? `area ${formatSquareMetres(m.area)} ${how}` : `length ${formatMetres(m.length)} ${how}`;
