@@ -556,8 +556,9 @@ struct GltfQuad {
         };
     }
     void add_image(const nlohmann::json& image) {
-        j["images"] = {image};
-        j["textures"] = {{{"source", 0}}};
+        // json::array: a braced single element is the element itself under clang, an array under g++.
+        j["images"] = nlohmann::json::array({image});
+        j["textures"] = nlohmann::json::array({nlohmann::json{{"source", 0}}});
         j["materials"][0]["pbrMetallicRoughness"]["baseColorTexture"] = {{"index", 0}};
     }
     std::vector<std::uint8_t> glb() const {
