@@ -406,7 +406,10 @@ private:
         const char* released = text->data();
         const std::size_t page = std::size_t(::sysconf(_SC_PAGESIZE));
         const std::size_t threads = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
-        using Ptr = std::shared_ptr<Piece>;
+        // Pieces live in `pieces`, not in the pipeline's tokens: TBB drops the items in flight,
+        // unreleased, when a stage throws (a bad line).
+        std::vector<std::unique_ptr<Piece>> pieces;
+        using Ptr = Piece*;
         // Pieces stitched are parsed into again: their buffers keep their capacity, so that
         // parsing allocates (and faults in) no fresh memory piece after piece.
         std::vector<Ptr> spare;
@@ -430,7 +433,7 @@ private:
                                             if (piece)
                                                 piece->clear();
                                             else
-                                                piece = std::make_shared<Piece>();
+                                                piece = pieces.emplace_back(std::make_unique<Piece>()).get();
                                             piece->begin = next;
                                             piece->end = next = piece_end(next, end);
                                             piece->reserve(std::size_t(piece->end - piece->begin));
