@@ -49,7 +49,8 @@ std::map<std::string, std::string> tileset_files(const fs::path& dir) {
 // Per tile: its triangles and declared geometric error, from the report.
 std::map<std::string, std::pair<std::size_t, double>> tile_figures(const fs::path& dir) {
     std::map<std::string, std::pair<std::size_t, double>> m;
-    for (const auto& t : read_json(dir / "build-report.json")["tiles"])
+    const auto report = read_json(dir / "build-report.json");  // a temporary would die before the loop
+    for (const auto& t : report["tiles"])
         m[t["uri"].get<std::string>()] = {t["triangles"].get<std::size_t>(), t["geometric_error"].get<double>()};
     return m;
 }
