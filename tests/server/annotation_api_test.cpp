@@ -853,8 +853,8 @@ TEST_F(Atlas, GeoJsonIsLonLatWhenTheTilesetIsGeoreferenced) {
     EXPECT_EQ(fc["features"][1]["place"]["coordinates"][1][1], 1000.0);  // the local frame stays in place
     // Without a root transform there is no RFC 7946 geometry, only the local place.
     create("errors", annotation("iscs:crack", point(0, 0, 0), "geo-check"));
-    for (const auto& f : json::parse(get(port(), "/api/tilesets/errors/export?format=geojson").body())["features"])
-        EXPECT_TRUE(f["geometry"].is_null());
+    auto errors = json::parse(get(port(), "/api/tilesets/errors/export?format=geojson").body());  // outlives the loop
+    for (const auto& f : errors["features"]) EXPECT_TRUE(f["geometry"].is_null());
 }
 
 TEST_F(Atlas, VersionTwoDatabaseKeepsItsAnnotationsThroughMigrationThree) {
