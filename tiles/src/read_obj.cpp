@@ -424,7 +424,7 @@ private:
                                                 control.stop();
                                                 return Ptr();
                                             }
-                                            Ptr piece;
+                                            Ptr piece = nullptr;
                                             {
                                                 std::lock_guard lock(spare_mutex);
                                                 if (!spare.empty()) {
