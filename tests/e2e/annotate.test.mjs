@@ -28,6 +28,15 @@ function rootExtent(tilesetJson) {
   return { min: half.map((h, axis) => box[axis] - h), max: half.map((h, axis) => box[axis] + h) };
 }
 
+// The middle of the cave's floor in the tileset frame: the generator's plan is centred on the
+// source's origin with the floor at z = 0 (within a centimetre of relief), and the tileset frame
+// is the source minus asset.extras.tessera.origin. Geometry sent through the API must lie on the
+// surface (the server refuses what is farther than a few centimetres).
+function floorCentre(tilesetJson) {
+  const origin = tilesetJson.asset.extras.tessera.origin;
+  return [0, 1, 2].map((axis) => -origin[axis]);
+}
+
 function parsePolygon(wkt) {
   const match = wkt.match(/^POLYGON Z \(\((.*)\)\)$/);
   assert.ok(match, `not a POLYGON Z: ${wkt}`);
@@ -298,9 +307,8 @@ describe('annotating in the web viewer', () => {
   });
 
   test('edits and deletes the selected annotation with If-Match, and charts the statistics', async () => {
-    // Another editor's crack, saved straight through the API.
-    const extent = rootExtent(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
-    const c = [0, 1, 2].map((axis) => (extent.min[axis] + extent.max[axis]) / 2);
+    // Another editor's crack across the floor, saved straight through the API.
+    const c = floorCentre(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
     const auth = { Authorization: `Bearer ${EDITOR_TOKEN}`, 'Content-Type': 'application/ld+json' };
     const created = await fetch(`${base}/api/tilesets/cave/annotations`, {
       method: 'POST', headers: auth, body: JSON.stringify({
@@ -453,10 +461,10 @@ describe('annotating in the web viewer', () => {
   });
 
   test('compares two campaigns: new, grown and resolved, coloured in 3D', async () => {
-    const extent = rootExtent(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
-    const [x, y, z] = [0, 1, 2].map((axis) => (extent.min[axis] + extent.max[axis]) / 2);
+    const [x, y, z] = floorCentre(JSON.parse(readFileSync(join(tilesetDir, 'tileset.json'), 'utf8')));
     const auth = { Authorization: `Bearer ${EDITOR_TOKEN}`, 'Content-Type': 'application/ld+json' };
-    const square = (h, dx) => `POLYGON Z ((${x + dx} ${y} ${z}, ${x + dx + h} ${y} ${z}, ${x + dx + h} ${y} ${z + h}, ${x + dx} ${y} ${z + h}, ${x + dx} ${y} ${z}))`;
+    // Squares lying on the floor.
+    const square = (h, dx) => `POLYGON Z ((${x + dx} ${y} ${z}, ${x + dx + h} ${y} ${z}, ${x + dx + h} ${y + h} ${z}, ${x + dx} ${y + h} ${z}, ${x + dx} ${y} ${z}))`;
     const post = async (campaign, side, continues, dx = 0) => {
       const response = await fetch(`${base}/api/tilesets/cave/annotations`, {
         method: 'POST', headers: auth, body: JSON.stringify({
