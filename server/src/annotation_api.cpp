@@ -636,7 +636,7 @@ AnnotationApi::Filters AnnotationApi::parse_filters(const std::string& tileset, 
             out.filter.within.push_back(*tile->volume);
         } else if (key == "zone") {
             const auto zones = zones_of(tileset);
-            const auto it = std::find_if(zones.begin(), zones.end(), [&](const Zone& z) { return z.name == value; });
+            const auto it = std::find_if(zones.begin(), zones.end(), [&wanted = value](const Zone& z) { return z.name == wanted; });
             if (it == zones.end()) {
                 std::string names;
                 for (const auto& z : zones) names += (names.empty() ? "" : ", ") + z.name;
