@@ -67,7 +67,7 @@ Server& server() {
                           {sha256_hex("fuzz-surveyor"), "surveyor", Role::surveyor}};
         Server out;
         out.store = open_annotation_store(options.db);
-        out.handler = std::make_unique<RequestHandler>(options, *out.store);
+        out.handler = std::make_unique<RequestHandler>(options, out.store.get());
         return out;
     }();
     return s;
