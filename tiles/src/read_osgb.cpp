@@ -394,7 +394,9 @@ private:
 // The child's messages to the parent: the file it starts reading, then the mesh or the error.
 enum Message : char { kFile = 'F', kMesh = 'M', kInputError = 'I', kOtherError = 'R' };
 
-void put(std::string& out, const void* data, std::size_t n) { out.append(static_cast<const char*>(data), n); }
+void put(std::string& out, const void* data, std::size_t n) {
+    if (n) out.append(static_cast<const char*>(data), n);
+}
 template <class T>
 void put_vector(std::string& out, const std::vector<T>& v) {
     const std::uint64_t n = v.size();
@@ -407,6 +409,7 @@ struct Cursor {
     std::string_view in;
     void get(void* data, std::size_t n) {
         if (n > in.size()) throw std::runtime_error("short message");
+        if (n == 0) return;  // an empty vector's data() may be null, which memcpy may not take
         std::memcpy(data, in.data(), n);
         in.remove_prefix(n);
     }
